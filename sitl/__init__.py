@@ -1,0 +1,1 @@
+"""Simulated world: vessel dynamics, obstacles, buoys, radar, mock autopilot."""

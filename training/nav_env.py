@@ -1,0 +1,143 @@
+"""Navigation environments (paper §3.2): goal-directed and circular, batched over N boats.
+
+One class steps N independent episodes in one numpy call; the gymnasium classes in
+:mod:`training.envs` are this class with N = 1.
+
+=================  =======================================================================
+Observation        circle: [θ_e, d_e, r, θ_total] (rad, m, rad/s, rad); goal: [θ_e, d_g, r]
+                   built by :mod:`runtime.observations` (§3.2.3), float32
+Action             rudder δ ∈ [-π/2, π/2] rad, + turns to port (§3.2.2); throttle held at 1
+Reward             circle: r1 + 2·r2 + r3, +1000 on success, −1000 on hitting the buoy;
+                   goal: r4 + r5, +1000 on success (§3.2.4, :mod:`training.rewards`)
+Start state        (x0, y0) ~ U(−12, 12)², ψ0 ~ U(0, 2π), r_g0 ~ U(50, 70), ψ_g0 ~ U(0, 2π),
+                   goal = (x0, y0) + r_g0·(cos ψ_g0, sin ψ_g0) (§3.2.1); surge speed
+                   U(0.5, 1)·hull speed; hull and wind drawn from the randomisation ranges
+Episode end        terminated: goal d_g < E_g = 0.5 m; circle |θ_total| ≥ 2π − E_c, or
+                   d_g < R_buoy = 0.8 m (collision); truncated after 500 steps (PPO bootstraps)
+Control period     0.2 s (:data:`sitl.vessel.CONTROL_PERIOD_S`)
+=================  =======================================================================
+
+Every episode has its own random generator, spawned from the seed, so episode ``i`` of a
+batch is the same episode a single environment seeded with the i-th spawned seed plays.
+Finished episodes restart in the same call; the observation they ended on is returned in
+``info["final_obs"]`` for bootstrapping.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from runtime import constants as C
+from runtime import observations as ob
+from sitl import vessel as V
+from training import rewards as rw
+
+TASKS = ("goal", "circle")
+
+
+class NavVecEnv:
+    def __init__(self, task: str, n_envs: int = 1, seed: int | None = None,
+                 randomisation: V.VesselRandomisation | None = None,
+                 orbit_radius_m: float = C.ORBIT_RADIUS_M, max_steps: int = 500,
+                 dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None):
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+        self.task, self.n_envs, self.max_steps, self.dt_s = task, n_envs, max_steps, dt_s
+        self.orbit_radius_m = orbit_radius_m
+        self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
+        self.nominal = nominal or V.VesselParams()
+        self.obs_dim = 4 if task == "circle" else 3
+        self.obs_names = ob.CIRCLE_OBS_NAMES if task == "circle" else ob.GOAL_OBS_NAMES
+        self.state = np.zeros((n_envs, 6))
+        self.params = self.randomisation.sample(np.random.default_rng(0), n_envs, self.nominal)
+        self.goal_xy = np.zeros((n_envs, 2))
+        self.theta_total = np.zeros(n_envs)
+        self.bearing_prev = np.zeros(n_envs)
+        self.steps = np.zeros(n_envs, dtype=int)
+        self.seed(seed)
+
+    # ----------------------------------------------------------------- seeding
+    def seed(self, seed: int | None) -> None:
+        children = np.random.SeedSequence(seed).spawn(self.n_envs)
+        self.rngs = [np.random.default_rng(c) for c in children]
+
+    # ----------------------------------------------------------------- reset
+    def _reset_envs(self, idx: np.ndarray) -> None:
+        for i in idx:
+            rng = self.rngs[i]
+            x0, y0 = rng.uniform(-12.0, 12.0, size=2)
+            psi0 = rng.uniform(0.0, 2 * math.pi)
+            r_g0 = rng.uniform(50.0, 70.0)
+            psi_g0 = rng.uniform(0.0, 2 * math.pi)
+            p = self.randomisation.sample(rng, 1, self.nominal)
+            u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
+            V.put_params(self.params, i, p)
+            self.goal_xy[i] = (x0 + r_g0 * math.cos(psi_g0), y0 + r_g0 * math.sin(psi_g0))
+            self.state[i] = (x0, y0, psi0, u0, 0.0, 0.0)
+        self.steps[idx] = 0
+        self.theta_total[idx] = 0.0
+        bearing, _ = ob.goal_bearing(self.state[idx, V.X], self.state[idx, V.Y], self.goal_xy[idx, 0], self.goal_xy[idx, 1])
+        self.bearing_prev[idx] = bearing
+
+    def set_state(self, i: int, state, goal_xy, params: V.VesselParams | None = None) -> np.ndarray:
+        """Place episode ``i`` in a chosen start (validation scenarios); returns its observation."""
+        self.state[i] = state
+        self.goal_xy[i] = goal_xy
+        if params is not None:
+            V.put_params(self.params, i, params)
+        self.steps[i] = 0
+        self.theta_total[i] = 0.0
+        self.bearing_prev[i] = ob.goal_bearing(self.state[i, V.X], self.state[i, V.Y], *self.goal_xy[i])[0]
+        return self.observe()[i]
+
+    def reset(self, seed: int | None = None):
+        if seed is not None:
+            self.seed(seed)
+        self._reset_envs(np.arange(self.n_envs))
+        return self.observe(), {}
+
+    # ----------------------------------------------------------------- observe
+    def geometry(self):
+        """(θ_e, d_g, d_e, bearing) of every boat."""
+        vx, vy = V.world_velocity(self.state, self.params)
+        course = ob.course_over_ground(vx, vy, self.state[:, V.PSI])
+        bearing, d_g = ob.goal_bearing(self.state[:, V.X], self.state[:, V.Y], self.goal_xy[:, 0], self.goal_xy[:, 1])
+        return ob.heading_error(course, bearing), d_g, d_g - self.orbit_radius_m, bearing
+
+    def observe(self) -> np.ndarray:
+        theta_e, d_g, d_e, _ = self.geometry()
+        if self.task == "circle":
+            return ob.circle_observation(theta_e, d_e, self.state[:, V.R], self.theta_total)
+        return ob.goal_observation(theta_e, d_g, self.state[:, V.R])
+
+    # ----------------------------------------------------------------- step
+    def step(self, rudder_rad):
+        rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
+        self.state = V.step(self.state, self.params, rudder, 1.0, self.dt_s)
+        self.steps += 1
+        theta_e, d_g, d_e, bearing = self.geometry()
+        if self.task == "circle":
+            self.theta_total = ob.update_orbit_angle(self.theta_total, self.bearing_prev, bearing, d_e)
+            success = np.abs(self.theta_total) >= C.ORBIT_COMPLETE_RAD
+            collision = d_g < C.BUOY_RADIUS_M
+            reward = rw.circle_reward(theta_e, d_e, self.theta_total)
+            reward = reward + np.where(success, rw.SUCCESS_REWARD_CIRCLE, 0.0) + np.where(collision, rw.COLLISION_REWARD_CIRCLE, 0.0)
+            terminated = success | collision
+        else:
+            success = d_g < C.GOAL_TOLERANCE_M
+            collision = np.zeros(self.n_envs, dtype=bool)
+            reward = rw.goal_reward(theta_e, d_g) + np.where(success, rw.SUCCESS_REWARD_GOAL, 0.0)
+            terminated = success
+        self.bearing_prev = bearing
+        truncated = (self.steps >= self.max_steps) & ~terminated
+        obs = self.observe()
+        done = terminated | truncated
+        info = {"success": success, "collision": collision, "episode_steps": self.steps.copy()}
+        if done.any():
+            info["final_obs"] = obs.copy()
+            idx = np.flatnonzero(done)
+            self._reset_envs(idx)
+            obs[idx] = self.observe()[idx]
+        return obs, reward.astype(np.float32), terminated, truncated, info

@@ -1,0 +1,163 @@
+"""Actor–critic networks with a Beta rudder distribution (paper §3.2.5, §3.3.5).
+
+The actor outputs (α, β) > 1 of a Beta distribution on [0, 1], mapped linearly to the
+rudder range [-π/2, π/2]. With α, β > 1 the density is unimodal and its mode
+(α − 1)/(α + β − 2) is the deterministic action ("the action with the highest
+probability", §3.2.5) that the exported ONNX graphs return.
+
+Observation normalisation is part of the module (buffers ``obs_mean``/``obs_std``) so
+the exported graph takes physical units.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.distributions import Beta
+
+from runtime.conventions import RUDDER_LIMIT_RAD
+
+
+def layer_init(layer: nn.Module, std: float = math.sqrt(2), bias: float = 0.0) -> nn.Module:
+    """Orthogonal weights, constant bias (as CleanRL)."""
+    nn.init.orthogonal_(layer.weight, std)
+    nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+def beta_params(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Two raw outputs → (α, β) = 1 + softplus(raw), both > 1."""
+    ab = 1.0 + nn.functional.softplus(raw)
+    return ab[..., 0], ab[..., 1]
+
+
+def beta_mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    return (alpha - 1.0) / (alpha + beta - 2.0).clamp_min(1e-6)
+
+
+def unit_to_rudder(a: torch.Tensor) -> torch.Tensor:
+    """[0, 1] → [-π/2, π/2]."""
+    return (2.0 * a - 1.0) * RUDDER_LIMIT_RAD
+
+
+def rudder_to_unit(rudder: torch.Tensor) -> torch.Tensor:
+    return (rudder / RUDDER_LIMIT_RAD + 1.0) / 2.0
+
+
+def mlp(in_dim: int, hidden: int, out_dim: int, out_std: float) -> nn.Sequential:
+    return nn.Sequential(
+        layer_init(nn.Linear(in_dim, hidden)), nn.Tanh(),
+        layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
+        layer_init(nn.Linear(hidden, out_dim), std=out_std),
+    )
+
+
+class Normaliser(nn.Module):
+    """Fixed affine normalisation (copied from the running statistics), clipped to ±clip."""
+
+    def __init__(self, dim: int, clip: float = 10.0):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+        self.clip = clip
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / self.std).clamp(-self.clip, self.clip)
+
+
+class NavActorCritic(nn.Module):
+    """Separate actor and critic, two 128-unit tanh layers each (§3.2.5, Figure 8)."""
+
+    def __init__(self, obs_dim: int, hidden: int = 128):
+        super().__init__()
+        self.obs_dim = obs_dim
+        self.norm = Normaliser(obs_dim)
+        self.actor = mlp(obs_dim, hidden, 2, out_std=0.01)
+        self.critic = mlp(obs_dim, hidden, 1, out_std=1.0)
+
+    def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.critic(self.norm(obs["obs"])).squeeze(-1)
+
+    def distribution(self, obs: dict[str, torch.Tensor]) -> Beta:
+        return Beta(*beta_params(self.actor(self.norm(obs["obs"]))))
+
+    def value_and_distribution(self, obs: dict[str, torch.Tensor]):
+        return self.value(obs), self.distribution(obs)
+
+    def deterministic_rudder(self, obs: torch.Tensor) -> torch.Tensor:
+        """Physical observation [B, D] → rudder [B, 1] rad (what the ONNX graph computes)."""
+        alpha, beta = beta_params(self.actor(self.norm(obs)))
+        return unit_to_rudder(beta_mode(alpha, beta)).unsqueeze(-1)
+
+
+def conv_trunk(image_size_px: int, channels: tuple[int, ...] = (16, 32, 64, 64)) -> tuple[nn.Sequential, int]:
+    """Convolution–pooling stack reducing a square image to 4×4×64 (§3.3.5, Figure 14).
+
+    Images larger than 64 px first pass an 8×8 stride-4 convolution (DESIGN.md: a
+    plain conv-pool stack at 256 px trains at ~30 samples/s on these CPUs, a strided
+    stem at ~230/s); then one 3×3 conv + 2×2 max-pool per halving down to 4×4.
+    """
+    if image_size_px < 8 or image_size_px & (image_size_px - 1):
+        raise ValueError(f"radar image size must be a power of two ≥ 8, got {image_size_px}")
+    layers: list[nn.Module] = []
+    in_ch, size = 1, image_size_px
+    if size > 64:
+        layers += [layer_init(nn.Conv2d(1, channels[0], 8, stride=4, padding=2)), nn.ReLU()]
+        in_ch, size = channels[0], size // 4
+    n_stages = int(math.log2(size // 4))
+    stage_channels = list(channels[-n_stages:]) if n_stages <= len(channels) else [channels[0]] * (n_stages - len(channels)) + list(channels)
+    for ch in stage_channels:
+        layers += [layer_init(nn.Conv2d(in_ch, ch, 3, padding=1)), nn.ReLU(), nn.MaxPool2d(2)]
+        in_ch = ch
+    layers.append(nn.Flatten())
+    return nn.Sequential(*layers), in_ch * 4 * 4
+
+
+class DenseWithSkips(nn.Module):
+    """Fully connected layers of decreasing width; the motion vector is re-fed to each (§3.3.5)."""
+
+    def __init__(self, feat_dim: int, motion_dim: int, widths: tuple[int, ...], out_dim: int, out_std: float):
+        super().__init__()
+        dims = [feat_dim] + list(widths)
+        self.hidden = nn.ModuleList(layer_init(nn.Linear(d + motion_dim, w)) for d, w in zip(dims[:-1], dims[1:]))
+        self.out = layer_init(nn.Linear(widths[-1] + motion_dim, out_dim), std=out_std)
+
+    def forward(self, features: torch.Tensor, motion: torch.Tensor) -> torch.Tensor:
+        h = features
+        for layer in self.hidden:
+            h = torch.tanh(layer(torch.cat([h, motion], dim=-1)))
+        return self.out(torch.cat([h, motion], dim=-1))
+
+
+class AvoidActorCritic(nn.Module):
+    """CNN on the radar image shared by actor and critic, motion vector fed to every dense layer (§3.3.5)."""
+
+    def __init__(self, image_size_px: int, motion_dim: int = 6, widths: tuple[int, ...] = (256, 128, 64)):
+        super().__init__()
+        self.image_size_px, self.motion_dim = image_size_px, motion_dim
+        self.trunk, feat_dim = conv_trunk(image_size_px)
+        self.norm = Normaliser(motion_dim)
+        self.actor = DenseWithSkips(feat_dim, motion_dim, widths, 2, out_std=0.01)
+        self.critic = DenseWithSkips(feat_dim, motion_dim, widths, 1, out_std=1.0)
+
+    def _features(self, image: torch.Tensor, motion: torch.Tensor):
+        return self.trunk(image.float() / 255.0), self.norm(motion)
+
+    def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        f, m = self._features(obs["radar_image"], obs["motion"])
+        return self.critic(f, m).squeeze(-1)
+
+    def distribution(self, obs: dict[str, torch.Tensor]) -> Beta:
+        f, m = self._features(obs["radar_image"], obs["motion"])
+        return Beta(*beta_params(self.actor(f, m)))
+
+    def value_and_distribution(self, obs: dict[str, torch.Tensor]):
+        f, m = self._features(obs["radar_image"], obs["motion"])
+        return self.critic(f, m).squeeze(-1), Beta(*beta_params(self.actor(f, m)))
+
+    def deterministic_rudder(self, radar_image: torch.Tensor, motion: torch.Tensor) -> torch.Tensor:
+        f, m = self._features(radar_image, motion)
+        alpha, beta = beta_params(self.actor(f, m))
+        return unit_to_rudder(beta_mode(alpha, beta)).unsqueeze(-1)

@@ -1,0 +1,333 @@
+"""PPO with a Beta policy, every step in order (after CleanRL's ``ppo_continuous_action.py``).
+
+Paper §2.3 (clipped objective, eq. 7), GAE (eq. 6) and Table 2 (hyperparameters).
+One call of :func:`train` runs: rollout → bootstrap truncated episodes → GAE →
+``epochs`` passes of minibatch clipped-surrogate updates → log → checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from training import networks as N
+
+
+@dataclass
+class PPOConfig:
+    """Every hyperparameter of a run. Defaults are the paper's Table 2, navigation column."""
+
+    task: str = "circle"
+    total_steps: int = 2_000_000
+    seed: int = 1
+    n_envs: int = 16
+    num_steps: int = 128
+    """Rollout length per env; n_envs × num_steps is the experience buffer (2048 / 1024)."""
+    epochs: int = 10
+    minibatch_size: int = 256
+    learning_rate: float = 2e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_coef: float = 0.2
+    """ε: 0.2 for navigation, 0.1 for avoidance."""
+    clip_value_loss: bool = True
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = None
+    normalise_obs: bool = True
+    normalise_reward: bool = True
+    """Scale rewards by the running std of the discounted return (terminal rewards are ±1000)."""
+    randomise_vessel: bool = True
+    image_size_px: int = 64
+    """Avoidance only: side of the radar image the network sees."""
+    device: str = "cpu"
+    torch_threads: int = 2
+    checkpoint_every: int = 20
+    """Updates between checkpoints."""
+
+    @classmethod
+    def for_task(cls, task: str, **overrides) -> "PPOConfig":
+        base = dict(task=task)
+        if task == "avoid":  # Table 2, avoidance column
+            base.update(clip_coef=0.1, n_envs=16, num_steps=64, total_steps=800_000, minibatch_size=128)
+        if task == "goal":
+            base.update(total_steps=1_000_000)
+        base.update(overrides)
+        return cls(**base)
+
+    @property
+    def buffer_size(self) -> int:
+        return self.n_envs * self.num_steps
+
+
+class RunningMeanStd:
+    """Running mean and variance over a stream of batches (Chan et al. parallel update)."""
+
+    def __init__(self, shape=()):
+        self.mean = np.zeros(shape)
+        self.var = np.ones(shape)
+        self.count = 1e-4
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, dtype=float).reshape(-1, *self.mean.shape)
+        b_mean, b_var, b_count = x.mean(0), x.var(0), x.shape[0]
+        delta, total = b_mean - self.mean, self.count + b_count
+        self.mean = self.mean + delta * b_count / total
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
+        self.var, self.count = m2 / total, total
+
+    def state_dict(self):
+        return {"mean": self.mean.tolist(), "var": self.var.tolist(), "count": self.count}
+
+    def load_state_dict(self, d):
+        self.mean, self.var, self.count = np.asarray(d["mean"]), np.asarray(d["var"]), d["count"]
+
+
+def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None):
+    from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
+    from training.envs import make_vec_env
+
+    rand = VesselRandomisation() if cfg.randomise_vessel else NO_RANDOMISATION
+    return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,
+                        randomisation=rand, image_size_px=cfg.image_size_px)
+
+
+def make_model(cfg: PPOConfig, obs_example: dict[str, np.ndarray]) -> nn.Module:
+    if cfg.task == "avoid":
+        return N.AvoidActorCritic(cfg.image_size_px, obs_example["motion"].shape[-1])
+    return N.NavActorCritic(obs_example["obs"].shape[-1])
+
+
+VECTOR_KEY = {"goal": "obs", "circle": "obs", "avoid": "motion"}
+
+
+def as_dict(obs) -> dict[str, np.ndarray]:
+    return obs if isinstance(obs, dict) else {"obs": obs}
+
+
+def to_tensors(obs: dict[str, np.ndarray], device) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(v, device=device) for k, v in obs.items()}
+
+
+def save_checkpoint(path: Path, cfg, model, optimizer, obs_rms, ret_rms, global_step, update, extra=None):
+    tmp = path.with_suffix(".tmp")
+    torch.save({"config": dataclasses.asdict(cfg), "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "obs_rms": obs_rms.state_dict(), "ret_rms": ret_rms.state_dict(), "global_step": global_step,
+                "update": update, "extra": extra or {}}, tmp)
+    os.replace(tmp, path)  # never leave a half-written checkpoint behind
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> tuple[nn.Module, PPOConfig, dict]:
+    """A trained model (normalisation copied in, eval mode) and its config from a checkpoint."""
+    ckpt = torch.load(path, map_location=device, weights_only=False)
+    cfg = PPOConfig(**ckpt["config"])
+    if cfg.task == "avoid":
+        model = N.AvoidActorCritic(cfg.image_size_px)
+    else:
+        model = N.NavActorCritic(4 if cfg.task == "circle" else 3)
+    model.load_state_dict(ckpt["model"])
+    model.eval()
+    return model, cfg, ckpt
+
+
+def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None, progress: bool = True,
+          log_fn=None) -> Path:
+    """Train one policy; returns the path of the final checkpoint (``out_dir/checkpoint.pt``)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.torch_threads)
+    device = torch.device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    np_rng = np.random.default_rng(cfg.seed)
+
+    env = make_env(cfg)
+    obs, _ = env.reset(seed=cfg.seed)
+    obs = as_dict(obs)
+    model = make_model(cfg, obs).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    vec_key = VECTOR_KEY[cfg.task]
+    obs_rms, ret_rms = RunningMeanStd(obs[vec_key].shape[-1:]), RunningMeanStd()
+    global_step, start_update = 0, 0
+    num_updates = math.ceil(cfg.total_steps / cfg.buffer_size)
+
+    metrics_path = out_dir / "metrics.csv"
+    if resume:
+        ckpt = torch.load(resume, map_location=device, weights_only=False)
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        obs_rms.load_state_dict(ckpt["obs_rms"])
+        ret_rms.load_state_dict(ckpt["ret_rms"])
+        global_step, start_update = ckpt["global_step"], ckpt["update"]
+        # Episodes restart from a seed derived from the update index, so a resumed run
+        # does not replay the episodes it has already seen.
+        obs, _ = env.reset(seed=cfg.seed + 1_000_003 * start_update)
+        obs = as_dict(obs)
+    else:
+        with open(out_dir / "config.json", "w") as f:
+            json.dump(dataclasses.asdict(cfg), f, indent=2)
+        metrics_path.unlink(missing_ok=True)
+
+    n, T = cfg.n_envs, cfg.num_steps
+    buf_obs = {k: np.zeros((T, n, *v.shape[1:]), dtype=v.dtype) for k, v in obs.items()}
+    buf_action = torch.zeros((T, n), device=device)
+    buf_logprob = torch.zeros((T, n), device=device)
+    buf_reward = torch.zeros((T, n), device=device)
+    buf_done = torch.zeros((T, n), device=device)
+    buf_value = torch.zeros((T, n), device=device)
+
+    running_return = np.zeros(n)        # discounted, for reward scaling
+    episode_return = np.zeros(n)        # raw, for logging
+    episode_len = np.zeros(n, dtype=int)
+    recent = {"return": [], "success": [], "length": []}
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=num_updates * cfg.buffer_size, initial=global_step, unit="step", dynamic_ncols=True,
+                   desc=f"train {cfg.task}")
+    t_start, steps_at_start = time.time(), global_step
+
+    for update in range(start_update, num_updates):
+        # 0. learning-rate schedule and the normalisation the policy sees this round
+        if cfg.anneal_lr:
+            for g in optimizer.param_groups:
+                g["lr"] = cfg.learning_rate * (1.0 - update / num_updates)
+        if cfg.normalise_obs:
+            model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
+            model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))
+
+        # 1. rollout
+        for t in range(T):
+            if cfg.normalise_obs:
+                obs_rms.update(obs[vec_key])
+            for k in obs:
+                buf_obs[k][t] = obs[k]
+            with torch.no_grad():
+                value, dist = model.value_and_distribution(to_tensors(obs, device))
+                action = dist.sample().clamp(1e-6, 1 - 1e-6)
+                buf_logprob[t] = dist.log_prob(action)
+            buf_value[t], buf_action[t] = value, action
+            rudder = N.unit_to_rudder(action).cpu().numpy()
+            next_obs, reward, terminated, truncated, info = env.step(rudder)
+            next_obs = as_dict(next_obs)
+            done = terminated | truncated
+
+            episode_return += reward
+            episode_len += 1
+            if cfg.normalise_reward:
+                running_return = running_return * cfg.gamma + reward
+                ret_rms.update(running_return)
+                scaled = reward / math.sqrt(ret_rms.var + 1e-8)
+                running_return[done] = 0.0
+            else:
+                scaled = reward.astype(float)
+            # 2. truncated episodes bootstrap from the value of the state they were cut in
+            if truncated.any():
+                final = as_dict(info["final_obs"])
+                idx = np.flatnonzero(truncated)
+                with torch.no_grad():
+                    v_final = model.value(to_tensors({k: v[idx] for k, v in final.items()}, device)).cpu().numpy()
+                scaled = scaled.copy()
+                scaled[idx] += cfg.gamma * v_final
+            buf_reward[t] = torch.as_tensor(scaled, dtype=torch.float32, device=device)
+            buf_done[t] = torch.as_tensor(done, dtype=torch.float32, device=device)
+            for i in np.flatnonzero(done):
+                recent["return"].append(episode_return[i])
+                recent["success"].append(bool(info["success"][i]))
+                recent["length"].append(int(episode_len[i]))
+            episode_return[done], episode_len[done] = 0.0, 0
+            obs = next_obs
+        global_step += cfg.buffer_size
+
+        # 3. generalised advantage estimation (eq. 6)
+        with torch.no_grad():
+            next_value = model.value(to_tensors(obs, device))
+            advantages = torch.zeros_like(buf_reward)
+            last = torch.zeros(n, device=device)
+            for t in reversed(range(T)):
+                v_next = next_value if t == T - 1 else buf_value[t + 1]
+                not_done = 1.0 - buf_done[t]
+                delta = buf_reward[t] + cfg.gamma * v_next * not_done - buf_value[t]
+                last = delta + cfg.gamma * cfg.gae_lambda * not_done * last
+                advantages[t] = last
+            returns = advantages + buf_value
+
+        # 4. clipped-surrogate updates (eq. 7)
+        flat_obs = {k: torch.as_tensor(v.reshape(T * n, *v.shape[2:]), device=device) for k, v in buf_obs.items()}
+        b_action, b_logprob = buf_action.reshape(-1), buf_logprob.reshape(-1)
+        b_adv, b_ret, b_val = advantages.reshape(-1), returns.reshape(-1), buf_value.reshape(-1)
+        clipfracs, approx_kl = [], torch.tensor(0.0)
+        for _epoch in range(cfg.epochs):
+            perm = torch.as_tensor(np_rng.permutation(T * n), device=device)
+            for start in range(0, T * n, cfg.minibatch_size):
+                mb = perm[start:start + cfg.minibatch_size]
+                new_value, dist = model.value_and_distribution({k: v[mb] for k, v in flat_obs.items()})
+                new_logprob = dist.log_prob(b_action[mb])
+                log_ratio = new_logprob - b_logprob[mb]
+                ratio = log_ratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - log_ratio).mean()
+                    clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
+                adv = b_adv[mb]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                if cfg.clip_value_loss:
+                    v_clipped = b_val[mb] + (new_value - b_val[mb]).clamp(-cfg.clip_coef, cfg.clip_coef)
+                    v_loss = 0.5 * torch.max((new_value - b_ret[mb]) ** 2, (v_clipped - b_ret[mb]) ** 2).mean()
+                else:
+                    v_loss = 0.5 * ((new_value - b_ret[mb]) ** 2).mean()
+                entropy = dist.entropy().mean()
+                loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+                optimizer.step()
+            if cfg.target_kl is not None and approx_kl > cfg.target_kl:
+                break
+
+        # 5. log
+        window = {k: v[-100:] for k, v in recent.items()}
+        recent = window
+        sps = (global_step - steps_at_start) / max(time.time() - t_start, 1e-9)
+        row = {
+            "update": update + 1, "global_step": global_step, "steps_per_s": round(sps, 1),
+            "mean_return": float(np.mean(window["return"])) if window["return"] else float("nan"),
+            "success_rate": float(np.mean(window["success"])) if window["success"] else float("nan"),
+            "mean_length": float(np.mean(window["length"])) if window["length"] else float("nan"),
+            "policy_loss": pg_loss.item(), "value_loss": v_loss.item(), "entropy": entropy.item(),
+            "approx_kl": approx_kl.item(), "clipfrac": float(np.mean(clipfracs)),
+            "lr": optimizer.param_groups[0]["lr"],
+        }
+        new_file = not metrics_path.exists()
+        with open(metrics_path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new_file:
+                w.writeheader()
+            w.writerow(row)
+        if log_fn:
+            log_fn(row)
+        if bar is not None:
+            bar.update(cfg.buffer_size)
+            bar.set_postfix(sps=f"{sps:.0f}", ret=f"{row['mean_return']:.0f}", succ=f"{row['success_rate']:.2f}")
+
+        # 6. checkpoint
+        if (update + 1) % cfg.checkpoint_every == 0 or update + 1 == num_updates:
+            if cfg.normalise_obs:  # the saved model carries the statistics it will be deployed with
+                model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
+                model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))
+            save_checkpoint(out_dir / "checkpoint.pt", cfg, model, optimizer, obs_rms, ret_rms, global_step, update + 1)
+    if bar is not None:
+        bar.close()
+    return out_dir / "checkpoint.pt"
