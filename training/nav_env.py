@@ -59,8 +59,14 @@ class NavVecEnv:
         self.seed(seed)
 
     # ----------------------------------------------------------------- seeding
-    def seed(self, seed: int | None) -> None:
-        children = np.random.SeedSequence(seed).spawn(self.n_envs)
+    def seed(self, seed) -> None:
+        """An int (or None) spawns one child seed per episode slot; a list gives each slot its own."""
+        if isinstance(seed, (list, tuple)):
+            if len(seed) != self.n_envs:
+                raise ValueError(f"need {self.n_envs} seeds, got {len(seed)}")
+            children = seed
+        else:
+            children = np.random.SeedSequence(seed).spawn(self.n_envs)
         self.rngs = [np.random.default_rng(c) for c in children]
 
     # ----------------------------------------------------------------- reset

@@ -1,0 +1,122 @@
+"""Navigation environments: seeding, batching, terminations and the gymnasium API."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import training  # noqa: F401  (registers the environments)
+from runtime import constants as C
+from sitl import vessel as V
+from training.nav_env import NavVecEnv
+
+
+def rollout(env, actions):
+    obs, _ = env.reset(seed=11)
+    out = [obs]
+    for a in actions:
+        obs, r, te, tr, info = env.step(a)
+        out.append((obs.copy(), r.copy(), te.copy(), tr.copy()))
+    return out
+
+
+@pytest.mark.parametrize("task", ["goal", "circle"])
+def test_same_seed_same_episodes(task):
+    actions = np.random.default_rng(0).uniform(-1.5, 1.5, (60, 8))
+    a = rollout(NavVecEnv(task, 8), actions)
+    b = rollout(NavVecEnv(task, 8), actions)
+    np.testing.assert_array_equal(a[0], b[0])
+    for x, y in zip(a[1:], b[1:]):
+        for u, v in zip(x, y):
+            np.testing.assert_array_equal(u, v)
+    c_env = NavVecEnv(task, 8)
+    assert not np.array_equal(c_env.reset(seed=12)[0], a[0])
+
+
+@pytest.mark.parametrize("task", ["goal", "circle"])
+def test_batched_env_matches_single_envs_step_for_step(task):
+    n, steps = 5, 700  # long enough for truncations and auto-resets
+    children = np.random.SeedSequence(3).spawn(n)
+    batch = NavVecEnv(task, n, max_steps=300)
+    batch.seed(children)
+    batch._reset_envs(np.arange(n))
+    singles = []
+    for c in children:
+        e = NavVecEnv(task, 1, max_steps=300)
+        e.seed([c])
+        e._reset_envs(np.arange(1))
+        singles.append(e)
+    rng = np.random.default_rng(1)
+    for _ in range(steps):
+        act = rng.uniform(-1.5, 1.5, n)
+        ob_b, r_b, te_b, tr_b, _ = batch.step(act)
+        for i, e in enumerate(singles):
+            ob_s, r_s, te_s, tr_s, _ = e.step(act[i:i + 1])
+            np.testing.assert_allclose(ob_b[i], ob_s[0], rtol=1e-6, atol=1e-6)
+            assert r_b[i] == pytest.approx(r_s[0], rel=1e-6, abs=1e-6)
+            assert (te_b[i], tr_b[i]) == (te_s[0], tr_s[0])
+
+
+def test_start_distribution_of_section_3_2_1():
+    env = NavVecEnv("circle", 2000, seed=0)
+    env.reset()
+    xy = env.state[:, :2]
+    assert xy.min() >= -12 and xy.max() <= 12
+    r_g = np.linalg.norm(env.goal_xy - xy, axis=1)
+    assert r_g.min() >= 50 and r_g.max() <= 70
+    assert np.all(env.theta_total == 0)
+
+
+def test_goal_success_terminates_with_the_terminal_reward():
+    env = NavVecEnv("goal", 1, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.set_state(0, V.make_state(0.0, 0.0, 0.0, 2.0, n=1)[0], (0.6, 0.0))
+    _, r, te, tr, info = env.step([0.0])   # 0.4 m closer: inside E_g
+    assert te[0] and not tr[0] and info["success"][0]
+    assert r[0] > 900
+    assert "final_obs" in info and info["final_obs"][0, 1] < C.GOAL_TOLERANCE_M
+
+
+def test_circle_collision_with_the_buoy_fails():
+    env = NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.set_state(0, V.make_state(0.0, 0.0, 0.0, 2.0, n=1)[0], (1.0, 0.0))
+    _, r, te, _, info = env.step([0.0])
+    assert te[0] and info["collision"][0] and not info["success"][0]
+    assert r[0] < -900
+
+
+def test_circle_success_after_a_full_orbit_flown_by_hand():
+    # a lag-free hull steered by the exact orbit rudder: K·δ = 1/R
+    p = V.VesselParams(yaw_time_constant_s=0.0, sway_gain_s=0.0, turn_speed_loss=0.0)
+    env = NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=p)
+    env.reset()
+    env.set_state(0, V.make_state(0.0, -5.0, 0.0, 2.0, n=1)[0], (0.0, 0.0))
+    delta = 1.0 / (5.0 * p.rudder_gain_per_m)
+    steps_needed = math.ceil((2 * math.pi - C.ORBIT_ANGLE_TOLERANCE_RAD) / (2.0 / 5.0 * V.CONTROL_PERIOD_S))
+    for k in range(steps_needed + 2):
+        obs, r, te, tr, info = env.step([delta])
+        if te[0]:
+            break
+    assert info["success"][0] and k + 1 in (steps_needed, steps_needed + 1)
+
+
+def test_truncation_is_not_termination():
+    env = NavVecEnv("goal", 3, seed=0, max_steps=10)
+    env.reset()
+    for _ in range(9):
+        _, _, te, tr, _ = env.step(np.zeros(3))
+        assert not tr.any()
+    _, _, te, tr, info = env.step(np.zeros(3))
+    assert tr.all() and not te.any() and "final_obs" in info
+
+
+@pytest.mark.parametrize("env_id", ["usv/GoalNav-v0", "usv/CircleNav-v0"])
+def test_gymnasium_make_and_env_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    obs2, r, te, tr, info = env.step(env.action_space.sample())
+    assert env.observation_space.shape == obs.shape and isinstance(r, float)
