@@ -164,17 +164,18 @@ class BatchRadarImageEncoder:
         else:
             self.history[np.asarray(mask, bool)] = 0.0
 
-    def encode(self, ranges, beam_angles_rad, heading_rad, frame_heading_rad=math.pi / 2) -> np.ndarray:
-        """Scans (n_envs, B), shared beam angles (B,), headings (n_envs,), frame headings
-        (n_envs,) or scalar → uint8 images (n_envs, size_px, size_px)."""
+    def encode(self, ranges, beam_angles_rad, heading_rad, frame_heading_rad=math.pi / 2, index=None) -> np.ndarray:
+        """Scans (K, B), shared beam angles (B,), headings (K,), frame headings (K,) or scalar
+        → uint8 images (K, size_px, size_px), for the environments ``index`` (all if None, K = n_envs)."""
+        index = np.arange(self.n_envs) if index is None else np.asarray(index, dtype=int).reshape(-1)
+        k_envs = index.shape[0]
         ranges = np.asarray(ranges, dtype=float)
-        heading = np.broadcast_to(np.asarray(heading_rad, dtype=float), (self.n_envs,))
-        frame = np.broadcast_to(np.asarray(frame_heading_rad, dtype=float), (self.n_envs,))
-        self.history *= self.decay
-        out = np.empty(self.history.shape, np.uint8)
-        for k in range(self.n_envs):
-            draw_scan(self.history[k], ranges[k], beam_angles_rad, heading[k], frame[k], self.range_max_m,
-                      self.join_max_m)
-            out[k] = render(self.history[k], heading[k] - frame[k] + math.pi / 2,
-                            self.safety_radius_m, self.range_max_m)
+        heading = np.broadcast_to(np.asarray(heading_rad, dtype=float), (k_envs,))
+        frame = np.broadcast_to(np.asarray(frame_heading_rad, dtype=float), (k_envs,))
+        out = np.empty((k_envs, self.size_px, self.size_px), np.uint8)
+        for j, k in enumerate(index):
+            history = self.history[k]
+            history *= self.decay
+            draw_scan(history, ranges[j], beam_angles_rad, heading[j], frame[j], self.range_max_m, self.join_max_m)
+            out[j] = render(history, heading[j] - frame[j] + math.pi / 2, self.safety_radius_m, self.range_max_m)
         return out

@@ -120,7 +120,7 @@ class VesselRandomisation:
     turn_speed_loss: tuple[float, float] | None = (0.0, 0.3)
     sway_gain_s: tuple[float, float] | None = (0.0, 0.3)
     sway_time_constant_s: tuple[float, float] | None = (0.2, 1.0)
-    wind_speed_mps: tuple[float, float] | None = (0.0, 3.0)
+    wind_speed_mps: tuple[float, float] | None = (0.0, 2.0)
     wind_direction_rad: tuple[float, float] | None = (-math.pi, math.pi)
     leeway: tuple[float, float] | None = None
 

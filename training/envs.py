@@ -43,8 +43,7 @@ class _SingleEnv(gym.Env):
         if seed is not None or self._needs_reset:
             obs, info = self.vec.reset(seed=seed)
         else:  # subsequent episodes continue the env's own random stream
-            self.vec._reset_envs(np.arange(1))
-            obs, info = self.vec.observe(), {}
+            obs, info = self.vec.reset_envs(np.arange(1)), {}
         self._needs_reset = False
         return self._one(obs), info
 
@@ -73,3 +72,16 @@ class CircleNavEnv(_SingleEnv):
 
     def __init__(self, **kwargs):
         super().__init__(NavVecEnv("circle", 1, **kwargs))
+
+
+class AvoidEnv(_SingleEnv):
+    """``usv/Avoid-v0``: one encounter; observation ``{"radar_image": uint8 [1, H, W], "motion": float32 [6]}``."""
+
+    def __init__(self, image_size_px: int = 64, **kwargs):
+        from training.avoid_env import AvoidVecEnv
+
+        super().__init__(AvoidVecEnv(1, image_size_px=image_size_px, **kwargs))
+        self.observation_space = spaces.Dict({
+            "radar_image": spaces.Box(0, 255, shape=(1, image_size_px, image_size_px), dtype=np.uint8),
+            "motion": spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32),
+        })

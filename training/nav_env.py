@@ -87,6 +87,11 @@ class NavVecEnv:
         bearing, _ = ob.goal_bearing(self.state[idx, V.X], self.state[idx, V.Y], self.goal_xy[idx, 0], self.goal_xy[idx, 1])
         self.bearing_prev[idx] = bearing
 
+    def reset_envs(self, idx) -> np.ndarray:
+        """Start new episodes in slots ``idx``; returns every slot's observation."""
+        self._reset_envs(np.asarray(idx))
+        return self.observe()
+
     def set_state(self, i: int, state, goal_xy, params: V.VesselParams | None = None) -> np.ndarray:
         """Place episode ``i`` in a chosen start (validation scenarios); returns its observation."""
         self.state[i] = state

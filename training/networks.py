@@ -28,8 +28,8 @@ def layer_init(layer: nn.Module, std: float = math.sqrt(2), bias: float = 0.0) -
 
 
 def beta_params(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Two raw outputs → (α, β) = 1 + softplus(raw), both > 1."""
-    ab = 1.0 + nn.functional.softplus(raw)
+    """Two raw outputs → (α, β) = 1 + softplus(raw) + 10⁻³, both > 1 even in float32."""
+    ab = 1.001 + nn.functional.softplus(raw)
     return ab[..., 0], ab[..., 1]
 
 
@@ -95,15 +95,16 @@ class NavActorCritic(nn.Module):
 def conv_trunk(image_size_px: int, channels: tuple[int, ...] = (16, 32, 64, 64)) -> tuple[nn.Sequential, int]:
     """Convolution–pooling stack reducing a square image to 4×4×64 (§3.3.5, Figure 14).
 
-    Images larger than 64 px first pass an 8×8 stride-4 convolution (DESIGN.md: a
+    Images of 64 px and more first pass an 8×8 stride-4 convolution (DESIGN.md: a
     plain conv-pool stack at 256 px trains at ~30 samples/s on these CPUs, a strided
-    stem at ~230/s); then one 3×3 conv + 2×2 max-pool per halving down to 4×4.
+    stem at ~230/s; at 64 px the stem makes training 4× faster than the plain stack);
+    then one 3×3 conv + 2×2 max-pool per halving down to 4×4.
     """
     if image_size_px < 8 or image_size_px & (image_size_px - 1):
         raise ValueError(f"radar image size must be a power of two ≥ 8, got {image_size_px}")
     layers: list[nn.Module] = []
     in_ch, size = 1, image_size_px
-    if size > 64:
+    if size >= 64:
         layers += [layer_init(nn.Conv2d(1, channels[0], 8, stride=4, padding=2)), nn.ReLU()]
         in_ch, size = channels[0], size // 4
     n_stages = int(math.log2(size // 4))

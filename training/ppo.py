@@ -95,6 +95,24 @@ class RunningMeanStd:
         self.mean, self.var, self.count = np.asarray(d["mean"]), np.asarray(d["var"]), d["count"]
 
 
+def compute_gae(rewards, values, dones, next_value, gamma: float, lam: float):
+    """GAE(γ, λ) (eq. 6) over a [T, N] rollout.
+
+    ``dones[t]`` marks that the episode ended with the action at ``t`` (its successor value
+    does not count; truncations have their bootstrap already folded into ``rewards[t]``);
+    ``next_value`` is V of the observation after the last step.
+    """
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(next_value)
+    for t in reversed(range(rewards.shape[0])):
+        v_next = next_value if t == rewards.shape[0] - 1 else values[t + 1]
+        not_done = 1.0 - dones[t]
+        delta = rewards[t] + gamma * v_next * not_done - values[t]
+        last = delta + gamma * lam * not_done * last
+        advantages[t] = last
+    return advantages
+
+
 def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None):
     from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
     from training.envs import make_vec_env
@@ -254,14 +272,7 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
         # 3. generalised advantage estimation (eq. 6)
         with torch.no_grad():
             next_value = model.value(to_tensors(obs, device))
-            advantages = torch.zeros_like(buf_reward)
-            last = torch.zeros(n, device=device)
-            for t in reversed(range(T)):
-                v_next = next_value if t == T - 1 else buf_value[t + 1]
-                not_done = 1.0 - buf_done[t]
-                delta = buf_reward[t] + cfg.gamma * v_next * not_done - buf_value[t]
-                last = delta + cfg.gamma * cfg.gae_lambda * not_done * last
-                advantages[t] = last
+            advantages = compute_gae(buf_reward, buf_value, buf_done, next_value, cfg.gamma, cfg.gae_lambda)
             returns = advantages + buf_value
 
         # 4. clipped-surrogate updates (eq. 7)

@@ -1,0 +1,120 @@
+"""Avoidance environment: encounter geometry, COLREGs bookkeeping, terminations, API."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import training  # noqa: F401
+from runtime import constants as C
+from sitl import vessel as V
+from training import avoid_env as A
+
+DEG = math.pi / 180
+
+
+@pytest.mark.parametrize("encounter", range(4))
+def test_encounters_start_in_radar_range_on_a_collision_course(encounter):
+    rng = np.random.default_rng(encounter)
+    for _ in range(200):
+        v0 = rng.uniform(1.5, 3.0)
+        start, course, speed, radius = A.encounter_start(rng, encounter, v0)
+        assert 6.0 - 0.51 <= np.linalg.norm(start) <= 9.5 + 0.01
+        # closest approach if both hold course and speed (own ship from the origin, north)
+        rel_v = np.array([speed * math.cos(course), speed * math.sin(course) - v0])
+        t_cpa = max(0.0, -np.dot(start, rel_v) / np.dot(rel_v, rel_v))
+        cpa = np.linalg.norm(start + rel_v * t_cpa)
+        assert cpa <= 0.5 + 1e-9
+
+
+def test_encounter_geometry_matches_the_rules_of_the_road():
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        s, course, _, _ = A.encounter_start(rng, A.RIGHT_CROSSING, 2.0)
+        assert s[0] > 0 and abs(course - math.pi) <= 30 * DEG + 1e-9      # from starboard, heading west-ish
+        s, course, _, _ = A.encounter_start(rng, A.LEFT_CROSSING, 2.0)
+        assert s[0] < 0 and abs(course) <= 30 * DEG + 1e-9                  # from port, heading east-ish
+        s, course, _, _ = A.encounter_start(rng, A.HEAD_ON, 2.0)
+        assert s[1] > 5.0 and abs(course + math.pi / 2) <= 10 * DEG + 1e-9  # ahead, reciprocal course
+        s, course, speed, _ = A.encounter_start(rng, A.OVERTAKING, 2.0)
+        assert s[1] > 5.0 and abs(course - math.pi / 2) <= 10 * DEG + 1e-9 and speed < 2.0
+
+
+def test_colregs_compliance_table():
+    enc = np.array([A.HEAD_ON, A.HEAD_ON, A.RIGHT_CROSSING, A.RIGHT_CROSSING, A.LEFT_CROSSING, A.LEFT_CROSSING,
+                    A.OVERTAKING])
+    dev = np.array([-30 * DEG, 20 * DEG, 0.0, 0.0, 5 * DEG, -30 * DEG, 90 * DEG])
+    lat = np.array([2.0, -2.0, 0.0, -1.0, 0.0, 3.0, -5.0])
+    assert A.colregs_compliant(enc, dev, lat).tolist() == [True, False, True, False, True, False, True]
+
+
+def test_holding_course_collides_in_most_encounters():
+    env = A.AvoidVecEnv(64, seed=3)
+    env.reset()
+    ended = np.zeros(64, bool)
+    collided = np.zeros(64, bool)
+    for _ in range(100):
+        _, r, te, tr, info = env.step(np.zeros(64))
+        collided |= info["collision"] & ~ended
+        ended |= te | tr
+        if ended.all():
+            break
+    assert collided.mean() > 0.6
+
+
+def test_collision_terminates_with_minus_250():
+    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.place(0, A.HEAD_ON, (0.0, 2.1), -math.pi / 2, 0.0, 0.75, own_speed_mps=2.0)
+    _, r, te, _, info = env.step([0.0])        # 0.4 m closer: surface 0.95 m away < R_usv
+    assert te[0] and info["collision"][0]
+    assert r[0] < -240
+
+
+def test_clear_radar_terminates_with_success():
+    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    # an obstacle just inside range astern, moving away south faster than we go north
+    env.place(0, A.OVERTAKING, (0.0, -10.5), -math.pi / 2, 2.0, 0.75, own_speed_mps=2.0)
+    _, r, te, tr, info = env.step([0.0])
+    assert te[0] and info["success"][0] and not info["collision"][0]
+
+
+def test_observation_is_the_shared_encoding():
+    env = A.AvoidVecEnv(2, seed=0, image_size_px=64)
+    obs, _ = env.reset()
+    assert obs["radar_image"].shape == (2, 1, 64, 64) and obs["radar_image"].dtype == np.uint8
+    np.testing.assert_allclose(obs["motion"][:, :3], [[0, 0, math.pi / 2]] * 2, atol=1e-6)
+    # obstacle contours are in the picture at t = 0 (detected at the start, §3.3.4)
+    size = 64
+    yy, xx = np.mgrid[:size, :size] - (size - 1) / 2
+    outside_disc = np.hypot(xx, yy) > C.SAFETY_RADIUS_M * size / (2 * C.RADAR_RANGE_M) + 1.5
+    for img in obs["radar_image"][:, 0]:
+        assert (img[outside_disc] == 255).sum() >= 3
+
+
+def test_same_seed_same_episodes_and_batch_matches_singles():
+    children = np.random.SeedSequence(5).spawn(3)
+    batch = A.AvoidVecEnv(3, seed=list(children), image_size_px=32)
+    ob_b, _ = batch.reset()
+    singles = [A.AvoidVecEnv(1, seed=[c], image_size_px=32) for c in children]
+    obs_s = [e.reset()[0] for e in singles]
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        act = rng.uniform(-1.5, 1.5, 3)
+        for i in range(3):
+            np.testing.assert_array_equal(ob_b["radar_image"][i], obs_s[i]["radar_image"][0])
+            np.testing.assert_allclose(ob_b["motion"][i], obs_s[i]["motion"][0], atol=1e-5)
+        ob_b, r_b, te_b, tr_b, _ = batch.step(act)
+        for i, e in enumerate(singles):
+            obs_s[i], r_s, te_s, tr_s, _ = e.step(act[i:i + 1])
+            assert r_b[i] == pytest.approx(r_s[0], abs=1e-5) and (te_b[i], tr_b[i]) == (te_s[0], tr_s[0])
+
+
+def test_gymnasium_make_avoid():
+    env = gym.make("usv/Avoid-v0", image_size_px=32)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=1)
+    assert obs["radar_image"].shape == (1, 32, 32)

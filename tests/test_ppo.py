@@ -1,0 +1,74 @@
+"""PPO pieces against hand computations, and a smoke training run of the whole loop."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from training import networks as N
+from training.ppo import PPOConfig, RunningMeanStd, compute_gae, load_policy
+from training.train_cli import main as train_main
+
+
+def test_gae_against_hand_values():
+    g, lam = 0.9, 0.5
+    r = torch.tensor([[1.0], [0.0], [2.0]])
+    v = torch.tensor([[0.5], [1.0], [1.5]])
+    d = torch.tensor([[0.0], [1.0], [0.0]])   # episode ends after step 1
+    nv = torch.tensor([2.0])
+    # by hand: δ2 = 2 + 0.9·2 − 1.5 = 2.3, A2 = 2.3
+    #          δ1 = 0 − 1.0 = −1.0 (done: no successor), A1 = −1.0
+    #          δ0 = 1 + 0.9·1.0 − 0.5 = 1.4, A0 = 1.4 + 0.45·(−1.0) = 0.95
+    adv = compute_gae(r, v, d, nv, g, lam)
+    assert adv[:, 0].tolist() == pytest.approx([0.95, -1.0, 2.3])
+
+
+def test_running_mean_std_matches_numpy():
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, (n, 3)) for n in (5, 50, 1, 20)]
+    rms = RunningMeanStd((3,))
+    for b in batches:
+        rms.update(b)
+    allx = np.concatenate(batches)
+    np.testing.assert_allclose(rms.mean, allx.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(rms.var, allx.var(0), rtol=1e-3)
+
+
+def test_beta_mode_maps_to_the_rudder_range():
+    alpha, beta = torch.tensor([2.0, 3.0, 1.5]), torch.tensor([2.0, 1.5, 3.0])
+    mode = N.beta_mode(alpha, beta)
+    assert mode.tolist() == pytest.approx([0.5, 2 / 2.5, 0.5 / 2.5])
+    assert N.unit_to_rudder(mode).tolist() == pytest.approx([0.0, 0.6 * math.pi / 2, -0.6 * math.pi / 2])
+    assert N.rudder_to_unit(N.unit_to_rudder(mode)).tolist() == pytest.approx(mode.tolist())
+    a, b = N.beta_params(torch.tensor([[-50.0, 50.0]]))
+    assert a.item() > 1.0 and b.item() > 1.0
+
+
+def test_networks_shapes_and_bounded_output():
+    nav = N.NavActorCritic(4)
+    out = nav.deterministic_rudder(torch.randn(7, 4) * 100)
+    assert out.shape == (7, 1) and out.abs().max() <= math.pi / 2
+    for size in (32, 64, 256):
+        av = N.AvoidActorCritic(size)
+        img = torch.randint(0, 255, (2, 1, size, size), dtype=torch.uint8)
+        assert av.trunk(img.float()).shape == (2, 4 * 4 * 64)
+        assert av.deterministic_rudder(img, torch.randn(2, 6)).shape == (2, 1)
+
+
+@pytest.mark.parametrize("task", ["circle", "avoid"])
+def test_smoke_training_runs_checkpoints_and_resumes(tmp_path, task):
+    out = tmp_path / task
+    steps = 1024 if task == "circle" else 256
+    args = [task, "--steps", str(steps), "--n-envs", "4", "--out", str(out), "--quiet", "--threads", "1",
+            "--checkpoint-every", "1", "--image-size", "32"]
+    assert train_main(args) == 0
+    assert (out / "checkpoint.pt").exists() and (out / "reward_curve.png").stat().st_size > 1000
+    assert train_main(args) == 2      # refuses to overwrite silently
+    assert train_main([*args[:2], str(2 * steps), *args[3:], "--resume"]) == 0
+    with open(out / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert int(rows[-1]["global_step"]) == 2 * steps
+    model, cfg, ckpt = load_policy(out / "checkpoint.pt")
+    assert ckpt["global_step"] == 2 * steps and cfg.task == task

@@ -1,0 +1,199 @@
+"""Obstacle-avoidance environment (paper §3.3), batched over N encounters.
+
+=================  =======================================================================
+Observation        ``radar_image`` uint8 [1, H, W]: the §3.3.3 encoding of the 360-beam scan
+                   (history decay γ_ri = 0.8, safety disc, heading pointer), in the local
+                   frame of the locked reference (north-up here, θ_ref = π/2);
+                   ``motion`` float32 [6]: [x', y', ψ', ẋ', ẏ', ψ̇'] (§3.3.3, §3.4)
+Action             rudder δ ∈ [-π/2, π/2] rad, + turns to port; throttle held at 1
+Reward             r6 + 0.5·r7 + 0.5·r8 + r9 per step (§3.3.4, :mod:`training.rewards`);
+                   −250 on collision, 0 on success
+Start state        own ship at (0, 0) heading north at its hull speed; reference locked
+                   there, (x_ref, y_ref, θ_ref) = (0, 0, π/2). One obstacle vessel (radius
+                   U(0.5, 1.0) m, constant course and speed) from one of the four COLREGs
+                   encounters, placed 6–9.5 m away on a collision course (closest approach
+                   within ±0.5 m of dead-on if the own ship held its course). Hull and wind
+                   drawn from the randomisation ranges.
+Episode end        terminated: any beam < R_usv = 1 m (collision) or every beam reads
+                   R_radar = 10 m (clear); truncated after 100 steps
+=================  =======================================================================
+
+Encounters (own ship heading north; obstacle course χ in ENU):
+
+==============  ===========================  ==============  ============================
+encounter       obstacle course               obstacle speed  own ship's duty (r9 +1 while)
+==============  ===========================  ==============  ============================
+head-on         south ± 10°                   0.5–2.0 m/s     give way: not turned to port
+overtaking      north ± 10° (own overtakes)   0.2–0.6·v_own   keep clear: always +1
+right-crossing  west ± 30° (from starboard)   0.5–2.0 m/s     give way: not turned to port
+left-crossing   east ± 30° (from port)        0.5–2.0 m/s     stand on: course within ±10°
+==============  ===========================  ==============  ============================
+
+"Not turned to port" means heading deviation ψ − θ_ref ≤ 5° and no lateral offset
+to port beyond 0.5 m (COLREGs rules 14–17 read for a single obstacle that holds its course).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from runtime import constants as C
+from runtime import observations as ob
+from runtime.radar_image import BatchRadarImageEncoder
+from sitl import vessel as V
+from sitl.radar import beam_angles, cast_radar
+from training import rewards as rw
+
+ENCOUNTERS = ("overtaking", "head_on", "right_crossing", "left_crossing")
+OVERTAKING, HEAD_ON, RIGHT_CROSSING, LEFT_CROSSING = range(4)
+REFERENCE_HEADING_RAD = math.pi / 2
+PORT_TURN_TOLERANCE_RAD = math.radians(5.0)
+PORT_OFFSET_TOLERANCE_M = 0.5
+STAND_ON_TOLERANCE_RAD = math.radians(10.0)
+
+
+def colregs_compliant(encounter, heading_dev_rad, lateral_offset_m):
+    """Per-step compliance of the own ship's manoeuvre with its duty in ``encounter`` (table above)."""
+    give_way = (encounter == HEAD_ON) | (encounter == RIGHT_CROSSING)
+    not_to_port = (heading_dev_rad <= PORT_TURN_TOLERANCE_RAD) & (lateral_offset_m >= -PORT_OFFSET_TOLERANCE_M)
+    stand_on = np.abs(heading_dev_rad) <= STAND_ON_TOLERANCE_RAD
+    return np.where(give_way, not_to_port, np.where(encounter == LEFT_CROSSING, stand_on, True))
+
+
+def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: float):
+    """Obstacle (position (2,), course, speed, radius) on a collision course with an own ship
+    at the origin heading north at ``own_speed_mps``."""
+    if encounter == HEAD_ON:
+        course, speed = -math.pi / 2 + rng.uniform(-1, 1) * math.radians(10), rng.uniform(0.5, 2.0)
+    elif encounter == OVERTAKING:
+        course, speed = math.pi / 2 + rng.uniform(-1, 1) * math.radians(10), rng.uniform(0.2, 0.6) * own_speed_mps
+    elif encounter == RIGHT_CROSSING:
+        course, speed = math.pi + rng.uniform(-1, 1) * math.radians(30), rng.uniform(0.5, 2.0)
+    elif encounter == LEFT_CROSSING:
+        course, speed = rng.uniform(-1, 1) * math.radians(30), rng.uniform(0.5, 2.0)
+    else:
+        raise ValueError(f"unknown encounter {encounter}")
+    v_rel = np.array([speed * math.cos(course), speed * math.sin(course) - own_speed_mps])
+    direction = v_rel / np.linalg.norm(v_rel)
+    distance = rng.uniform(6.0, 9.5)
+    miss = rng.uniform(-0.5, 0.5)
+    # start where the relative motion brings it through (nearly) the own ship's position
+    start = -direction * distance + miss * np.array([-direction[1], direction[0]])
+    radius = rng.uniform(0.5, 1.0)
+    return start, course, speed, radius
+
+
+class AvoidVecEnv:
+    def __init__(self, n_envs: int = 1, seed=None, randomisation: V.VesselRandomisation | None = None,
+                 image_size_px: int = 64, max_steps: int = 100, n_beams: int = C.RADAR_BEAMS,
+                 dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
+                 encounter_weights=None):
+        self.n_envs, self.max_steps, self.dt_s = n_envs, max_steps, dt_s
+        self.image_size_px = image_size_px
+        self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
+        self.nominal = nominal or V.VesselParams()
+        self.encounter_p = None if encounter_weights is None else np.asarray(encounter_weights) / np.sum(encounter_weights)
+        self.beam_angles = beam_angles(n_beams)
+        self.encoder = BatchRadarImageEncoder(n_envs, image_size_px)
+        self.state = np.zeros((n_envs, 6))
+        self.params = self.randomisation.sample(np.random.default_rng(0), n_envs, self.nominal)
+        self.obstacle_xy = np.zeros((n_envs, 2))
+        self.obstacle_v = np.zeros((n_envs, 2))
+        self.obstacle_r = np.ones(n_envs)
+        self.encounter = np.zeros(n_envs, dtype=int)
+        self.best_advance = np.zeros(n_envs)
+        self.steps = np.zeros(n_envs, dtype=int)
+        self.ranges = np.full((n_envs, n_beams), C.RADAR_RANGE_M)
+        self._last_images = np.zeros((n_envs, image_size_px, image_size_px), np.uint8)
+        self.seed(seed)
+
+    def seed(self, seed) -> None:
+        children = seed if isinstance(seed, (list, tuple)) else np.random.SeedSequence(seed).spawn(self.n_envs)
+        self.rngs = [np.random.default_rng(c) for c in children]
+
+    def _reset_envs(self, idx) -> None:
+        for i in idx:
+            rng = self.rngs[i]
+            p = self.randomisation.sample(rng, 1, self.nominal)
+            V.put_params(self.params, i, p)
+            v0 = float(p.hull_speed_mps[0])
+            enc = int(rng.choice(4, p=self.encounter_p))
+            self.place(i, enc, *encounter_start(rng, enc, v0), own_speed_mps=v0)
+
+    def place(self, i: int, encounter: int, obstacle_xy, course_rad: float, speed_mps: float, radius_m: float,
+              own_speed_mps: float | None = None) -> None:
+        """Start episode ``i`` with a chosen obstacle (validation scenarios); the next
+        observation of ``i`` is its first radar frame."""
+        v0 = float(self.params.hull_speed_mps[i]) if own_speed_mps is None else own_speed_mps
+        self.state[i] = (0.0, 0.0, REFERENCE_HEADING_RAD, v0, 0.0, 0.0)
+        self.obstacle_xy[i] = obstacle_xy
+        self.obstacle_v[i] = (speed_mps * math.cos(course_rad), speed_mps * math.sin(course_rad))
+        self.obstacle_r[i] = radius_m
+        self.encounter[i] = encounter
+        self.best_advance[i] = 0.0
+        self.steps[i] = 0
+        self.encoder.history[i] = 0.0
+
+    def _scan(self, idx):
+        return cast_radar(self.state[idx, :2], self.state[idx, V.PSI], self.obstacle_xy[idx, None, :],
+                          self.obstacle_r[idx, None], n_beams=len(self.beam_angles))
+
+    def _encode(self, idx):
+        """Scan and encode the environments ``idx``; returns their images (K, H, W)."""
+        self.ranges[idx] = self._scan(idx)
+        return self.encoder.encode(self.ranges[idx], self.beam_angles, self.state[idx, V.PSI],
+                                   REFERENCE_HEADING_RAD, index=idx)
+
+    def motion(self):
+        vx, vy = V.world_velocity(self.state, self.params)
+        s = self.state
+        return ob.to_local_frame(s[:, V.X], s[:, V.Y], s[:, V.PSI], vx, vy, s[:, V.R], 0.0, 0.0, REFERENCE_HEADING_RAD)
+
+    def reset(self, seed=None):
+        if seed is not None:
+            self.seed(seed)
+        everyone = np.arange(self.n_envs)
+        self._reset_envs(everyone)
+        return self.observe_after_place(everyone), {}
+
+    def reset_envs(self, idx) -> dict:
+        """Start new encounters in slots ``idx``; returns every slot's observation."""
+        self._reset_envs(np.asarray(idx))
+        return self.observe_after_place(idx)
+
+    def observe_after_place(self, idx) -> dict:
+        """Observation of every environment, after (re)placing ``idx``: their first frames."""
+        self._last_images[idx] = self._encode(np.asarray(idx))
+        return {"radar_image": self._last_images[:, None].copy(), "motion": self.motion()}
+
+    def step(self, rudder_rad):
+        rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
+        self.state = V.step(self.state, self.params, rudder, 1.0, self.dt_s)
+        self.obstacle_xy = self.obstacle_xy + self.obstacle_v * self.dt_s
+        self.steps += 1
+        everyone = np.arange(self.n_envs)
+        images = self._encode(everyone)
+        motion = self.motion()
+        x_l, y_l = motion[:, 0].astype(float), motion[:, 1].astype(float)
+        heading_dev = motion[:, 2].astype(float) - REFERENCE_HEADING_RAD
+        compliant = colregs_compliant(self.encounter, heading_dev, x_l)
+        reward = rw.avoid_reward(y_l, self.best_advance, x_l, motion[:, 2], REFERENCE_HEADING_RAD, compliant)
+        self.best_advance = np.maximum(self.best_advance, y_l)
+        collision = self.ranges.min(axis=1) < C.SAFETY_RADIUS_M
+        clear = np.all(self.ranges >= C.RADAR_RANGE_M, axis=1) & ~collision
+        terminated = collision | clear
+        reward = reward + np.where(collision, rw.COLLISION_REWARD_AVOID, 0.0) + np.where(clear, rw.SUCCESS_REWARD_AVOID, 0.0)
+        truncated = (self.steps >= self.max_steps) & ~terminated
+        done = terminated | truncated
+        self._last_images = images
+        info = {"success": clear, "collision": collision, "compliant": compliant,
+                "encounter": self.encounter.copy(), "episode_steps": self.steps.copy(),
+                "clearance_m": np.linalg.norm(self.obstacle_xy - self.state[:, :2], axis=1) - self.obstacle_r}
+        if done.any():
+            info["final_obs"] = {"radar_image": images[:, None].copy(), "motion": motion.copy()}
+            idx = np.flatnonzero(done)
+            self._reset_envs(idx)
+            return self.observe_after_place(idx), reward.astype(np.float32), terminated, truncated, info
+        return {"radar_image": images[:, None], "motion": motion}, reward.astype(np.float32), terminated, truncated, info

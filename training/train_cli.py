@@ -1,0 +1,139 @@
+"""``usv-train {goal,circle,avoid}``: train one policy with PPO, resumably.
+
+Writes into ``--out`` (default ``runs/<task>``): ``config.json``, ``metrics.csv`` (one row
+per PPO update), ``checkpoint.pt`` (every ``--checkpoint-every`` updates and at the end),
+``reward_curve.png`` (like the paper's Figure 16) and TensorBoard events when tensorboard
+is installed. A run that finds a checkpoint in its folder refuses to overwrite it unless
+told ``--resume`` (continue) or ``--restart`` (start over).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+from training.ppo import PPOConfig, train
+
+
+def plot_training_curves(metrics_csv: Path, png: Path, window: int = 200) -> None:
+    """Mean episodic return (moving average over ``window`` updates, §4.1) and success rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    with open(metrics_csv) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    steps = np.array([float(r["global_step"]) for r in rows])
+    ret = np.array([float(r["mean_return"]) for r in rows])
+    succ = np.array([float(r["success_rate"]) for r in rows])
+
+    def smooth(y):
+        y = np.where(np.isfinite(y), y, np.nan)
+        out = np.empty_like(y)
+        for i in range(len(y)):
+            seg = y[max(0, i - window + 1):i + 1]
+            out[i] = np.nanmean(seg) if np.isfinite(seg).any() else np.nan
+        return out
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, ret, color="0.8", lw=0.8, label="mean return (last 100 episodes)")
+    ax.plot(steps, smooth(ret), color="C0", lw=1.8, label=f"moving average ({window} updates)")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episodic return")
+    ax2 = ax.twinx()
+    ax2.plot(steps, succ, color="C2", lw=1.0, alpha=0.8, label="success rate")
+    ax2.set_ylim(-0.02, 1.02)
+    ax2.set_ylabel("success rate", color="C2")
+    lines = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    labels = ax.get_legend_handles_labels()[1] + ax2.get_legend_handles_labels()[1]
+    ax.legend(lines, labels, loc="lower right", fontsize=8)
+    ax.set_title(f"PPO training: {metrics_csv.parent.name}")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+
+
+def _tensorboard_logger(out_dir: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:  # tensorboard not installed: CSV and PNG only
+        return None, None
+    writer = SummaryWriter(str(out_dir / "tb"))
+
+    def log(row):
+        for k, v in row.items():
+            if k not in ("update", "global_step"):
+                writer.add_scalar(k, v, row["global_step"])
+    return log, writer
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="usv-train", description="Train a goal, circle or avoidance policy with PPO.")
+    ap.add_argument("task", choices=("goal", "circle", "avoid"))
+    ap.add_argument("--steps", type=int, help="total environment steps (default: per task)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--out", type=Path, help="run folder (default runs/<task>)")
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--resume", action="store_true", help="continue from the folder's checkpoint")
+    group.add_argument("--restart", action="store_true", help="discard the folder's checkpoint and start over")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    ap.add_argument("--n-envs", type=int, help="parallel environments")
+    ap.add_argument("--image-size", type=int, default=64, help="avoidance: radar image side in pixels (default 64)")
+    ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
+    ap.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints (default 10)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+
+    out = args.out or Path("runs") / args.task
+    ckpt = out / "checkpoint.pt"
+    if ckpt.exists() and not (args.resume or args.restart):
+        print(f"usv-train: {ckpt} exists; pass --resume to continue it or --restart to start over", file=sys.stderr)
+        return 2
+    if args.resume and not ckpt.exists():
+        print(f"usv-train: --resume given but {ckpt} does not exist", file=sys.stderr)
+        return 2
+    if args.device.startswith("cuda"):
+        import torch
+        if not torch.cuda.is_available():
+            print("usv-train: --device cuda asked for, but torch sees no CUDA device", file=sys.stderr)
+            return 2
+
+    overrides = dict(seed=args.seed, device=args.device, torch_threads=args.threads, image_size_px=args.image_size,
+                     randomise_vessel=not args.no_randomise, checkpoint_every=args.checkpoint_every)
+    if args.steps:
+        overrides["total_steps"] = args.steps
+    if args.n_envs:
+        overrides["n_envs"] = args.n_envs
+    cfg = PPOConfig.for_task(args.task, **overrides)
+    if args.resume:  # the run's own hyperparameters win over defaults; the step budget may grow
+        import json
+        saved = json.loads((out / "config.json").read_text())
+        saved.update({k: v for k, v in overrides.items() if k in ("total_steps", "device", "torch_threads", "checkpoint_every")})
+        cfg = PPOConfig(**saved)
+
+    log_fn, writer = _tensorboard_logger(out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        path = train(cfg, out, resume=ckpt if args.resume else None, progress=not args.quiet, log_fn=log_fn)
+    except KeyboardInterrupt:
+        print(f"\nusv-train: interrupted; the last checkpoint is {ckpt}", file=sys.stderr)
+        return 130
+    finally:
+        if writer is not None:
+            writer.close()
+        if (out / "metrics.csv").exists():
+            plot_training_curves(out / "metrics.csv", out / "reward_curve.png")
+    print(f"usv-train: wrote {path}, {out / 'metrics.csv'} and {out / 'reward_curve.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
