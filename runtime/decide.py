@@ -1,0 +1,248 @@
+"""Decide-and-encode unit (paper §3.4): which policy flies the boat, and what it sees.
+
+A small state machine with no I/O: each control tick takes the boat's state (world ENU)
+and the latest radar scan, and returns a :class:`Command` — the module to run and its
+inputs, already encoded exactly as in training (:mod:`runtime.observations`,
+:mod:`runtime.radar_image`). The shell (MAVLink, Zenoh, clocks) lives elsewhere.
+
+Decision rules
+--------------
+* Phases: circle buoy 1 … circle buoy K → goal-directed navigation home → done. A buoy
+  is finished when |θ_total| ≥ laps·2π − E_c; home is reached when d < E_g.
+* Known buoys (DESIGN.md): returns within R_buoy + :attr:`DecideConfig.buoy_mask_margin_m`
+  of the buoy being approached or circled are removed before detection and encoding;
+  every other buoy stays an obstacle.
+* Avoidance starts when the masked scan shows an *approaching* obstacle: some return
+  closer than R_radar whose nearest range is closing faster than
+  :attr:`DecideConfig.closing_speed_mps` over the last second, or any return inside
+  :attr:`DecideConfig.imminent_range_m`. (A return that is opening — the buoy just
+  inspected, a vessel that has passed — does not start a manoeuvre.) At that moment
+  (x_ref, y_ref, θ_ref) are locked, the radar history is cleared, and the avoidance
+  policy gets the §3.4 local-frame motion vector and the radar image drawn with θ_ref
+  up — the same frame its training episodes used.
+* Avoidance ends when every masked beam reads R_radar; the interrupted module resumes
+  (the buoy's θ_total restarts its count if the boat left the orbit band, by eq. 11).
+* An avoidance manoeuvre longer than the training horizon (100 steps) re-locks the
+  reference where the boat is, as a new training episode would start.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from runtime import constants as C
+from runtime import observations as ob
+from runtime.conventions import wrap_angle
+from runtime.radar_image import RadarImageEncoder, sanitize_ranges
+
+CIRCLE, HOME, DONE = "circle", "home", "done"
+
+
+@dataclass(frozen=True)
+class BoatState:
+    """Own ship in the world frame (ENU metres, heading CCW from east)."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    vx_mps: float
+    vy_mps: float
+    yaw_rate_rps: float
+
+
+@dataclass(frozen=True)
+class RadarScan:
+    """One scan: ranges along beams at body angles CCW from the bow; no return = range_max."""
+
+    stamp_s: float
+    ranges_m: np.ndarray
+    angles_rad: np.ndarray
+    range_max_m: float = C.RADAR_RANGE_M
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    """What the unit needs of a resolved mission: buoys in order and home, in local ENU metres."""
+
+    buoy_ids: tuple[str, ...]
+    buoy_xy: np.ndarray
+    orbit_radius_m: np.ndarray
+    laps: np.ndarray
+    home_xy: np.ndarray
+
+    @classmethod
+    def of(cls, buoy_xy, home_xy, orbit_radius_m=C.ORBIT_RADIUS_M, laps=1, buoy_ids=None) -> "MissionPlan":
+        xy = np.asarray(buoy_xy, dtype=float).reshape(-1, 2)
+        k = xy.shape[0]
+        ids = tuple(buoy_ids) if buoy_ids is not None else tuple(f"B{i + 1}" for i in range(k))
+        return cls(ids, xy, np.broadcast_to(np.asarray(orbit_radius_m, float), (k,)).copy(),
+                   np.broadcast_to(np.asarray(laps, int), (k,)).copy(), np.asarray(home_xy, dtype=float))
+
+
+@dataclass(frozen=True)
+class DecideConfig:
+    image_size_px: int = C.RADAR_IMAGE_SIZE_PX
+    buoy_mask_margin_m: float = 0.5
+    closing_speed_mps: float = 0.2
+    imminent_range_m: float = 3.0
+    closing_window_s: float = 1.0
+    avoid_horizon_steps: int = 100
+
+
+@dataclass
+class Command:
+    """The unit's output for one tick."""
+
+    module: str
+    """``circle``, ``goal``, ``avoid`` or ``stop`` (mission complete)."""
+    inputs: dict[str, np.ndarray]
+    phase: str
+    buoy_index: int
+    theta_total_rad: float
+    obstacle: bool
+    min_range_m: float
+    events: list[str] = field(default_factory=list)
+
+
+def mask_known_buoy(ranges_m, angles_rad, boat_xy, heading_rad, buoy_xy, mask_radius_m, range_max_m):
+    """Remove returns that land within ``mask_radius_m`` of a known target buoy (no return instead)."""
+    r = sanitize_ranges(ranges_m, range_max_m)
+    world = np.asarray(angles_rad) + heading_rad
+    end_x = boat_xy[0] + r * np.cos(world)
+    end_y = boat_xy[1] + r * np.sin(world)
+    on_buoy = np.hypot(end_x - buoy_xy[0], end_y - buoy_xy[1]) <= mask_radius_m
+    return np.where(on_buoy & (r < range_max_m), range_max_m, r)
+
+
+class DecideAndEncode:
+    def __init__(self, plan: MissionPlan, config: DecideConfig | None = None):
+        self.plan, self.cfg = plan, config or DecideConfig()
+        self.encoder = RadarImageEncoder(self.cfg.image_size_px)
+        self.phase = CIRCLE if len(plan.buoy_ids) else HOME
+        self.buoy_index = 0
+        self.orbit = ob.OrbitProgress()
+        self.avoiding = False
+        self.reference = (0.0, 0.0, math.pi / 2)
+        self.avoid_steps = 0
+        self._min_ranges: deque[tuple[float, float]] = deque()
+        self.switches: list[tuple[float, str, str, str]] = []
+        """(time, from module, to module, reason) of every module switch."""
+        self._module = None
+
+    # ------------------------------------------------------------- helpers
+    @property
+    def target_xy(self) -> np.ndarray:
+        return self.plan.buoy_xy[self.buoy_index] if self.phase == CIRCLE else self.plan.home_xy
+
+    def _masked(self, boat: BoatState, scan: RadarScan) -> np.ndarray:
+        if self.phase != CIRCLE:
+            return sanitize_ranges(scan.ranges_m, scan.range_max_m)
+        return mask_known_buoy(scan.ranges_m, scan.angles_rad, (boat.x_m, boat.y_m), boat.heading_rad,
+                               self.target_xy, C.BUOY_RADIUS_M + self.cfg.buoy_mask_margin_m, scan.range_max_m)
+
+    def _approaching(self, t_s: float, min_range: float, range_max: float) -> bool:
+        window = self._min_ranges
+        window.append((t_s, min_range))
+        while window and window[0][0] < t_s - self.cfg.closing_window_s:
+            window.popleft()
+        if min_range >= range_max:
+            return False
+        if min_range < self.cfg.imminent_range_m:
+            return True
+        t0, r0 = window[0]
+        return t_s - t0 > 0 and (r0 - min_range) / (t_s - t0) > self.cfg.closing_speed_mps
+
+    def _lock(self, boat: BoatState) -> None:
+        self.reference = (boat.x_m, boat.y_m, boat.heading_rad)
+        self.avoid_steps = 0
+        self.encoder.reset()
+
+    def _switch(self, t_s: float, module: str, reason: str, events: list[str]) -> None:
+        if module != self._module:
+            self.switches.append((t_s, self._module or "-", module, reason))
+            events.append(f"{self._module or '-'} -> {module}: {reason}")
+            self._module = module
+
+    # ------------------------------------------------------------- the tick
+    def update(self, boat: BoatState, scan: RadarScan | None) -> Command:
+        events: list[str] = []
+        # 1. mission progress (θ_total keeps counting during avoidance, eq. 11)
+        if self.phase == CIRCLE:
+            buoy = self.plan.buoy_xy[self.buoy_index]
+            bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, buoy[0], buoy[1])
+            self.orbit.update(float(bearing), float(d - self.plan.orbit_radius_m[self.buoy_index]))
+            laps = int(self.plan.laps[self.buoy_index])
+            if abs(self.orbit.theta_total_rad) >= laps * 2 * math.pi - C.ORBIT_ANGLE_TOLERANCE_RAD:
+                events.append(f"buoy {self.plan.buoy_ids[self.buoy_index]} inspected "
+                              f"({self.orbit.theta_total_rad:+.2f} rad)")
+                self.buoy_index += 1
+                self.orbit = ob.OrbitProgress()
+                # the inspected buoy turns from masked target into an obstacle: its sudden
+                # appearance is not a closing obstacle, so the closing-speed history restarts
+                self._min_ranges.clear()
+                if self.buoy_index >= len(self.plan.buoy_ids):
+                    self.phase = HOME
+        if self.phase == HOME and math.hypot(boat.x_m - self.plan.home_xy[0], boat.y_m - self.plan.home_xy[1]) < C.GOAL_TOLERANCE_M:
+            self.phase = DONE
+            events.append("home reached")
+            self._switch(boat.t_s, "stop", "mission complete", events)
+        if self.phase == DONE:
+            return self._command("stop", {}, False, math.inf, events)
+
+        target = self.target_xy
+        bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, target[0], target[1])
+
+        # 2. obstacles (target buoy masked)
+        ranges, min_range, obstacle = None, math.inf, False
+        if scan is not None:
+            ranges = self._masked(boat, scan)
+            min_range = float(ranges.min()) if ranges.size else math.inf
+            obstacle = min_range < scan.range_max_m
+            if not self.avoiding and self._approaching(boat.t_s, min_range, scan.range_max_m):
+                self.avoiding = True
+                self._lock(boat)
+                events.append(f"obstacle at {min_range:.1f} m: reference locked at "
+                              f"({boat.x_m:.1f}, {boat.y_m:.1f}) heading {math.degrees(wrap_angle(boat.heading_rad)):.0f}°")
+                self._switch(boat.t_s, "avoid", f"approaching obstacle at {min_range:.1f} m", events)
+            elif self.avoiding and not obstacle:
+                self.avoiding = False
+                events.append("radar clear")
+
+        # 3. encode for the active module
+        if self.avoiding and ranges is None:
+            events.append("radar blind during avoidance")
+            self._switch(boat.t_s, "stop", "radar blind during avoidance", events)
+            return self._command("stop", {}, False, math.inf, events)
+        if self.avoiding:
+            if self.avoid_steps >= self.cfg.avoid_horizon_steps:
+                self._lock(boat)
+                events.append("avoidance horizon reached: reference re-locked")
+            self.avoid_steps += 1
+            x_ref, y_ref, theta_ref = self.reference
+            motion = ob.to_local_frame(boat.x_m, boat.y_m, boat.heading_rad, boat.vx_mps, boat.vy_mps,
+                                       boat.yaw_rate_rps, x_ref, y_ref, theta_ref)
+            image = self.encoder.encode(ranges, scan.angles_rad, boat.heading_rad, theta_ref)
+            inputs = {"radar_image": image[None, None], "motion": motion[None]}
+            return self._command("avoid", inputs, obstacle, min_range, events)
+
+        course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
+        theta_e = ob.heading_error(course, bearing)
+        if self.phase == CIRCLE:
+            radius = float(self.plan.orbit_radius_m[self.buoy_index])
+            # beyond one lap the policy sees the progress of the current lap (it was trained on one)
+            theta_obs = math.copysign(math.fmod(abs(self.orbit.theta_total_rad), 2 * math.pi), self.orbit.theta_total_rad)
+            obs = ob.circle_observation(theta_e, d - radius, boat.yaw_rate_rps, theta_obs)
+            self._switch(boat.t_s, "circle", f"circle buoy {self.plan.buoy_ids[self.buoy_index]}", events)
+            return self._command("circle", {"obs": obs[None]}, obstacle, min_range, events)
+        obs = ob.goal_observation(theta_e, d, boat.yaw_rate_rps)
+        self._switch(boat.t_s, "goal", "return home", events)
+        return self._command("goal", {"obs": obs[None]}, obstacle, min_range, events)
+
+    def _command(self, module, inputs, obstacle, min_range, events) -> Command:
+        return Command(module, inputs, self.phase, self.buoy_index, self.orbit.theta_total_rad, obstacle,
+                       min_range, events)

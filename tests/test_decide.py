@@ -1,0 +1,155 @@
+"""Decide-and-encode (runtime/decide.py) on synthetic boats and scans (no sockets, no policies).
+
+Scans come from the simulator's ray caster (sitl/radar.py), an implementation independent
+of the unit under test.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime import constants as C
+from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan, mask_known_buoy
+from sitl.radar import beam_angles, cast_radar
+
+ANGLES = beam_angles(360)
+
+
+def scan_at(t, xy, heading, objects):
+    """objects: list of (x, y, radius)."""
+    if objects:
+        c = np.array([[o[0], o[1]] for o in objects])
+        r = np.array([o[2] for o in objects])
+        ranges = cast_radar(np.array([xy]), np.array([heading]), c, r)[0]
+    else:
+        ranges = np.full(360, C.RADAR_RANGE_M)
+    return RadarScan(t, ranges, ANGLES)
+
+
+def orbit_boat(t, centre, radius, omega, phase0=0.0):
+    """A boat flying a counter-clockwise circle exactly (kinematics by hand)."""
+    a = phase0 + omega * t
+    x, y = centre[0] + radius * math.cos(a), centre[1] + radius * math.sin(a)
+    v = radius * omega
+    return BoatState(t, x, y, a + math.pi / 2, -v * math.sin(a), v * math.cos(a), omega)
+
+
+def unit(buoys=((0.0, 50.0),), home=(0.0, 0.0), **cfg):
+    return DecideAndEncode(MissionPlan.of(buoys, home), DecideConfig(image_size_px=64, **cfg))
+
+
+def test_circles_each_buoy_then_goes_home_then_stops():
+    u = unit(buoys=((0.0, 50.0), (40.0, 80.0)))
+    omega = 2.0 / 5.0
+    modules, t = [], 0.0
+    # one lap around B1 (with the buoy itself in the radar: masked, so no avoidance)
+    while u.buoy_index == 0 and t < 40:
+        b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(0.0, 50.0, C.BUOY_RADIUS_M)]))
+        modules.append(cmd.module)
+        t += 0.2
+    # a full lap at 0.4 rad/s takes 2π/0.4 = 15.7 s
+    assert 15.4 <= t <= 16.2 and set(modules) == {"circle"}
+    assert cmd.buoy_index == 1 and any("B1 inspected" in e for e in cmd.events)
+    # second buoy
+    t0 = t
+    while u.buoy_index == 1 and t < t0 + 40:
+        b = orbit_boat(t - t0, (40.0, 80.0), 5.0, -omega)   # clockwise this time
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(40.0, 80.0, 0.8)]))
+        t += 0.2
+    assert cmd.phase == "home" and cmd.module == "goal"
+    # approaching home: the goal observation's distance is the distance to home
+    b = BoatState(t, 3.0, 4.0, 0.0, -1.0, 0.0, 0.0)
+    cmd = u.update(b, scan_at(t, (3.0, 4.0), 0.0, []))
+    assert cmd.module == "goal" and cmd.inputs["obs"][0, 1] == pytest.approx(5.0)
+    cmd = u.update(BoatState(t + 0.2, 0.3, 0.2, 0.0, -1.0, 0.0, 0.0), None)
+    assert cmd.module == "stop" and cmd.phase == "done"
+    assert [s[2] for s in u.switches] == ["circle", "goal", "stop"]
+
+
+def test_circle_observation_matches_hand_geometry():
+    u = unit(buoys=((10.0, 0.0),))
+    # boat at the origin moving north: buoy due east 10 m, θ_e = π/2 − 0, d_e = 10 − 5
+    cmd = u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.1), None)
+    np.testing.assert_allclose(cmd.inputs["obs"][0], [math.pi / 2, 5.0, 0.1, 0.0], atol=1e-6)
+
+
+def test_target_buoy_is_masked_but_other_buoys_are_obstacles():
+    boat = (0.0, 0.0)
+    buoy_target, buoy_other = (0.0, 6.0), (6.0, 0.0)
+    sc = scan_at(0.0, boat, math.pi / 2, [(*buoy_target, 0.8), (*buoy_other, 0.8)])
+    masked = mask_known_buoy(sc.ranges_m, sc.angles_rad, boat, math.pi / 2, buoy_target, 1.3, 10.0)
+    # beam 0 (bow, north) looked at the target: cleared; the eastern buoy (beam 270 when heading north) stays
+    assert masked[0] == 10.0 and sc.ranges_m[0] == pytest.approx(5.2)
+    assert masked[270] == pytest.approx(5.2)
+    assert np.all(masked[(masked < 10.0)] == sc.ranges_m[(masked < 10.0)])
+
+
+def test_obstacle_appearing_mid_orbit_triggers_avoidance_and_orbit_resumes():
+    u = unit(buoys=((0.0, 50.0),))
+    omega, t = 0.4, 0.0
+    for _ in range(10):
+        b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, []))
+        t += 0.2
+    theta_before = cmd.theta_total_rad
+    assert cmd.module == "circle" and theta_before > 0.5
+    # an obstacle closing head-on at 3 m/s from 9 m ahead
+    b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
+    ahead = np.array([math.cos(b.heading_rad), math.sin(b.heading_rad)])
+    start = np.array([b.x_m, b.y_m]) + 9.0 * ahead
+    locked = None
+    for k in range(8):
+        b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
+        obstacle = start - 3.0 * ahead * (k * 0.2)
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(*obstacle, 0.75)]))
+        if cmd.module == "avoid" and locked is None:
+            locked = b
+            # the transform at the lock: at the origin, heading "north" in the local frame
+            np.testing.assert_allclose(cmd.inputs["motion"][0, :3], [0.0, 0.0, math.pi / 2], atol=1e-5)
+            assert cmd.inputs["radar_image"].shape == (1, 1, 64, 64)
+            assert u.reference == pytest.approx((b.x_m, b.y_m, b.heading_rad))
+        t += 0.2
+    assert locked is not None and cmd.module == "avoid" and u.switches[-1][2] == "avoid"
+    # clear radar: back to circling the same buoy
+    b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
+    cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, []))
+    assert cmd.module == "circle" and cmd.buoy_index == 0
+    assert cmd.theta_total_rad > theta_before  # still in the band: the count went on
+
+
+def test_opening_returns_do_not_trigger_but_imminent_ones_do():
+    u = unit(buoys=((0.0, 100.0),))
+    # an obstacle abeam at 8 m, moving away: no manoeuvre
+    for k in range(10):
+        t = 0.2 * k
+        cmd = u.update(BoatState(t, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0),
+                       scan_at(t, (0.0, 0.0), math.pi / 2, [(8.0 + 0.2 * k, 0.0, 0.75)]))
+        assert cmd.module == "circle" and cmd.obstacle
+    # a still object 2 m away is imminent
+    cmd = u.update(BoatState(2.2, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), scan_at(2.2, (0.0, 0.0), math.pi / 2, [(2.75, 0.0, 0.75)]))
+    assert cmd.module == "avoid"
+
+
+def test_obstacle_during_return_home_and_the_inspected_buoy_stays_an_obstacle():
+    u = unit(buoys=(), home=(0.0, 0.0))
+    assert u.phase == "home"
+    # heading home (south) towards an already inspected buoy 8 m ahead, closing at 2 m/s
+    for k in range(8):
+        t = 0.2 * k
+        cmd = u.update(BoatState(t, 0.0, 40.0 - 0.4 * k, -math.pi / 2, 0.0, -2.0, 0.0),
+                       scan_at(t, (0.0, 40.0 - 0.4 * k), -math.pi / 2, [(0.0, 31.2, 0.8)]))
+    assert cmd.module == "avoid"
+    # local frame: θ_ref = −π/2 (south); the image is drawn with south up
+    x_ref, y_ref, theta_ref = u.reference
+    assert theta_ref == pytest.approx(-math.pi / 2)
+    cmd = u.update(BoatState(2.0, 5.0, 30.0, -math.pi / 2, 0.0, -2.0, 0.0), scan_at(2.0, (5.0, 30.0), -math.pi / 2, []))
+    assert cmd.module == "goal"
+
+
+def test_radar_blind_during_avoidance_stops():
+    u = unit(buoys=((0.0, 100.0),))
+    u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), scan_at(0.0, (0.0, 0.0), math.pi / 2, [(0.0, 3.0, 0.75)]))
+    cmd = u.update(BoatState(0.2, 0.0, 0.4, math.pi / 2, 0.0, 2.0, 0.0), None)
+    assert cmd.module == "stop"
