@@ -1,0 +1,260 @@
+"""MAVLink link to an ArduRover boat (pymavlink, ardupilotmega dialect, MAVLink 2).
+
+The imperative shell between the vehicle and the runtime's pure core. It is the only
+place that sees NED, geodetic degrees·10⁷, centi-degrees and PWM: everything it hands
+inwards is world ENU in SI units (:class:`Telemetry`), converted once through
+:mod:`runtime.conventions`.
+
+Behaviour follows ArduRover:
+
+* the runtime is a GCS-class peer (system 255 by default; ArduPilot accepts RC overrides
+  only from SYSID_MYGCS) and sends HEARTBEAT at 1 Hz;
+* GLOBAL_POSITION_INT and ATTITUDE are requested with MAV_CMD_SET_MESSAGE_INTERVAL
+  (REQUEST_DATA_STREAM as a fallback for older firmware);
+* every mode change and arming is confirmed from the vehicle's HEARTBEAT, never assumed;
+  arming is retried while pre-arm checks fail, quoting the autopilot's STATUSTEXT;
+* steering and throttle go out as RC_CHANNELS_OVERRIDE (1500 µs neutral, UINT16_MAX =
+  leave the channel alone, 0 = release it), re-sent every control tick, well inside
+  RC_OVERRIDE_TIME (3 s).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from pymavlink import mavutil
+
+from runtime import conventions as cv
+
+MAV = mavutil.mavlink
+ARDUROVER_MODES = {"MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
+                   "CIRCLE": 9, "AUTO": 10, "RTL": 11, "SMART_RTL": 12, "GUIDED": 15, "INITIALISING": 16}
+MODE_NAMES = {v: k for k, v in ARDUROVER_MODES.items()}
+UINT16_IGNORE = 65535
+
+
+class LinkError(RuntimeError):
+    """The vehicle did not answer as required (timeout, refused command)."""
+
+
+@dataclass
+class LinkConfig:
+    source_system: int = 255
+    source_component: int = MAV.MAV_COMP_ID_MISSIONPLANNER
+    target_system: int | None = None
+    """Accept vehicle messages from this system only; None: the first autopilot heard."""
+    steering_channel: int = 1
+    throttle_channel: int = 3
+    pwm_min_us: int = 1100
+    pwm_trim_us: int = 1500
+    pwm_max_us: int = 1900
+    cruise_throttle: float = 0.1
+    """Normalised throttle while the mission runs (0.1 → 1540 µs: ~2 m/s on ArduPilot's SITL motorboat)."""
+    telemetry_rate_hz: float = 10.0
+    heartbeat_period_s: float = 1.0
+    signing_key: bytes | None = None
+
+
+@dataclass
+class Telemetry:
+    """Latest vehicle state, world ENU / SI, with the vehicle clock of each part."""
+
+    heartbeat_wall_s: float = -math.inf
+    mode: int | None = None
+    armed: bool = False
+    system_status: int | None = None
+    boot_s: float | None = None
+    """Vehicle clock (time_boot_ms / 1000) of the newest timed message."""
+    position_boot_s: float | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    attitude_boot_s: float | None = None
+    heading_rad: float | None = None
+    yaw_rate_rps: float = 0.0
+    home: tuple[float, float] | None = None
+    statustext: deque = field(default_factory=lambda: deque(maxlen=20))
+    ignored_foreign: int = 0
+    bad_data: int = 0
+
+    @property
+    def has_fix(self) -> bool:
+        # ArduPilot reports 0, 0 before it has a position
+        return self.lat_deg is not None and not (self.lat_deg == 0.0 and self.lon_deg == 0.0)
+
+
+class VehicleLink:
+    def __init__(self, connection: str, config: LinkConfig | None = None, clock=time.monotonic, conn=None):
+        self.cfg = config or LinkConfig()
+        self.clock = clock
+        self.conn = conn or mavutil.mavlink_connection(connection, source_system=self.cfg.source_system,
+                                                       source_component=self.cfg.source_component,
+                                                       dialect="ardupilotmega", autoreconnect=True)
+        self.conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
+        if self.cfg.signing_key is not None:
+            self.conn.setup_signing(self.cfg.signing_key, sign_outgoing=True)
+        self.target_system = self.cfg.target_system
+        self.target_component = 1
+        self.telemetry = Telemetry()
+        self._last_heartbeat_sent = -math.inf
+
+    # ------------------------------------------------------------------ receive
+    def poll(self) -> int:
+        """Read every pending message; returns how many were taken from the target vehicle."""
+        taken = 0
+        while True:
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except Exception:  # a corrupt frame must never stop the runtime
+                self.telemetry.bad_data += 1
+                continue
+            if msg is None:
+                return taken
+            taken += self._handle(msg)
+
+    def _handle(self, msg) -> int:
+        t = self.telemetry
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            t.bad_data += 1
+            return 0
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT" and self.target_system is None and msg.type != MAV.MAV_TYPE_GCS \
+                and msg.autopilot != MAV.MAV_AUTOPILOT_INVALID:
+            self.target_system, self.target_component = src, msg.get_srcComponent()
+        if src != self.target_system:
+            t.ignored_foreign += 1
+            return 0
+        now = self.clock()
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() != self.target_component:
+                return 0
+            t.heartbeat_wall_s = now
+            t.mode = msg.custom_mode
+            t.armed = bool(msg.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.system_status = msg.system_status
+        elif kind == "GLOBAL_POSITION_INT":
+            self._clock_tick(msg.time_boot_ms / 1000.0, now)
+            t.position_boot_s = msg.time_boot_ms / 1000.0
+            t.lat_deg, t.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
+            vx, vy, _vz = cv.velocity_ned_to_enu(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
+            t.vx_mps, t.vy_mps = vx, vy
+        elif kind == "ATTITUDE":
+            self._clock_tick(msg.time_boot_ms / 1000.0, now)
+            t.attitude_boot_s = msg.time_boot_ms / 1000.0
+            t.heading_rad = cv.heading_ned_to_enu(msg.yaw)
+            t.yaw_rate_rps = cv.yaw_rate_ned_to_enu(msg.yawspeed)
+        elif kind == "HOME_POSITION":
+            t.home = (msg.latitude * 1e-7, msg.longitude * 1e-7)
+        elif kind == "STATUSTEXT":
+            t.statustext.append(msg.text)
+        return 1
+
+    def _clock_tick(self, boot_s: float, wall: float) -> None:
+        t = self.telemetry
+        if t.boot_s is not None and boot_s < t.boot_s - 1.0:
+            t.statustext.append(f"[runtime] vehicle clock went back from {t.boot_s:.1f} s to {boot_s:.1f} s: reboot?")
+        t.boot_s = boot_s
+
+    def vehicle_time_s(self) -> float | None:
+        """The newest vehicle clock reading (s since the autopilot booted), None before any."""
+        return self.telemetry.boot_s
+
+    def heartbeat_age_s(self) -> float:
+        return self.clock() - self.telemetry.heartbeat_wall_s
+
+    # ------------------------------------------------------------------ send
+    def send_heartbeat(self, force: bool = False) -> None:
+        now = self.clock()
+        if force or now - self._last_heartbeat_sent >= self.cfg.heartbeat_period_s:
+            self.conn.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, MAV.MAV_STATE_ACTIVE)
+            self._last_heartbeat_sent = now
+
+    def command_long(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.target_system, self.target_component, command, 0, *p)
+
+    def request_telemetry(self) -> None:
+        """Ask for position and attitude at the telemetry rate (and home once)."""
+        interval_us = 1e6 / self.cfg.telemetry_rate_hz
+        for msg_id in (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_ATTITUDE):
+            self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+        rate = max(1, int(round(self.cfg.telemetry_rate_hz)))
+        for stream in (MAV.MAV_DATA_STREAM_POSITION, MAV.MAV_DATA_STREAM_EXTRA1):
+            self.conn.mav.request_data_stream_send(self.target_system, self.target_component, stream, rate, 1)
+        self.command_long(MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_HOME_POSITION)
+
+    def send_rc(self, steering: float, throttle: float) -> tuple[int, int]:
+        """Steering and throttle in [-1, 1] (ArduRover signs) as RC override PWM; returns the PWM sent."""
+        steer_pwm = cv.normalised_to_pwm(steering, self.cfg.pwm_min_us, self.cfg.pwm_trim_us, self.cfg.pwm_max_us)
+        thr_pwm = cv.normalised_to_pwm(throttle, self.cfg.pwm_min_us, self.cfg.pwm_trim_us, self.cfg.pwm_max_us)
+        channels = [UINT16_IGNORE] * 8
+        channels[self.cfg.steering_channel - 1] = steer_pwm
+        channels[self.cfg.throttle_channel - 1] = thr_pwm
+        self.conn.mav.rc_channels_override_send(self.target_system, self.target_component, *channels)
+        return steer_pwm, thr_pwm
+
+    def release_rc(self) -> None:
+        """Hand the channels back to the pilot's RC (0 releases channels 1–8)."""
+        channels = [UINT16_IGNORE] * 8
+        channels[self.cfg.steering_channel - 1] = 0
+        channels[self.cfg.throttle_channel - 1] = 0
+        self.conn.mav.rc_channels_override_send(self.target_system, self.target_component, *channels)
+
+    # ------------------------------------------------------------------ blocking steps
+    def _wait(self, condition, timeout_s: float, resend=None, resend_every_s: float = 1.0) -> bool:
+        deadline = self.clock() + timeout_s
+        last = -math.inf
+        while self.clock() < deadline:
+            self.send_heartbeat()
+            if resend is not None and self.clock() - last >= resend_every_s:
+                resend()
+                last = self.clock()
+            self.poll()
+            if condition():
+                return True
+            time.sleep(0.005)
+        return False
+
+    def wait_heartbeat(self, timeout_s: float = 30.0) -> None:
+        if not self._wait(lambda: self.telemetry.heartbeat_wall_s > -math.inf, timeout_s):
+            raise LinkError(f"no vehicle HEARTBEAT within {timeout_s:.0f} s")
+
+    def wait_position(self, timeout_s: float = 120.0) -> None:
+        """Wait until position and attitude arrive and the position is a real fix."""
+        ok = self._wait(lambda: self.telemetry.has_fix and self.telemetry.heading_rad is not None, timeout_s,
+                        resend=self.request_telemetry, resend_every_s=5.0)
+        if not ok:
+            raise LinkError(f"no usable position from the vehicle within {timeout_s:.0f} s "
+                            f"(last GLOBAL_POSITION_INT lat/lon: {self.telemetry.lat_deg}, {self.telemetry.lon_deg})")
+
+    def set_mode(self, mode: int, timeout_s: float = 10.0) -> None:
+        """Request an ArduRover mode and wait until the HEARTBEAT reports it."""
+        def send():
+            self.command_long(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+        if not self._wait(lambda: self.telemetry.mode == mode, timeout_s, resend=send):
+            got = MODE_NAMES.get(self.telemetry.mode, self.telemetry.mode)
+            raise LinkError(f"vehicle did not enter {MODE_NAMES.get(mode, mode)} within {timeout_s:.0f} s "
+                            f"(still {got}){self._last_text()}")
+
+    def arm(self, timeout_s: float = 90.0, retry_every_s: float = 2.0) -> None:
+        """Arm, retrying while pre-arm checks fail (EKF/GPS settling); confirmed from HEARTBEAT."""
+        def send():
+            self.command_long(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if not self._wait(lambda: self.telemetry.armed, timeout_s, resend=send, resend_every_s=retry_every_s):
+            raise LinkError(f"vehicle refused to arm for {timeout_s:.0f} s{self._last_text()}")
+
+    def _last_text(self) -> str:
+        texts = [s for s in self.telemetry.statustext if "PreArm" in s or "Arm" in s or "mode" in s.lower()]
+        texts = texts or list(self.telemetry.statustext)
+        return f"; autopilot says: {texts[-1]!r}" if texts else ""
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:
+            pass

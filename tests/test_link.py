@@ -1,0 +1,146 @@
+"""The runtime's MAVLink link against a scripted vehicle over a real UDP socket."""
+
+import math
+import socket
+import threading
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from runtime.link import LinkConfig, LinkError, VehicleLink
+
+MAV = mavutil.mavlink
+
+
+def free_udp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class ScriptedBoat(threading.Thread):
+    """A minimal ArduRover-like peer: heartbeats, modes, arming after refusals, RC capture."""
+
+    def __init__(self, port, refuse_arms=2, sysid=1):
+        super().__init__(daemon=True)
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=1,
+                                               dialect="ardupilotmega")
+        self.mode, self.armed, self.refuse_arms = 16, False, refuse_arms
+        self.overrides, self.gcs_heartbeats, self.commands = [], 0, []
+        self.stop = threading.Event()
+        self.boot_ms = 0
+
+    def run(self):
+        last_hb = 0.0
+        while not self.stop.is_set():
+            now = time.monotonic()
+            if now - last_hb > 0.2:
+                base = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+                self.conn.mav.heartbeat_send(MAV.MAV_TYPE_SURFACE_BOAT, MAV.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                             self.mode, MAV.MAV_STATE_ACTIVE)
+                self.boot_ms += 200
+                # north-east course at 1 m/s north + 2 m/s east; yaw 90° (east) turning right at 0.1 rad/s
+                self.conn.mav.global_position_int_send(self.boot_ms, int(22.25 * 1e7), int(113.53 * 1e7), 0, 0,
+                                                       100, 200, 0, 9000)
+                self.conn.mav.attitude_send(self.boot_ms, 0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.1)
+                last_hb = now
+            msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "HEARTBEAT" and msg.get_srcSystem() == 255:
+                self.gcs_heartbeats += 1
+            elif kind == "COMMAND_LONG":
+                self.commands.append(msg.command)
+                if msg.command == MAV.MAV_CMD_DO_SET_MODE:
+                    self.mode = int(msg.param2)
+                elif msg.command == MAV.MAV_CMD_COMPONENT_ARM_DISARM:
+                    if self.refuse_arms > 0:
+                        self.refuse_arms -= 1
+                        self.conn.mav.statustext_send(MAV.MAV_SEVERITY_CRITICAL, b"PreArm: GPS not healthy")
+                    else:
+                        self.armed = msg.param1 == 1
+            elif kind == "RC_CHANNELS_OVERRIDE":
+                self.overrides.append((msg.get_srcSystem(), msg.chan1_raw, msg.chan2_raw, msg.chan3_raw))
+
+
+@pytest.fixture
+def boat_and_link():
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", LinkConfig())
+    boat = ScriptedBoat(port)
+    boat.start()
+    yield boat, link
+    boat.stop.set()
+    boat.join(2)
+    link.close()
+
+
+def test_heartbeat_mode_arm_and_overrides(boat_and_link):
+    boat, link = boat_and_link
+    link.wait_heartbeat(timeout_s=5)
+    assert link.target_system == 1
+    link.wait_position(timeout_s=5)
+    t = link.telemetry
+    # NED (vn 1, ve 2) → ENU (2, 1); yaw 90° (east) → heading 0; clockwise 0.1 → −0.1
+    assert (t.vx_mps, t.vy_mps) == pytest.approx((2.0, 1.0))
+    assert t.heading_rad == pytest.approx(0.0, abs=1e-6) and t.yaw_rate_rps == pytest.approx(-0.1, abs=1e-6)
+    deadline = time.monotonic() + 3
+    while MAV.MAV_CMD_SET_MESSAGE_INTERVAL not in boat.commands and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert MAV.MAV_CMD_SET_MESSAGE_INTERVAL in boat.commands
+    link.set_mode(0, timeout_s=5)
+    assert link.telemetry.mode == 0
+    link.arm(timeout_s=10, retry_every_s=0.2)
+    assert link.telemetry.armed and boat.armed
+    assert any("PreArm" in s for s in link.telemetry.statustext)
+    # rudder to port (+δ) is ArduRover steering −1: PWM below trim
+    steer, thr = link.send_rc(-1.0, 0.1)
+    assert (steer, thr) == (1100, 1540)
+    link.release_rc()
+    deadline = time.monotonic() + 3
+    while len(boat.overrides) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert boat.overrides[0] == (255, 1100, 65535, 1540)
+    assert boat.overrides[1] == (255, 0, 65535, 0)
+    assert boat.gcs_heartbeats >= 1
+
+
+def test_arming_timeout_quotes_the_autopilot():
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}")
+    boat = ScriptedBoat(port, refuse_arms=10_000)
+    boat.start()
+    try:
+        link.wait_heartbeat(timeout_s=5)
+        with pytest.raises(LinkError, match="PreArm: GPS not healthy"):
+            link.arm(timeout_s=1.0, retry_every_s=0.2)
+    finally:
+        boat.stop.set()
+        boat.join(2)
+        link.close()
+
+
+def test_no_heartbeat_is_a_clear_error():
+    link = VehicleLink(f"udpin:127.0.0.1:{free_udp_port()}")
+    with pytest.raises(LinkError, match="no vehicle HEARTBEAT"):
+        link.wait_heartbeat(timeout_s=0.5)
+    link.close()
+
+
+def test_messages_from_another_system_are_ignored():
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", LinkConfig(target_system=1))
+    intruder = ScriptedBoat(port, sysid=7)
+    intruder.start()
+    try:
+        time.sleep(0.8)
+        link.poll()
+        assert link.telemetry.heartbeat_wall_s == -math.inf and link.telemetry.ignored_foreign > 0
+    finally:
+        intruder.stop.set()
+        intruder.join(2)
+        link.close()
