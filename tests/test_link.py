@@ -106,6 +106,10 @@ def test_heartbeat_mode_arm_and_overrides(boat_and_link):
         time.sleep(0.01)
     assert boat.overrides[0] == (255, 1100, 65535, 1540)
     assert boat.overrides[1] == (255, 0, 65535, 0)
+    deadline = time.monotonic() + 3
+    while boat.gcs_heartbeats < 1 and time.monotonic() < deadline:
+        link.send_heartbeat()   # 1 Hz: the first one went out before the boat's address was known
+        time.sleep(0.05)
     assert boat.gcs_heartbeats >= 1
 
 
