@@ -6,7 +6,10 @@
              [--episodes 500] [--seed 0] [--json out/eval/results.json] [--out out/eval]
              [--scenarios-only | --random-only] [--no-randomise]
              [--vessel-override KEY=VALUE ...] [--los-direction auto|ccw|cw]
+             [--policy-action mode|mean] [--max-steps 500] [--scenario-steps 1000]
     python -m training.evaluate ...        # the same
+
+Exit codes: 0 done, 2 usage error or a missing / wrong-module checkpoint.
 
 Two kinds of evaluation per module:
 
@@ -34,13 +37,19 @@ lets LOS orbit in the direction the boat is already turned towards — counter-c
 when the buoy lies to port of its heading at the start, clockwise otherwise — because
 the PPO policy chooses its direction freely (§3.2.1: both are valid).
 
+The PPO policy acts deterministically: ``--policy-action mean`` (default) is the Beta
+mean, ``model.deterministic_rudder``, what the exported ONNX graph computes;
+``--policy-action mode`` evaluates the Beta mode instead. Where the trained Beta has
+α or β near 1 the mode sits on the rudder stop, so the two can differ a lot.
+
 Metrics (per episode, then summarised over the batch)
 ====================================================
 
 ===================  ==================================================================
 success / collision  the environment's own terminations: goal d_g < E_g; circle
 / truncation         |θ_total| ≥ 2π − E_c, collision d_g < R_buoy; truncated at the limit
-time_s               steps × 0.2 s of the successful episodes (median, p95)
+time_s               steps × 0.2 s of the successful episodes (median, p95); for circle
+                     the approach is included (start → end of the lap)
 steady window        circle: from the first step at which the boat has been within
                      D_t = 0.5 m of the orbit *and* |θ_total| ≥ π/2 (so it has held the
                      band for a quarter lap) to the end of the episode. θ_total
@@ -116,16 +125,24 @@ class Controller(Protocol):
 
 
 class PolicyController:
-    """A trained PPO checkpoint: the deterministic rudder (Beta mode) of ``env.observe()``."""
+    """A trained PPO checkpoint: the deterministic rudder of ``env.observe()``.
+
+    ``action="mean"`` (default) is ``model.deterministic_rudder`` — the Beta mean, what the
+    exported ONNX graph returns; ``action="mode"`` uses the Beta mode instead (DESIGN.md
+    allows either). They differ where the policy's Beta has α or β close to 1: the mode
+    then sits on the rudder limit while the mean stays inside it.
+    """
 
     name = "ppo"
 
-    def __init__(self, checkpoint_path: str | Path):
+    def __init__(self, checkpoint_path: str | Path, action: str = "mean"):
         import torch
 
         from training.ppo import load_policy
 
-        self._torch = torch
+        if action not in ("mode", "mean"):
+            raise ValueError(f"action must be 'mode' or 'mean', got {action!r}")
+        self._torch, self.action = torch, action
         self.path = Path(checkpoint_path)
         self.model, self.cfg, ckpt = load_policy(self.path)
         self.task = self.cfg.task
@@ -133,7 +150,7 @@ class PolicyController:
         self.update = int(ckpt.get("update", 0))
 
     def info(self) -> dict:
-        return {"path": str(self.path), "sha256": file_sha256(self.path), "task": self.task,
+        return {"path": str(self.path), "sha256": file_sha256(self.path), "task": self.task, "action": self.action,
                 "global_step": self.global_step, "update": self.update,
                 "config_total_steps": self.cfg.total_steps, "config_seed": self.cfg.seed}
 
@@ -142,9 +159,14 @@ class PolicyController:
             raise ValueError(f"checkpoint {self.path} is a {self.task!r} policy, the environment is {env.task!r}")
 
     def act(self, env: NavVecEnv) -> np.ndarray:
+        obs = self._torch.as_tensor(env.observe())
         with self._torch.no_grad():
-            rudder = self.model.deterministic_rudder(self._torch.as_tensor(env.observe()))
-        return rudder[:, 0].numpy().astype(float)
+            if self.action == "mean":
+                return self.model.deterministic_rudder(obs)[:, 0].numpy().astype(float)
+            from training import networks as N
+
+            alpha, beta = N.beta_params(self.model.actor(self.model.norm(obs)))
+            return N.unit_to_rudder(N.beta_mode(alpha, beta)).numpy().astype(float)
 
 
 def buoy_to_port(env: NavVecEnv) -> np.ndarray:
@@ -474,6 +496,7 @@ class EvalContext:
     max_steps: int = 500
     scenario_max_steps: int = SCENARIO_MAX_STEPS
     los_direction: str = "auto"
+    policy_action: str = "mode"
     out_dir: Path = Path("out/eval")
     figures: bool = True
     progress: bool = True
@@ -515,7 +538,7 @@ def _scenario_records(ctx: EvalContext, controllers: list[Controller]) -> tuple[
 
 def evaluate_navigation(ctx: EvalContext) -> list[dict]:
     """Goal or circle: randomised batch and/or scenarios; the circle module adds the LOS baseline."""
-    policy = PolicyController(ctx.checkpoint)
+    policy = PolicyController(ctx.checkpoint, ctx.policy_action)
     if policy.task != ctx.module:
         raise CheckpointError(f"{ctx.checkpoint} holds a {policy.task!r} policy, not {ctx.module!r}")
     ctx.checkpoint_info = policy.info()
@@ -635,7 +658,7 @@ def plot_scenarios(ctx: EvalContext, rollouts: dict) -> list[str]:
                 ep = ro.episode(0)
                 m = episode_metrics(ro, 0)
                 a2.plot(ep["t"], ep["d_e"], color=color, lw=1.3,
-                        label=f"{name} (steady RMS {m['cross_track_rms_m']:.2f} m)")
+                        label=f"{name} (steady RMS {_fmt(m['cross_track_rms_m'])} m)")
             a2.axhspan(-C.ORBIT_TOLERANCE_M, C.ORBIT_TOLERANCE_M, color="tab:green", alpha=0.12, label="±D_t")
             a2.axhline(0.0, color="k", lw=0.6)
             lo = min(-2.0, np.nanmin(np.concatenate([ppo.episode(0)["d_e"], los.episode(0)["d_e"]])))
@@ -731,6 +754,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"step limit of the scenarios (default {SCENARIO_MAX_STEPS})")
     p.add_argument("--los-direction", choices=("auto", "ccw", "cw"), default="auto",
                    help="orbit direction of the LOS baseline (default auto: towards the side the buoy is on)")
+    p.add_argument("--policy-action", choices=("mode", "mean"), default="mean",
+                   help="deterministic action of the PPO policy: the Beta mean (default, as exported) or its mode")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -780,7 +805,8 @@ def main(argv: list[str] | None = None) -> int:
                           randomise=not args.no_randomise, overrides=overrides, random=not args.scenarios_only,
                           scenarios=not args.random_only, max_steps=args.max_steps,
                           scenario_max_steps=args.scenario_steps, los_direction=args.los_direction,
-                          out_dir=args.out, figures=not args.no_figures, progress=not args.quiet)
+                          policy_action=args.policy_action, out_dir=args.out, figures=not args.no_figures,
+                          progress=not args.quiet)
         if not args.quiet:
             print(f"usv-eval: {module} ← {ctx.checkpoint}", file=sys.stderr, flush=True)
         try:
@@ -797,6 +823,7 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoints": ckpt_info, "episodes": args.episodes, "seed": args.seed,
         "randomise": not args.no_randomise, "vessel_overrides": overrides,
         "max_steps": args.max_steps, "scenario_max_steps": args.scenario_steps,
+        "policy_action": args.policy_action,
         "los": {"params": dataclasses.asdict(LOSParams()), "direction": args.los_direction},
         "metric_definitions": {
             "steady_window": "from the first step within D_t=0.5 m of the orbit with |theta_total| >= pi/2 "

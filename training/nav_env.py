@@ -9,6 +9,8 @@ Observation        circle: [θ_e, d_e, r, θ_total] (rad, m, rad/s, rad); goal: 
 Action             rudder δ ∈ [-π/2, π/2] rad, + turns to port (§3.2.2); throttle held at 1
 Reward             circle: r1 + 2·r2 + r3, +1000 on success, −1000 on hitting the buoy;
                    goal: r4 + r5, +1000 on success (§3.2.4, :mod:`training.rewards`)
+Orbit radius       R_r = 5 m (§3.2.1), or per episode U(lo, hi) with ``orbit_radius_range_m``
+                   (our training uses 3–12 m so one policy holds 5 m and 10 m orbits)
 Start state        (x0, y0) ~ U(−12, 12)², ψ0 ~ U(0, 2π), r_g0 ~ U(50, 70), ψ_g0 ~ U(0, 2π),
                    goal = (x0, y0) + r_g0·(cos ψ_g0, sin ψ_g0) (§3.2.1); surge speed
                    U(0.5, 1)·hull speed; hull and wind drawn from the randomisation ranges
@@ -41,11 +43,14 @@ class NavVecEnv:
     def __init__(self, task: str, n_envs: int = 1, seed: int | None = None,
                  randomisation: V.VesselRandomisation | None = None,
                  orbit_radius_m: float = C.ORBIT_RADIUS_M, max_steps: int = 500,
-                 dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None):
+                 dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
+                 orbit_radius_range_m: tuple[float, float] | None = None):
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         self.task, self.n_envs, self.max_steps, self.dt_s = task, n_envs, max_steps, dt_s
         self.orbit_radius_m = orbit_radius_m
+        self.orbit_radius_range_m = orbit_radius_range_m
+        self.orbit_radii_m = np.full(n_envs, float(orbit_radius_m))
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
         self.nominal = nominal or V.VesselParams()
         self.obs_dim = 4 if task == "circle" else 3
@@ -80,6 +85,8 @@ class NavVecEnv:
             p = self.randomisation.sample(rng, 1, self.nominal)
             u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
             V.put_params(self.params, i, p)
+            if self.orbit_radius_range_m is not None:
+                self.orbit_radii_m[i] = rng.uniform(*self.orbit_radius_range_m)
             self.goal_xy[i] = (x0 + r_g0 * math.cos(psi_g0), y0 + r_g0 * math.sin(psi_g0))
             self.state[i] = (x0, y0, psi0, u0, 0.0, 0.0)
         self.steps[idx] = 0
@@ -115,7 +122,7 @@ class NavVecEnv:
         vx, vy = V.world_velocity(self.state, self.params)
         course = ob.course_over_ground(vx, vy, self.state[:, V.PSI])
         bearing, d_g = ob.goal_bearing(self.state[:, V.X], self.state[:, V.Y], self.goal_xy[:, 0], self.goal_xy[:, 1])
-        return ob.heading_error(course, bearing), d_g, d_g - self.orbit_radius_m, bearing
+        return ob.heading_error(course, bearing), d_g, d_g - self.orbit_radii_m, bearing
 
     def observe(self) -> np.ndarray:
         theta_e, d_g, d_e, _ = self.geometry()

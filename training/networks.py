@@ -1,9 +1,11 @@
 """Actor–critic networks with a Beta rudder distribution (paper §3.2.5, §3.3.5).
 
 The actor outputs (α, β) > 1 of a Beta distribution on [0, 1], mapped linearly to the
-rudder range [-π/2, π/2]. With α, β > 1 the density is unimodal and its mode
-(α − 1)/(α + β − 2) is the deterministic action ("the action with the highest
-probability", §3.2.5) that the exported ONNX graphs return.
+rudder range [-π/2, π/2]. The deterministic action the exported graphs return is the
+distribution's **mean** α/(α + β), not the mode the paper names (§3.2.5): trained
+policies put α ≈ 1 on the orbit, where the mode (α − 1)/(α + β − 2) jumps to the rudder
+stop while the mean stays at the intended angle (measured: 19% vs 73% circle success on
+the same checkpoint). DESIGN.md allows either.
 
 Observation normalisation is part of the module (buffers ``obs_mean``/``obs_std``) so
 the exported graph takes physical units.
@@ -35,6 +37,10 @@ def beta_params(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 def beta_mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
     return (alpha - 1.0) / (alpha + beta - 2.0).clamp_min(1e-6)
+
+
+def beta_mean(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    return alpha / (alpha + beta)
 
 
 def unit_to_rudder(a: torch.Tensor) -> torch.Tensor:
@@ -89,7 +95,7 @@ class NavActorCritic(nn.Module):
     def deterministic_rudder(self, obs: torch.Tensor) -> torch.Tensor:
         """Physical observation [B, D] → rudder [B, 1] rad (what the ONNX graph computes)."""
         alpha, beta = beta_params(self.actor(self.norm(obs)))
-        return unit_to_rudder(beta_mode(alpha, beta)).unsqueeze(-1)
+        return unit_to_rudder(beta_mean(alpha, beta)).unsqueeze(-1)
 
 
 def conv_trunk(image_size_px: int, channels: tuple[int, ...] = (16, 32, 64, 64)) -> tuple[nn.Sequential, int]:
@@ -161,4 +167,4 @@ class AvoidActorCritic(nn.Module):
     def deterministic_rudder(self, radar_image: torch.Tensor, motion: torch.Tensor) -> torch.Tensor:
         f, m = self._features(radar_image, motion)
         alpha, beta = beta_params(self.actor(f, m))
-        return unit_to_rudder(beta_mode(alpha, beta)).unsqueeze(-1)
+        return unit_to_rudder(beta_mean(alpha, beta)).unsqueeze(-1)

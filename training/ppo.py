@@ -50,6 +50,8 @@ class PPOConfig:
     normalise_reward: bool = True
     """Scale rewards by the running std of the discounted return (terminal rewards are ±1000)."""
     randomise_vessel: bool = True
+    orbit_radius_range_m: tuple[float, float] | None = None
+    """Circle only: draw each episode's orbit radius from this range (None: R_r = 5 m)."""
     image_size_px: int = 64
     """Avoidance only: side of the radar image the network sees."""
     device: str = "cpu"
@@ -118,8 +120,11 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
     from training.envs import make_vec_env
 
     rand = VesselRandomisation() if cfg.randomise_vessel else NO_RANDOMISATION
+    extra = {}
+    if cfg.task == "circle" and cfg.orbit_radius_range_m is not None:
+        extra["orbit_radius_range_m"] = tuple(cfg.orbit_radius_range_m)
     return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,
-                        randomisation=rand, image_size_px=cfg.image_size_px)
+                        randomisation=rand, image_size_px=cfg.image_size_px, **extra)
 
 
 def make_model(cfg: PPOConfig, obs_example: dict[str, np.ndarray]) -> nn.Module:
@@ -188,6 +193,15 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
         obs_rms.load_state_dict(ckpt["obs_rms"])
         ret_rms.load_state_dict(ckpt["ret_rms"])
         global_step, start_update = ckpt["global_step"], ckpt["update"]
+        if metrics_path.exists():  # rows logged after the checkpoint are replayed: drop them
+            with open(metrics_path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            kept = [r for r in rows if int(r["update"]) <= start_update]
+            if len(kept) < len(rows):
+                with open(metrics_path, "w", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                    w.writeheader()
+                    w.writerows(kept)
         # Episodes restart from a seed derived from the update index, so a resumed run
         # does not replay the episodes it has already seen.
         obs, _ = env.reset(seed=cfg.seed + 1_000_003 * start_update)

@@ -87,6 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     ap.add_argument("--n-envs", type=int, help="parallel environments")
     ap.add_argument("--image-size", type=int, default=64, help="avoidance: radar image side in pixels (default 64)")
+    ap.add_argument("--orbit-radius-range", type=lambda t: tuple(float(v) for v in t.split(",")),
+                    help="circle: draw each episode's orbit radius from LO,HI metres (default: 5 m as the paper)")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
     ap.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints (default 10)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -112,11 +114,14 @@ def main(argv=None) -> int:
         overrides["total_steps"] = args.steps
     if args.n_envs:
         overrides["n_envs"] = args.n_envs
+    if args.orbit_radius_range:
+        overrides["orbit_radius_range_m"] = args.orbit_radius_range
     cfg = PPOConfig.for_task(args.task, **overrides)
     if args.resume:  # the run's own hyperparameters win over defaults; the step budget may grow
         import json
         saved = json.loads((out / "config.json").read_text())
-        saved.update({k: v for k, v in overrides.items() if k in ("total_steps", "device", "torch_threads", "checkpoint_every")})
+        saved.update({k: v for k, v in overrides.items()
+                      if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m")})
         cfg = PPOConfig(**saved)
 
     log_fn, writer = _tensorboard_logger(out)

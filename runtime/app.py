@@ -1,0 +1,371 @@
+"""``usv-runtime``: fly a buoy-inspection mission on a MAVLink boat.
+
+The imperative shell around the decide-and-encode unit: mission file → checked ONNX
+policies → Zenoh radar subscription → MAVLink vehicle (heartbeat, position, MANUAL,
+optional arming) → a control loop paced by the vehicle's clock at the policies'
+control period → RC overrides → HOLD at the end.
+
+Safety behaviour (each is logged and published on the status key):
+
+=================================  =========================================================
+situation                          what the runtime does
+=================================  =========================================================
+vehicle heartbeat lost > 2 s       stops sending overrides (ArduRover releases them after
+                                   RC_OVERRIDE_TIME and its own failsafe acts), keeps the
+                                   mission state, resumes when the heartbeat returns (mode
+                                   re-confirmed); gives up with exit code 4 after
+                                   ``--link-lost-timeout``
+radar stale > 1 s (vehicle time)   *blind*: throttle to neutral and rudder amidships (the
+                                   boat coasts to a stop) until scans are fresh again
+no valid position                  waits with throttle neutral, does not steer
+non-finite policy output           rudder amidships for that tick, a fault logged
+SIGINT / SIGTERM                   releases the overrides, requests HOLD, exits 130 / 143
+mission complete                   releases the overrides, requests HOLD, exits 0
+=================================  =========================================================
+
+Exit codes: 0 mission completed; 2 bad mission file or policy files; 3 vehicle refused
+(no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 130/143
+interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from runtime import conventions as cv
+from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan
+from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
+from runtime.mission import MissionError, load_mission
+from runtime.policy import PolicyFileError, control_period_s, default_models_dir, load_policies
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST = 0, 2, 3, 4
+HEARTBEAT_LOST_S = 2.0
+RADAR_STALE_S = 1.0
+
+
+class Interrupted(Exception):
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class ClockRate:
+    """Vehicle-clock seconds per wall second, from recent (wall, vehicle) pairs (1.0 until known)."""
+
+    def __init__(self, window_s: float = 3.0):
+        self.samples: deque[tuple[float, float]] = deque()
+        self.window_s = window_s
+
+    def add(self, wall_s: float, vehicle_s: float) -> None:
+        if self.samples and vehicle_s < self.samples[-1][1]:
+            self.samples.clear()  # vehicle rebooted
+        self.samples.append((wall_s, vehicle_s))
+        while len(self.samples) > 2 and wall_s - self.samples[0][0] > self.window_s:
+            self.samples.popleft()
+
+    @property
+    def rate(self) -> float:
+        if len(self.samples) < 2 or self.samples[-1][0] - self.samples[0][0] < 0.5:
+            return 1.0
+        (w0, v0), (w1, v1) = self.samples[0], self.samples[-1]
+        return max((v1 - v0) / (w1 - w0), 1e-3)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="usv-runtime", description="Fly a buoy-inspection mission on a MAVLink boat.",
+                                 epilog=__doc__[__doc__.index("Exit codes"):], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mission", required=True, type=Path, help="mission YAML (see docs/mission-file.md)")
+    ap.add_argument("--link", help="pymavlink connection string (udp:, udpin:, udpout:, tcp:, serial device); "
+                                   "none: the embedded simulator")
+    ap.add_argument("--arm", action="store_true", help="arm the vehicle after switching to MANUAL")
+    ap.add_argument("--zenoh-connect", action="append", default=[], metavar="EP", help="e.g. tcp/127.0.0.1:7447")
+    ap.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
+    ap.add_argument("--zenoh-config", type=Path, help="a standard Zenoh JSON5 config file")
+    ap.add_argument("--radar-key", default="usv/radar/scan")
+    ap.add_argument("--status-key", default="usv/runtime/status")
+    ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
+    ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event")
+    ap.add_argument("--source-system", type=int, default=255, help="our MAVLink system id (SYSID_MYGCS)")
+    ap.add_argument("--target-system", type=int, help="only accept this vehicle system id (default: first heard)")
+    ap.add_argument("--steering-channel", type=int, default=1)
+    ap.add_argument("--throttle-channel", type=int, default=3)
+    ap.add_argument("--pwm", default="1100,1500,1900", help="RC PWM min,trim,max in µs (default 1100,1500,1900)")
+    ap.add_argument("--cruise-throttle", type=float, default=LinkConfig.cruise_throttle,
+                    help="normalised throttle during the mission (default %(default)s → 1540 µs)")
+    ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the vehicle")
+    ap.add_argument("--position-timeout", type=float, default=120.0, help="seconds to wait for a usable position")
+    ap.add_argument("--arm-timeout", type=float, default=90.0, help="seconds to retry arming")
+    ap.add_argument("--link-lost-timeout", type=float, default=60.0, help="give up after the link is lost this long")
+    ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    return ap
+
+
+class MissionRunner:
+    """Runs one mission on an opened link; the loop's pure decisions live in DecideAndEncode."""
+
+    def __init__(self, args, mission, policies, link: VehicleLink, radar=None, status=None, log=None,
+                 out=print):
+        self.args, self.mission, self.policies = args, mission, policies
+        self.link, self.radar, self.status, self.log_file = link, radar, status, log
+        self.out = out
+        self.period_s = control_period_s(policies)
+        self.clock_rate = ClockRate()
+        self.faults: list[str] = []
+        self.track: list[tuple[float, float, float, str]] = []
+        self.summary: dict = {}
+
+    # ------------------------------------------------------------ helpers
+    def log(self, record: dict) -> None:
+        if self.log_file is not None:
+            self.log_file.write(json.dumps(record, default=_json_default) + "\n")
+            self.log_file.flush()
+
+    def event(self, t: float | None, text: str) -> None:
+        self.log({"t": t, "event": text})
+        if not self.args.quiet:
+            stamp = f"{t:7.1f} s" if t is not None else "   --   "
+            self.out(f"[{stamp}] {text}")
+
+    def _boat_state(self, origin) -> BoatState | None:
+        tel = self.link.telemetry
+        if not tel.has_fix or tel.heading_rad is None or tel.boot_s is None:
+            return None
+        x, y = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
+        return BoatState(tel.boot_s, float(x), float(y), float(tel.heading_rad), tel.vx_mps, tel.vy_mps,
+                         tel.yaw_rate_rps)
+
+    def _scan(self, now_vehicle_s: float) -> RadarScan | None:
+        if self.radar is None:
+            return None
+        latest = self.radar.latest()
+        if latest is None:
+            return None
+        scan, received_wall = latest
+        age_s = (time.monotonic() - received_wall) * self.clock_rate.rate
+        if age_s > RADAR_STALE_S:
+            return None
+        return RadarScan(now_vehicle_s - age_s, scan.ranges_m, scan.angles_rad, scan.range_max_m)
+
+    # ------------------------------------------------------------ the mission
+    def start(self) -> tuple:
+        link, a = self.link, self.args
+        link.wait_heartbeat(a.connect_timeout)
+        self.event(None, f"vehicle system {link.target_system} found (mode {link.telemetry.mode})")
+        link.request_telemetry()
+        link.wait_position(a.position_timeout)
+        tel = link.telemetry
+        origin = self.mission.origin or tel.home or (tel.lat_deg, tel.lon_deg)
+        x0, y0 = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
+        resolved = self.mission.resolve(origin[0], origin[1], boat_xy=(float(x0), float(y0)))
+        plan = MissionPlan(tuple(resolved.ids), np.asarray(resolved.centres_xy, float),
+                           np.asarray(resolved.orbit_radii_m, float), np.asarray(resolved.laps, int),
+                           np.asarray(resolved.home_xy, float))
+        image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
+        decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size))
+        self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
+                               f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
+        link.set_mode(ARDUROVER_MODES["MANUAL"])
+        self.event(link.telemetry.boot_s, "MANUAL confirmed")
+        if a.arm:
+            link.arm(a.arm_timeout)
+            self.event(link.telemetry.boot_s, "armed")
+        return decide, origin, plan
+
+    def run(self) -> int:
+        decide, origin, plan = self.start()
+        link, cfg = self.link, self.link.cfg
+        last_tick = -math.inf
+        lost_since = None
+        blind = False
+        t_start = None
+        min_range_seen = math.inf
+        while True:
+            link.poll()
+            link.send_heartbeat()
+            now_wall = time.monotonic()
+            tel = link.telemetry
+            if tel.boot_s is not None:
+                self.clock_rate.add(now_wall, tel.boot_s)
+
+            # heartbeat watchdog: stop commanding, keep the mission, wait for the link
+            if link.heartbeat_age_s() > HEARTBEAT_LOST_S:
+                if lost_since is None:
+                    lost_since = now_wall
+                    self.event(tel.boot_s, f"vehicle heartbeat lost for {link.heartbeat_age_s():.1f} s: "
+                                           "overrides stopped, waiting for the link")
+                if now_wall - lost_since > self.args.link_lost_timeout:
+                    self.event(tel.boot_s, "vehicle link lost for good: giving up")
+                    return EXIT_LINK_LOST
+                time.sleep(0.01)
+                continue
+            if lost_since is not None:
+                lost_since = None
+                self.event(tel.boot_s, "vehicle heartbeat back: re-confirming MANUAL")
+                try:
+                    link.set_mode(ARDUROVER_MODES["MANUAL"], timeout_s=5.0)
+                except LinkError as e:
+                    self.event(tel.boot_s, f"could not re-confirm MANUAL: {e}")
+                    continue
+                last_tick = -math.inf
+
+            vt = link.vehicle_time_s()
+            if vt is None or vt - last_tick < self.period_s - 1e-6:
+                time.sleep(0.002)
+                continue
+            last_tick = vt  # paced by the vehicle clock; no catch-up bursts after a gap
+            t_start = vt if t_start is None else t_start
+            if vt - t_start > self.args.max_mission_time:
+                self.event(vt, f"mission not complete after {self.args.max_mission_time:.0f} s: giving up")
+                return EXIT_LINK_LOST
+
+            boat = self._boat_state(origin)
+            if boat is None:
+                link.send_rc(0.0, 0.0)
+                continue
+            scan = self._scan(vt)
+            if self.radar is not None and scan is None:
+                if not blind:
+                    blind = True
+                    self.event(vt, "radar stale for more than 1 s: blind, stopping (throttle neutral, rudder amidships)")
+                steer_pwm, thr_pwm = link.send_rc(0.0, 0.0)
+                self._publish(vt, boat, None, 0.0, steer_pwm, thr_pwm, blind=True)
+                continue
+            if blind:
+                blind = False
+                self.event(vt, "radar back: resuming")
+
+            cmd = decide.update(boat, scan)
+            for e in cmd.events:
+                self.event(vt, e)
+            if cmd.module == "stop":
+                self.summary = {"mission_time_s": vt - t_start, "switches": decide.switches, "faults": self.faults,
+                                "closest_return_m": min_range_seen}
+                return EXIT_OK
+            min_range_seen = min(min_range_seen, cmd.min_range_m)
+            rudder = float(self.policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
+            if not math.isfinite(rudder):
+                self.faults.append(f"{vt:.1f} s: {cmd.module} policy returned {rudder}")
+                self.event(vt, f"fault: non-finite {cmd.module} output, rudder amidships")
+                rudder = 0.0
+            steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(rudder)), cfg.cruise_throttle)
+            self.track.append((boat.x_m, boat.y_m, vt, cmd.module))
+            self._publish(vt, boat, cmd, rudder, steer_pwm, thr_pwm)
+
+    def _publish(self, vt, boat, cmd, rudder, steer_pwm, thr_pwm, blind=False) -> None:
+        record = {"t": vt, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad,
+                  "phase": cmd.phase if cmd else None, "module": cmd.module if cmd else "blind",
+                  "buoy_index": cmd.buoy_index if cmd else None,
+                  "theta_total": cmd.theta_total_rad if cmd else None, "rudder": rudder,
+                  "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
+                  "obstacle": cmd.obstacle if cmd else None,
+                  "min_range": cmd.min_range_m if cmd and math.isfinite(cmd.min_range_m) else None,
+                  "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
+                           "armed": self.link.telemetry.armed, "radar_blind": blind}}
+        self.log(record)
+        if self.status is not None:
+            self.status.publish(record)
+
+    def shutdown(self) -> None:
+        """Release the overrides and ask for HOLD (best effort, bounded)."""
+        try:
+            self.link.release_rc()
+            self.link.set_mode(ARDUROVER_MODES["HOLD"], timeout_s=3.0)
+            self.event(self.link.telemetry.boot_s, "overrides released, HOLD confirmed")
+        except Exception as e:  # the link may be gone: nothing more can be done for the boat
+            self.event(self.link.telemetry.boot_s, f"shutdown: {e}")
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as e:
+        print(f"usv-runtime: invalid mission, nothing sent to the vehicle:\n{e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        pwm = tuple(int(v) for v in args.pwm.split(","))
+        if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
+            raise ValueError
+    except ValueError:
+        print(f"usv-runtime: --pwm expects min,trim,max with min < trim < max, got {args.pwm!r}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        policies = load_policies(args.models or default_models_dir())
+    except PolicyFileError as e:
+        print(f"usv-runtime: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.link is None:
+        from runtime.embedded import run_embedded  # the built-in simulator on loopback
+
+        return run_embedded(args, argv)
+    return fly(args, mission, policies, pwm)
+
+
+def fly(args, mission, policies, pwm) -> int:
+    from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session
+
+    link_cfg = LinkConfig(source_system=args.source_system, target_system=args.target_system,
+                          steering_channel=args.steering_channel, throttle_channel=args.throttle_channel,
+                          pwm_min_us=pwm[0], pwm_trim_us=pwm[1], pwm_max_us=pwm[2],
+                          cruise_throttle=args.cruise_throttle,
+                          telemetry_rate_hz=max(10.0, 2.0 / control_period_s(policies)))
+    session = open_session(args.zenoh_connect, args.zenoh_listen, args.zenoh_config)
+    radar = RadarSubscriber(session, args.radar_key)
+    status = StatusPublisher(session, args.status_key)
+    link = VehicleLink(args.link, link_cfg)
+    log = open(args.log, "a") if args.log else None
+    runner = MissionRunner(args, mission, policies, link, radar, status, log)
+
+    def on_signal(signum, _frame):
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = EXIT_VEHICLE
+    try:
+        code = runner.run()
+        if code == EXIT_OK:
+            runner.event(link.telemetry.boot_s, f"mission complete in {runner.summary['mission_time_s']:.1f} s")
+    except LinkError as e:
+        runner.event(link.telemetry.boot_s, f"vehicle: {e}")
+        code = EXIT_VEHICLE
+    except MissionError as e:
+        runner.event(link.telemetry.boot_s, f"mission cannot be placed: {e}")
+        code = EXIT_BAD_INPUT
+    except Interrupted as e:
+        runner.event(link.telemetry.boot_s, f"{e}: stopping")
+        code = 128 + e.signum
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if code != EXIT_LINK_LOST:
+            runner.shutdown()
+        runner.log({"summary": runner.summary, "exit_code": code, "radar": {
+            "received": radar.received, "malformed": radar.malformed}})
+        radar.close()
+        session.close()
+        link.close()
+        if log:
+            log.close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
