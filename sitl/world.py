@@ -6,6 +6,7 @@ Obstacle vessels keep course and speed (the paper's obstacles hold a constant he
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,3 +61,32 @@ def obstacle_vessels(centers_xy, headings_rad, speeds_mps, radius_m=OBSTACLE_RAD
     vel = np.stack([s * np.cos(h), s * np.sin(h)], axis=-1)
     return Circles(c, vel, np.broadcast_to(np.asarray(radius_m, dtype=float), c.shape[:2]).copy(),
                    np.ones(c.shape[:2], dtype=bool))
+
+
+ENCOUNTERS = ("overtaking", "head_on", "right_crossing", "left_crossing")
+"""The four COLREGs encounters of §3.3.1, seen from the own ship."""
+
+
+def encounter_course(encounter: str, own_heading_rad: float, course_offset_rad: float = 0.0) -> float:
+    """Obstacle course (ENU) for an encounter: head-on reciprocal, overtaken same course,
+    right-crossing from starboard (own heading − 90° − … i.e. crossing right to left),
+    left-crossing from port; plus ``course_offset_rad``."""
+    base = {"head_on": math.pi, "overtaking": 0.0, "right_crossing": math.pi / 2, "left_crossing": -math.pi / 2}
+    if encounter not in base:
+        raise ValueError(f"unknown encounter {encounter!r}; expected one of {ENCOUNTERS}")
+    return own_heading_rad + base[encounter] + course_offset_rad
+
+
+def collision_course_start(own_xy, own_heading_rad: float, own_speed_mps: float, course_rad: float,
+                           speed_mps: float, distance_m: float, miss_m: float = 0.0) -> np.ndarray:
+    """Where an obstacle holding ``course_rad`` at ``speed_mps`` must start, ``distance_m``
+    from the own ship, so that — both holding course and speed — it passes ``miss_m``
+    (signed, left of the relative track) from the own ship's position: a collision
+    course when ``miss_m`` is 0."""
+    v_rel = np.array([speed_mps * math.cos(course_rad) - own_speed_mps * math.cos(own_heading_rad),
+                      speed_mps * math.sin(course_rad) - own_speed_mps * math.sin(own_heading_rad)])
+    norm = float(np.linalg.norm(v_rel))
+    if norm < 1e-6:
+        raise ValueError("obstacle and own ship move alike: no encounter")
+    d = v_rel / norm
+    return np.asarray(own_xy, dtype=float) - d * distance_m + miss_m * np.array([-d[1], d[0]])

@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import training  # noqa: F401
 from runtime import constants as C
+from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from training import avoid_env as A
 
@@ -33,7 +34,7 @@ def test_encounter_geometry_matches_the_rules_of_the_road():
     rng = np.random.default_rng(0)
     for _ in range(100):
         s, course, _, _ = A.encounter_start(rng, A.RIGHT_CROSSING, 2.0)
-        assert s[0] > 0 and abs(course - math.pi) <= 30 * DEG + 1e-9      # from starboard, heading west-ish
+        assert s[0] > 0 and abs(wrap_angle(course - math.pi)) <= 30 * DEG + 1e-9  # from starboard, heading west-ish
         s, course, _, _ = A.encounter_start(rng, A.LEFT_CROSSING, 2.0)
         assert s[0] < 0 and abs(course) <= 30 * DEG + 1e-9                  # from port, heading east-ish
         s, course, _, _ = A.encounter_start(rng, A.HEAD_ON, 2.0)

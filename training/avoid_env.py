@@ -43,10 +43,11 @@ from runtime import constants as C
 from runtime import observations as ob
 from runtime.radar_image import BatchRadarImageEncoder
 from sitl import vessel as V
+from runtime.conventions import wrap_angle
 from sitl.radar import beam_angles, cast_radar
+from sitl.world import ENCOUNTERS, collision_course_start, encounter_course
 from training import rewards as rw
 
-ENCOUNTERS = ("overtaking", "head_on", "right_crossing", "left_crossing")
 OVERTAKING, HEAD_ON, RIGHT_CROSSING, LEFT_CROSSING = range(4)
 REFERENCE_HEADING_RAD = math.pi / 2
 PORT_TURN_TOLERANCE_RAD = math.radians(5.0)
@@ -64,25 +65,19 @@ def colregs_compliant(encounter, heading_dev_rad, lateral_offset_m):
 
 def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: float):
     """Obstacle (position (2,), course, speed, radius) on a collision course with an own ship
-    at the origin heading north at ``own_speed_mps``."""
-    if encounter == HEAD_ON:
-        course, speed = -math.pi / 2 + rng.uniform(-1, 1) * math.radians(10), rng.uniform(0.5, 2.0)
-    elif encounter == OVERTAKING:
-        course, speed = math.pi / 2 + rng.uniform(-1, 1) * math.radians(10), rng.uniform(0.2, 0.6) * own_speed_mps
-    elif encounter == RIGHT_CROSSING:
-        course, speed = math.pi + rng.uniform(-1, 1) * math.radians(30), rng.uniform(0.5, 2.0)
-    elif encounter == LEFT_CROSSING:
-        course, speed = rng.uniform(-1, 1) * math.radians(30), rng.uniform(0.5, 2.0)
+    at the origin heading north at ``own_speed_mps`` (ranges in the table above)."""
+    if encounter == OVERTAKING:
+        offset, speed = rng.uniform(-1, 1) * math.radians(10), rng.uniform(0.2, 0.6) * own_speed_mps
+    elif encounter == HEAD_ON:
+        offset, speed = rng.uniform(-1, 1) * math.radians(10), rng.uniform(0.5, 2.0)
+    elif encounter in (RIGHT_CROSSING, LEFT_CROSSING):
+        offset, speed = rng.uniform(-1, 1) * math.radians(30), rng.uniform(0.5, 2.0)
     else:
         raise ValueError(f"unknown encounter {encounter}")
-    v_rel = np.array([speed * math.cos(course), speed * math.sin(course) - own_speed_mps])
-    direction = v_rel / np.linalg.norm(v_rel)
-    distance = rng.uniform(6.0, 9.5)
-    miss = rng.uniform(-0.5, 0.5)
-    # start where the relative motion brings it through (nearly) the own ship's position
-    start = -direction * distance + miss * np.array([-direction[1], direction[0]])
-    radius = rng.uniform(0.5, 1.0)
-    return start, course, speed, radius
+    course = encounter_course(ENCOUNTERS[encounter], REFERENCE_HEADING_RAD, offset)
+    start = collision_course_start((0.0, 0.0), REFERENCE_HEADING_RAD, own_speed_mps, course, speed,
+                                   distance_m=rng.uniform(6.0, 9.5), miss_m=rng.uniform(-0.5, 0.5))
+    return start, float(wrap_angle(course)), speed, rng.uniform(0.5, 1.0)
 
 
 class AvoidVecEnv:
