@@ -22,6 +22,7 @@ from runtime import observations as ob
 from runtime.conventions import clip_rudder
 from runtime.radar_image import RadarImageEncoder
 from sitl import vessel as V
+from sitl.plot import mission_chart
 from sitl.radar import beam_angles, cast_radar
 from sitl.world import buoys, obstacle_vessels
 
@@ -62,32 +63,6 @@ def simulate(duration_s: float = 30.0, wind_speed_mps: float = 1.0):
     return log
 
 
-def _chart(log, size=560, margin=40):
-    """North-up chart of the boat, obstacle and buoy drawn with OpenCV."""
-    pts = np.vstack([np.array(log["xy"]), np.array(log["obstacle_xy"]), log["buoy_xy"][None]])
-    lo, hi = pts.min(0) - 5, pts.max(0) + 5
-    scale = (size - 2 * margin) / float((hi - lo).max())
-    img = np.full((size, size, 3), 255, np.uint8)
-
-    def px(p):
-        return int(margin + (p[0] - lo[0]) * scale), int(size - margin - (p[1] - lo[1]) * scale)
-
-    for g in range(int(lo[0] // 10 * 10), int(hi[0]) + 1, 10):
-        cv2.line(img, px((g, lo[1])), px((g, hi[1])), (230, 230, 230), 1)
-    for g in range(int(lo[1] // 10 * 10), int(hi[1]) + 1, 10):
-        cv2.line(img, px((lo[0], g)), px((hi[0], g)), (230, 230, 230), 1)
-    cv2.polylines(img, [np.array([px(p) for p in log["xy"]], np.int32)], False, (200, 90, 0), 2, cv2.LINE_AA)
-    cv2.polylines(img, [np.array([px(p) for p in log["obstacle_xy"]], np.int32)], False, (0, 0, 200), 2, cv2.LINE_AA)
-    cv2.circle(img, px(log["buoy_xy"]), max(3, int(C.BUOY_RADIUS_M * scale)), (0, 160, 0), -1, cv2.LINE_AA)
-    cv2.circle(img, px(log["buoy_xy"]), int(C.ORBIT_RADIUS_M * scale), (0, 160, 0), 1, cv2.LINE_AA)
-    i = int(np.argmin(log["clearance"]))
-    cv2.circle(img, px(log["xy"][i]), int(C.RADAR_RANGE_M * scale), (200, 90, 0), 1, cv2.LINE_AA)
-    for text, colour, y in (("own ship", (200, 90, 0), 20), ("obstacle vessel", (0, 0, 200), 40),
-                            ("buoy / 5 m orbit", (0, 160, 0), 60), ("grid 10 m, north up", (120, 120, 120), 80)):
-        cv2.putText(img, text, (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
-    return img
-
-
 def _scan_panel(ranges, heading, size=280):
     """The raw scan as points around the own ship, north up."""
     img = np.full((size, size, 3), 255, np.uint8)
@@ -106,9 +81,15 @@ def write_png(log, path: Path) -> None:
     encoded = cv2.cvtColor(cv2.resize(log["image"][i], (280, 280), interpolation=cv2.INTER_NEAREST), cv2.COLOR_GRAY2BGR)
     cv2.putText(encoded, "encoded radar image", (8, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     right = np.vstack([_scan_panel(log["ranges"][i], log["heading"][i]), encoded])
-    panel = np.hstack([_chart(log), right])
+    chart = mission_chart([(x, y, "goal") for x, y in log["xy"]], [("buoy", *log["buoy_xy"], C.ORBIT_RADIUS_M)],
+                          log["xy"][0], obstacles=[np.array(log["obstacle_xy"])],
+                          title="usv-demo: proportional course controller (no policy, no avoidance)",
+                          lines=[f"closest approach to the obstacle {min(log['clearance']):.2f} m; radar at that moment on the right"])
+    left = chart.image
+    right = cv2.resize(right, (int(right.shape[1] * left.shape[0] / right.shape[0]), left.shape[0]),
+                       interpolation=cv2.INTER_NEAREST)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), panel):
+    if not cv2.imwrite(str(path), np.hstack([left, right])):
         raise OSError(f"could not write {path}")
 
 
