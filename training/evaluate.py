@@ -104,6 +104,7 @@ from runtime.conventions import clip_rudder
 from sitl import vessel as V
 from training.los import LOSCircleController, LOSParams
 from training.nav_env import NavVecEnv
+from training.evaluate_avoid import evaluate_avoid, format_avoid
 
 SCENARIO_MAX_STEPS = 1000
 """Step limit of the validation scenarios (200 s; training uses 500)."""
@@ -496,7 +497,7 @@ class EvalContext:
     max_steps: int = 500
     scenario_max_steps: int = SCENARIO_MAX_STEPS
     los_direction: str = "auto"
-    policy_action: str = "mode"
+    policy_action: str = "mean"
     out_dir: Path = Path("out/eval")
     figures: bool = True
     progress: bool = True
@@ -557,6 +558,7 @@ def evaluate_navigation(ctx: EvalContext) -> list[dict]:
 EVALUATORS: dict[str, Callable[[EvalContext], list[dict]]] = {
     "goal": evaluate_navigation,
     "circle": evaluate_navigation,
+    "avoid": evaluate_avoid,
 }
 """Module name → evaluator. Register further modules (e.g. ``"avoid"``) here."""
 
@@ -684,6 +686,10 @@ def _fmt(x, spec=".2f") -> str:
 
 
 def format_table(records: list[dict]) -> str:
+    avoid = [r for r in records if r["module"] == "avoid"]
+    records = [r for r in records if r["module"] != "avoid"]
+    if avoid:
+        return (format_table(records) + "\n\n" if records else "") + format_avoid(avoid)
     head = (f"{'module':<7}{'set':<20}{'ctrl':<5}{'n':>5}{'succ':>7}{'coll':>7}{'trunc':>7}{'t_med':>7}"
             f"{'t_p95':>7}{'xt_rms':>8}{'xt_max':>8}{'yaw_osc':>8}{'min_d':>7}")
     lines = [head, "-" * len(head)]
@@ -732,8 +738,8 @@ def _json_safe(x):
 
 def build_parser() -> argparse.ArgumentParser:
     modules = list(EVALUATORS)
-    p = argparse.ArgumentParser(prog="usv-eval", description="Evaluate trained navigation policies (paper §4.2) "
-                                "against the LOS baseline (Table 3).")
+    p = argparse.ArgumentParser(prog="usv-eval", description="Evaluate trained policies (paper §4.2): navigation "
+                                "against the LOS baseline (Table 3), avoidance per COLREGs encounter.")
     p.add_argument("module", choices=modules + ["all"], help="module to evaluate")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--checkpoint", type=Path, help="checkpoint of the one module evaluated")

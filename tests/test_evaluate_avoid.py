@@ -1,0 +1,60 @@
+"""Avoidance evaluation: COLREGs bookkeeping by hand, and the CLI end to end on an untrained policy."""
+
+import json
+import math
+
+import numpy as np
+import torch
+
+from training import evaluate as E
+from training import evaluate_avoid as EA
+from training import ppo
+
+
+def record(encounter, devs_deg, collision=False):
+    return EA.finish_record({"encounter": encounter, "heading_dev": [math.radians(d) for d in devs_deg],
+                             "lateral": [0.0] * len(devs_deg), "clearance": [3.0, 2.0, 2.5][:len(devs_deg)] or [2.0],
+                             "track": [[0, 0]], "obstacle": [[0, 9]], "success": not collision,
+                             "collision": collision, "truncated": False, "steps": 50})
+
+
+def test_compliance_rules_by_hand():
+    r = record("head_on", [0, -5, -25])                 # turned 25° to starboard, never to port
+    assert r["starboard_manoeuvre"] and r["colregs_compliant"] and abs(r["max_starboard_deg"] - 25) < 1e-9
+    r = record("right_crossing", [0, 8, -30])           # swung 8° to port first: not a starboard manoeuvre
+    assert not r["starboard_manoeuvre"] and not r["colregs_compliant"]
+    r = record("head_on", [0, -5, -8])                  # never more than 10° to starboard
+    assert not r["starboard_manoeuvre"]
+    r = record("left_crossing", [0, 4, -9])             # stood on within ±10°
+    assert r["stood_on"] and r["colregs_compliant"]
+    r = record("left_crossing", [0, -30])
+    assert not r["colregs_compliant"]
+    assert record("overtaking", [0, 40])["colregs_compliant"]
+    assert not record("overtaking", [0, 40], collision=True)["colregs_compliant"]
+    assert record("head_on", [0, -20])["min_clearance_m"] == 2.0
+
+
+def test_summary_rates():
+    recs = [record("head_on", [0, -20]), record("head_on", [0, 20], collision=True), record("overtaking", [0])]
+    s = EA.summarise(recs)
+    assert s["collision_rate"] == 1 / 3
+    assert s["per_encounter"]["head_on"]["starboard_manoeuvre_rate"] == 0.5
+    assert s["per_encounter"]["left_crossing"]["episodes"] == 0
+
+
+def test_cli_avoid_end_to_end(tmp_path):
+    cfg = ppo.PPOConfig.for_task("avoid", total_steps=0, image_size_px=32)
+    model = ppo.make_model(cfg, {"motion": np.zeros((1, 6), np.float32)})
+    path = tmp_path / "avoid" / "checkpoint.pt"
+    path.parent.mkdir()
+    ppo.save_checkpoint(path, cfg, model, torch.optim.Adam(model.parameters()), ppo.RunningMeanStd((6,)),
+                        ppo.RunningMeanStd(), 99, 1)
+    out = tmp_path / "eval"
+    code = E.main(["avoid", "--checkpoint", str(path), "--episodes", "8", "--json", str(out / "r.json"),
+                   "--out", str(out), "--quiet"])
+    assert code == 0
+    res = json.loads((out / "r.json").read_text())
+    recs = res["results"] if "results" in res else res["records"]
+    kinds = sorted({r["scenario"] for r in recs})
+    assert kinds == ["head_on", "left_crossing", "overtaking", "random", "right_crossing"]
+    assert (out / "fig20_avoid.png").stat().st_size > 10_000

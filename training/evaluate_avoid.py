@@ -1,0 +1,234 @@
+"""Evaluation of the avoidance policy (paper §4.2.3): randomised encounters and the four
+COLREGs scenarios, registered in :data:`training.evaluate.EVALUATORS` as ``avoid``.
+
+Per episode: outcome (clear / collision / truncated), steps, closest approach (obstacle
+surface to own-ship centre), the heading deviation from the locked reference
+(ψ − θ_ref: negative = turned to starboard) and the lateral offset, and COLREGs
+compliance by the encounter's duty:
+
+==============  ===================================================================
+encounter       compliant when
+==============  ===================================================================
+head-on         starboard manoeuvre: turned ≥ 10° to starboard, never > 5° to port
+right-crossing  starboard manoeuvre (as head-on)
+overtaking      kept clear: no collision
+left-crossing   stood on: heading within ±10° of the reference throughout
+==============  ===================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from runtime import constants as C
+from sitl import vessel as V
+from sitl.world import collision_course_start, encounter_course
+from training import avoid_env as A
+
+STARBOARD_TURN_RAD = math.radians(10.0)
+PORT_LIMIT_RAD = math.radians(5.0)
+STAND_ON_RAD = math.radians(10.0)
+
+
+class AvoidPolicy:
+    """Deterministic rudder (Beta mean) of an avoidance checkpoint."""
+
+    name = "ppo"
+
+    def __init__(self, checkpoint: Path):
+        import torch
+
+        from training.ppo import load_policy
+
+        self._torch = torch
+        self.model, self.cfg, ckpt = load_policy(checkpoint)
+        if self.cfg.task != "avoid":
+            raise ValueError(f"{checkpoint} holds a {self.cfg.task!r} policy, not 'avoid'")
+        self.image_size_px = self.cfg.image_size_px
+        self.global_step = int(ckpt.get("global_step", 0))
+
+    def act(self, obs: dict) -> np.ndarray:
+        with self._torch.no_grad():
+            return self.model.deterministic_rudder(self._torch.as_tensor(obs["radar_image"]),
+                                                   self._torch.as_tensor(obs["motion"]))[:, 0].numpy()
+
+
+def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None = None) -> list[dict]:
+    """Play every slot of ``env`` from ``obs`` to its first end; per-episode records with tracks."""
+    n = env.n_envs
+    max_steps = max_steps or env.max_steps
+    alive = np.ones(n, bool)
+    out = [dict(encounter=A.ENCOUNTERS[env.encounter[i]], track=[env.state[i, :2].copy()],
+                obstacle=[env.obstacle_xy[i].copy()], heading_dev=[], lateral=[], clearance=[]) for i in range(n)]
+    for _ in range(max_steps):
+        rudder = policy.act(obs)
+        before_xy, before_v = env.obstacle_xy.copy(), env.obstacle_v.copy()
+        obs, _r, term, trunc, info = env.step(rudder)
+        final = info.get("final_obs", obs)
+        for i in np.flatnonzero(alive):
+            m = final["motion"][i]
+            rec = out[i]
+            rec["heading_dev"].append(float(m[2]) - A.REFERENCE_HEADING_RAD)
+            rec["lateral"].append(float(m[0]))
+            rec["clearance"].append(float(info["clearance_m"][i]))
+            # the env has reset finished slots already: rebuild the final positions from the motion vector
+            rec["track"].append(np.array([m[0], m[1]], float))
+            rec["obstacle"].append(before_xy[i] + before_v[i] * env.dt_s)
+            if term[i] or trunc[i]:
+                rec.update(success=bool(info["success"][i]), collision=bool(info["collision"][i]),
+                           truncated=bool(trunc[i]), steps=int(info["episode_steps"][i]))
+                alive[i] = False
+        if not alive.any():
+            break
+    for i in np.flatnonzero(alive):
+        out[i].update(success=False, collision=False, truncated=True, steps=max_steps)
+    return [finish_record(r) for r in out]
+
+
+def finish_record(r: dict) -> dict:
+    dev = np.array(r["heading_dev"]) if r["heading_dev"] else np.zeros(1)
+    dev = np.remainder(dev + math.pi, 2 * math.pi) - math.pi
+    starboard = bool(dev.min() <= -STARBOARD_TURN_RAD and dev.max() <= PORT_LIMIT_RAD)
+    stood_on = bool(np.abs(dev).max() <= STAND_ON_RAD)
+    duty = {"head_on": starboard, "right_crossing": starboard, "overtaking": not r["collision"],
+            "left_crossing": stood_on}[r["encounter"]]
+    r.update(min_clearance_m=float(np.min(r["clearance"])) if r["clearance"] else math.inf,
+             max_starboard_deg=float(-math.degrees(dev.min())), max_port_deg=float(math.degrees(dev.max())),
+             starboard_manoeuvre=starboard, stood_on=stood_on, colregs_compliant=bool(duty),
+             time_s=r["steps"] * V.CONTROL_PERIOD_S)
+    r["track"] = np.array(r["track"]).round(3).tolist()
+    r["obstacle"] = np.array(r["obstacle"]).round(3).tolist()
+    return r
+
+
+def summarise(records: list[dict]) -> dict:
+    def rate(key, rs):
+        return float(np.mean([x[key] for x in rs])) if rs else float("nan")
+
+    out = {"episodes": len(records), "success_rate": rate("success", records),
+           "collision_rate": rate("collision", records), "truncation_rate": rate("truncated", records),
+           "min_clearance_m": {"p5": float(np.percentile([x["min_clearance_m"] for x in records], 5)),
+                               "median": float(np.median([x["min_clearance_m"] for x in records]))},
+           "per_encounter": {}}
+    for enc in A.ENCOUNTERS:
+        rs = [x for x in records if x["encounter"] == enc]
+        out["per_encounter"][enc] = {"episodes": len(rs), "collision_rate": rate("collision", rs),
+                                     "success_rate": rate("success", rs),
+                                     "colregs_compliance": rate("colregs_compliant", rs),
+                                     "starboard_manoeuvre_rate": rate("starboard_manoeuvre", rs)}
+    return out
+
+
+@dataclass(frozen=True)
+class Encounter:
+    name: str
+    encounter: str
+    speed_mps: float
+    distance_m: float = 9.0
+    course_offset_deg: float = 0.0
+
+
+SCENARIOS = (Encounter("overtaking", "overtaking", 0.6, 6.0), Encounter("head_on", "head_on", 1.0),
+             Encounter("right_crossing", "right_crossing", 1.0), Encounter("left_crossing", "left_crossing", 1.0))
+"""§4.2.3's four encounters on the nominal hull with the 1.0 m/s wind towards east."""
+
+
+def scenario_env(image_size_px: int, overrides: dict) -> tuple[A.AvoidVecEnv, dict]:
+    nominal = V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0, **overrides)
+    env = A.AvoidVecEnv(len(SCENARIOS), seed=0, randomisation=V.NO_RANDOMISATION, nominal=nominal,
+                        image_size_px=image_size_px)
+    env.reset()
+    v0 = nominal.hull_speed_mps
+    for i, sc in enumerate(SCENARIOS):
+        course = encounter_course(sc.encounter, A.REFERENCE_HEADING_RAD, math.radians(sc.course_offset_deg))
+        start = collision_course_start((0, 0), A.REFERENCE_HEADING_RAD, v0, course, sc.speed_mps, sc.distance_m)
+        env.place(i, A.ENCOUNTERS.index(sc.encounter), start, course, sc.speed_mps, C.OBSTACLE_RADIUS_M, v0)
+    return env, env.observe_after_place(np.arange(len(SCENARIOS)))
+
+
+def plot_encounters(records: list[dict], path: Path) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(records), figsize=(4 * len(records), 4.6))
+    for ax, rec in zip(np.atleast_1d(axes), records):
+        own, obs = np.array(rec["track"]), np.array(rec["obstacle"])
+        ax.plot(own[:, 0], own[:, 1], color="tab:red", lw=2, label="own ship")
+        ax.plot(obs[:, 0], obs[:, 1], color="0.3", lw=1.5, ls="--", label="obstacle")
+        for k in range(0, len(own), 10):  # same-time markers every 2 s
+            ax.plot([own[k, 0], obs[k, 0]], [own[k, 1], obs[k, 1]], color="0.85", lw=0.6)
+        ax.add_patch(plt.Circle(obs[-1], C.OBSTACLE_RADIUS_M, color="0.3", alpha=0.5))
+        ax.add_patch(plt.Circle(own[-1], C.SAFETY_RADIUS_M, color="tab:red", alpha=0.25))
+        outcome = "collision" if rec["collision"] else ("clear" if rec["success"] else "truncated")
+        ax.set_title(f"{rec['encounter'].replace('_', '-')}: {outcome}\nclosest {rec['min_clearance_m']:.2f} m, "
+                     f"starboard {rec['max_starboard_deg']:.0f}°, COLREGs {'yes' if rec['colregs_compliant'] else 'no'}",
+                     fontsize=9)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x' (m, starboard +)")
+    np.atleast_1d(axes)[0].set_ylabel("y' (m, along the reference heading)")
+    np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
+    fig.suptitle("Obstacle avoidance, local frame of the locked reference (cf. paper Figure 20)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
+def evaluate_avoid(ctx) -> list[dict]:
+    """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
+    from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
+
+    policy = AvoidPolicy(ctx.checkpoint)
+    ctx.checkpoint_info = {"path": str(ctx.checkpoint), "global_step": policy.global_step,
+                           "image_size_px": policy.image_size_px}
+    records = []
+    if ctx.random:
+        rand = VesselRandomisation() if ctx.randomise else NO_RANDOMISATION
+        env = A.AvoidVecEnv(ctx.episodes, seed=ctx.seed, randomisation=rand, image_size_px=policy.image_size_px,
+                            nominal=V.VesselParams(**ctx.overrides))
+        obs, _ = env.reset()
+        if ctx.overrides:
+            for k, v in ctx.overrides.items():
+                getattr(env.params, k)[:] = v
+        eps = run_encounters(env, policy, obs)
+        records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": "ppo",
+                        "seed": ctx.seed, "metrics": summarise(eps),
+                        "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
+                                                                               "lateral", "clearance")} for e in eps]})
+    if ctx.scenarios:
+        env, obs = scenario_env(policy.image_size_px, ctx.overrides)
+        eps = run_encounters(env, policy, obs)
+        for sc, e in zip(SCENARIOS, eps):
+            records.append({"module": "avoid", "kind": "scenario", "scenario": sc.name, "controller": "ppo",
+                            "metrics": {k: v for k, v in e.items() if k not in ("heading_dev", "lateral", "clearance")}})
+        if ctx.figures:
+            ctx.figure_paths.append(plot_encounters(eps, Path(ctx.out_dir) / "fig20_avoid.png"))
+    return records
+
+
+def format_avoid(records: list[dict]) -> str:
+    lines = [f"{'avoid':<7}{'set':<16}{'n':>6}{'coll':>7}{'clear':>7}{'trunc':>7}{'colregs':>9}{'stbd':>7}{'min_clr':>9}"]
+    for r in records:
+        m = r["metrics"]
+        if r["kind"] == "random":
+            lines.append(f"{'':<7}{'random':<16}{m['episodes']:>6}{m['collision_rate']:>7.3f}{m['success_rate']:>7.3f}"
+                         f"{m['truncation_rate']:>7.3f}{'':>9}{'':>7}{m['min_clearance_m']['p5']:>9.2f}")
+            for enc, pe in m["per_encounter"].items():
+                lines.append(f"{'':<7}{'  ' + enc:<16}{pe['episodes']:>6}{pe['collision_rate']:>7.3f}"
+                             f"{pe['success_rate']:>7.3f}{'':>7}{pe['colregs_compliance']:>9.3f}"
+                             f"{pe['starboard_manoeuvre_rate']:>7.3f}")
+        else:
+            lines.append(f"{'':<7}{r['scenario']:<16}{1:>6}{float(m['collision']):>7.3f}{float(m['success']):>7.3f}"
+                         f"{float(m['truncated']):>7.3f}{float(m['colregs_compliant']):>9.3f}"
+                         f"{float(m['starboard_manoeuvre']):>7.3f}{m['min_clearance_m']:>9.2f}")
+    lines.append("coll/clear/trunc: outcome rates; colregs: compliance with the encounter's duty; stbd: starboard "
+                 "manoeuvre rate; min_clr: closest approach, obstacle surface to own-ship centre (p5 for random, m)")
+    return "\n".join(lines)
