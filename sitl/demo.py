@@ -22,7 +22,7 @@ from runtime import observations as ob
 from runtime.conventions import clip_rudder
 from runtime.radar_image import RadarImageEncoder
 from sitl import vessel as V
-from sitl.plot import mission_chart
+from runtime.plot import mission_chart
 from sitl.radar import beam_angles, cast_radar
 from sitl.world import buoys, obstacle_vessels
 

@@ -1,4 +1,4 @@
-"""North-up mission charts drawn with OpenCV (no matplotlib needed by the base install).
+"""North-up mission charts drawn with OpenCV (a runtime dependency; no matplotlib needed).
 
 :func:`mission_chart` draws the paper's Figure 21: the own ship's track coloured by
 the module that steered each stretch (circle blue, goal-directed yellow, avoidance
