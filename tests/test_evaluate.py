@@ -135,9 +135,9 @@ def make_checkpoint(path, task):
 
     from training import ppo
 
-    cfg = ppo.PPOConfig.for_task(task, total_steps=0)
-    obs_dim = 4 if task == "circle" else 3
-    model = ppo.make_model(cfg, {"obs": np.zeros((1, obs_dim), np.float32)})
+    cfg = ppo.PPOConfig.for_task(task, total_steps=0, image_size_px=32)
+    obs_dim = {"circle": 4, "goal": 3, "avoid": 6}[task]
+    model = ppo.make_model(cfg, {"obs": np.zeros((1, obs_dim), np.float32), "motion": np.zeros((1, 6), np.float32)})
     opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     path.parent.mkdir(parents=True, exist_ok=True)
     ppo.save_checkpoint(path, cfg, model, opt, ppo.RunningMeanStd((obs_dim,)), ppo.RunningMeanStd(), 1234, 1)
@@ -146,7 +146,7 @@ def make_checkpoint(path, task):
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
-    for task in ("goal", "circle"):
+    for task in ("goal", "circle", "avoid"):
         make_checkpoint(root / task / "checkpoint.pt", task)
     return root
 
@@ -175,7 +175,7 @@ def test_harness_end_to_end_on_untrained_checkpoints(checkpoints, tmp_path, caps
     assert rand["metrics"]["episodes"] == 3 and len(rand["episodes"]) == 3
     scen = next(r for r in res["results"] if r["scenario"] == "circle_inside_2m" and r["controller"] == "los")
     assert len(scen["trajectory"]["x"]) == scen["metrics"]["steps"] + 1
-    names = {"fig17_goal.png", "fig18_circle.png"} | {f"fig19_{s.name}.png" for s in E.SCENARIOS["circle"]}
+    names = {"fig17_goal.png", "fig18_circle.png", "fig20_avoid.png"} | {f"fig19_{s.name}.png" for s in E.SCENARIOS["circle"]}
     assert {p.name for p in tmp_path.glob("*.png")} == names
     for name in names:
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
