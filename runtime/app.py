@@ -163,6 +163,8 @@ class MissionRunner:
         self.event(None, f"vehicle system {link.target_system} found (mode {link.telemetry.mode})")
         link.request_telemetry()
         link.wait_position(a.position_timeout)
+        if self.mission.origin is None:  # the vehicle's home anchors the frame, as the world simulator's does
+            link._wait(lambda: link.telemetry.home is not None, 3.0, resend=link.request_telemetry, resend_every_s=1.0)
         tel = link.telemetry
         origin = self.mission.origin or tel.home or (tel.lat_deg, tel.lon_deg)
         x0, y0 = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)

@@ -68,9 +68,10 @@ ENCOUNTERS = ("overtaking", "head_on", "right_crossing", "left_crossing")
 
 
 def encounter_course(encounter: str, own_heading_rad: float, course_offset_rad: float = 0.0) -> float:
-    """Obstacle course (ENU) for an encounter: head-on reciprocal, overtaken same course,
-    right-crossing from starboard (own heading − 90° − … i.e. crossing right to left),
-    left-crossing from port; plus ``course_offset_rad``."""
+    """Obstacle course (ENU) for an encounter, plus ``course_offset_rad``: head-on the
+    reciprocal of the own heading; overtaking (the own ship overtakes) the same heading;
+    right-crossing the own heading + 90° (it comes from starboard and crosses right to
+    left); left-crossing the own heading − 90° (from port, left to right)."""
     base = {"head_on": math.pi, "overtaking": 0.0, "right_crossing": math.pi / 2, "left_crossing": -math.pi / 2}
     if encounter not in base:
         raise ValueError(f"unknown encounter {encounter!r}; expected one of {ENCOUNTERS}")
