@@ -22,14 +22,14 @@ mission: buoys.yaml            # buoys (and origin, if any) shared with the runt
 obstacles:
   - id: O1
     encounter: head_on
-    trigger: {x: 0.0, y: 20.0, radius_m: 4.0}     # on the leg home -> B1
+    trigger: {x: 0.0, y: 60.0, radius_m: 30.0}    # 30 m before B1: any approach path crosses this circle
     distance_m: 11.0
     speed_mps: 1.0
     radius_m: 0.75
     assumed_own_speed_mps: 2.0
   - id: O2
     encounter: right_crossing
-    trigger: {x: 20.0, y: 70.0, radius_m: 6.0}    # on the leg B1 -> B2 (about 35 % of the way)
+    trigger: {x: 50.0, y: 90.0, radius_m: 32.0}   # 32 m before B2, i.e. on the leg B1 -> B2
     distance_m: 11.0
     speed_mps: 1.0
     radius_m: 0.75

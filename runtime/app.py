@@ -100,13 +100,21 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--throttle-channel", type=int, default=3)
     ap.add_argument("--pwm", default="1100,1500,1900", help="RC PWM min,trim,max in µs (default 1100,1500,1900)")
     ap.add_argument("--cruise-throttle", type=float, default=LinkConfig.cruise_throttle,
-                    help="normalised throttle during the mission (default %(default)s → 1540 µs)")
+                    help="normalised throttle during the mission (default %(default)s → 1550 µs, ≈ 2 m/s on "
+                         "ArduPilot's SITL motorboat)")
+    ap.add_argument("--radar-timeout", type=float, default=30.0, help="seconds to wait for the first radar scan")
     ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the vehicle")
     ap.add_argument("--position-timeout", type=float, default=120.0, help="seconds to wait for a usable position")
     ap.add_argument("--arm-timeout", type=float, default=90.0, help="seconds to retry arming")
     ap.add_argument("--link-lost-timeout", type=float, default=60.0, help="give up after the link is lost this long")
     ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    sim = ap.add_argument_group("embedded simulator (no --link)")
+    sim.add_argument("--scenario", type=Path, help="world scenario (default: the scenario next to the mission "
+                                                   "that flies it, else the mission's buoys and no traffic)")
+    sim.add_argument("--speedup", type=float, help="simulation clock speed-up (default 5)")
+    sim.add_argument("--hull", choices=("ours", "ardurover"), help="mock autopilot hull preset (default ours)")
+    sim.add_argument("--out-dir", type=Path, help="folder for the mission PNG, log and figures (default out/)")
     return ap
 
 
@@ -123,6 +131,9 @@ class MissionRunner:
         self.faults: list[str] = []
         self.track: list[tuple[float, float, float, str]] = []
         self.summary: dict = {}
+        self.plan = None
+        self._last_progress = -math.inf
+        self._poses: deque[BoatState] = deque(maxlen=50)
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict) -> None:
@@ -154,7 +165,15 @@ class MissionRunner:
         age_s = (time.monotonic() - received_wall) * self.clock_rate.rate
         if age_s > RADAR_STALE_S:
             return None
-        return RadarScan(now_vehicle_s - age_s, scan.ranges_m, scan.angles_rad, scan.range_max_m)
+        stamp = now_vehicle_s - age_s
+        return RadarScan(stamp, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(stamp))
+
+    def _pose_at(self, t_s: float):
+        """The boat's (x, y, heading) at vehicle time ``t_s``, from the recent poses (nearest)."""
+        if not self._poses:
+            return None
+        best = min(self._poses, key=lambda b: abs(b.t_s - t_s))
+        return best.x_m, best.y_m, best.heading_rad
 
     # ------------------------------------------------------------ the mission
     def start(self) -> tuple:
@@ -164,7 +183,7 @@ class MissionRunner:
         link.request_telemetry()
         link.wait_position(a.position_timeout)
         if self.mission.origin is None:  # the vehicle's home anchors the frame, as the world simulator's does
-            link._wait(lambda: link.telemetry.home is not None, 3.0, resend=link.request_telemetry, resend_every_s=1.0)
+            link.wait_for(lambda: link.telemetry.home is not None, 3.0, resend=link.request_telemetry, resend_every_s=1.0)
         tel = link.telemetry
         origin = self.mission.origin or tel.home or (tel.lat_deg, tel.lon_deg)
         x0, y0 = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
@@ -174,8 +193,15 @@ class MissionRunner:
                            np.asarray(resolved.home_xy, float))
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
         decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size))
+        self.plan = plan
         self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
                                f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
+        if self.radar is not None:  # no steering before the radar is seen to work
+            self.event(tel.boot_s, f"waiting for radar scans on {self.args.radar_key!r}")
+            if not link.wait_for(lambda: self.radar.latest() is not None, a.radar_timeout):
+                raise LinkError(f"no radar scan on {self.args.radar_key!r} within {a.radar_timeout:.0f} s "
+                                f"(received {self.radar.received}, malformed {self.radar.malformed})")
+            self.event(link.telemetry.boot_s, "radar scans arriving")
         link.set_mode(ARDUROVER_MODES["MANUAL"])
         self.event(link.telemetry.boot_s, "MANUAL confirmed")
         if a.arm:
@@ -234,6 +260,7 @@ class MissionRunner:
             if boat is None:
                 link.send_rc(0.0, 0.0)
                 continue
+            self._poses.append(boat)
             scan = self._scan(vt)
             if self.radar is not None and scan is None:
                 if not blind:
@@ -262,6 +289,12 @@ class MissionRunner:
             steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(rudder)), cfg.cruise_throttle)
             self.track.append((boat.x_m, boat.y_m, vt, cmd.module))
             self._publish(vt, boat, cmd, rudder, steer_pwm, thr_pwm)
+            if not self.args.quiet and vt - self._last_progress >= 10.0:
+                self._last_progress = vt
+                target = (f"buoy {plan.buoy_ids[cmd.buoy_index]} θ_total {math.degrees(cmd.theta_total_rad):+4.0f}°"
+                          if cmd.phase == "circle" else cmd.phase)
+                near = f"{cmd.min_range_m:4.1f} m" if math.isfinite(cmd.min_range_m) else "clear"
+                self.out(f"[{vt:7.1f} s] {cmd.module:6s} {target:28s} at ({boat.x_m:6.1f}, {boat.y_m:6.1f}) m  radar {near}")
 
     def _publish(self, vt, boat, cmd, rudder, steer_pwm, thr_pwm, blind=False) -> None:
         record = {"t": vt, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad,
@@ -317,11 +350,11 @@ def main(argv=None) -> int:
     if args.link is None:
         from runtime.embedded import run_embedded  # the built-in simulator on loopback
 
-        return run_embedded(args, argv)
+        return run_embedded(args, mission, policies)
     return fly(args, mission, policies, pwm)
 
 
-def fly(args, mission, policies, pwm) -> int:
+def fly(args, mission, policies, pwm, runner_box: dict | None = None) -> int:
     from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session
 
     link_cfg = LinkConfig(source_system=args.source_system, target_system=args.target_system,
@@ -335,6 +368,8 @@ def fly(args, mission, policies, pwm) -> int:
     link = VehicleLink(args.link, link_cfg)
     log = open(args.log, "a") if args.log else None
     runner = MissionRunner(args, mission, policies, link, radar, status, log)
+    if runner_box is not None:
+        runner_box["runner"] = runner
 
     def on_signal(signum, _frame):
         raise Interrupted(signum)

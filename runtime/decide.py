@@ -63,6 +63,9 @@ class RadarScan:
     ranges_m: np.ndarray
     angles_rad: np.ndarray
     range_max_m: float = C.RADAR_RANGE_M
+    pose: tuple[float, float, float] | None = None
+    """Own ship (x, y, heading) when the scan was taken, if known; masking of the target buoy
+    uses it, so a turning boat does not smear the buoy's returns out of the mask."""
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,8 @@ class DecideAndEncode:
     def _masked(self, boat: BoatState, scan: RadarScan) -> np.ndarray:
         if self.phase != CIRCLE:
             return sanitize_ranges(scan.ranges_m, scan.range_max_m)
-        return mask_known_buoy(scan.ranges_m, scan.angles_rad, (boat.x_m, boat.y_m), boat.heading_rad,
+        x, y, heading = scan.pose if scan.pose is not None else (boat.x_m, boat.y_m, boat.heading_rad)
+        return mask_known_buoy(scan.ranges_m, scan.angles_rad, (x, y), heading,
                                self.target_xy, C.BUOY_RADIUS_M + self.cfg.buoy_mask_margin_m, scan.range_max_m)
 
     def _approaching(self, t_s: float, min_range: float, range_max: float) -> bool:

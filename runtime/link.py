@@ -51,8 +51,9 @@ class LinkConfig:
     pwm_min_us: int = 1100
     pwm_trim_us: int = 1500
     pwm_max_us: int = 1900
-    cruise_throttle: float = 0.1
-    """Normalised throttle while the mission runs (0.1 → 1540 µs: ~2 m/s on ArduPilot's SITL motorboat)."""
+    cruise_throttle: float = 0.125
+    """Normalised throttle while the mission runs: 0.125 → 1550 µs, 1521 µs at the servo after
+    ArduRover's 30 µs dead zone, ≈ 2.06 m/s on ArduPilot's SITL motorboat (v = sqrt(0.2·(servo − 1500)))."""
     telemetry_rate_hz: float = 10.0
     heartbeat_period_s: float = 1.0
     signing_key: bytes | None = None
@@ -206,7 +207,7 @@ class VehicleLink:
         self.conn.mav.rc_channels_override_send(self.target_system, self.target_component, *channels)
 
     # ------------------------------------------------------------------ blocking steps
-    def _wait(self, condition, timeout_s: float, resend=None, resend_every_s: float = 1.0) -> bool:
+    def wait_for(self, condition, timeout_s: float, resend=None, resend_every_s: float = 1.0) -> bool:
         deadline = self.clock() + timeout_s
         last = -math.inf
         while self.clock() < deadline:
@@ -221,12 +222,12 @@ class VehicleLink:
         return False
 
     def wait_heartbeat(self, timeout_s: float = 30.0) -> None:
-        if not self._wait(lambda: self.telemetry.heartbeat_wall_s > -math.inf, timeout_s):
+        if not self.wait_for(lambda: self.telemetry.heartbeat_wall_s > -math.inf, timeout_s):
             raise LinkError(f"no vehicle HEARTBEAT within {timeout_s:.0f} s")
 
     def wait_position(self, timeout_s: float = 120.0) -> None:
         """Wait until position and attitude arrive and the position is a real fix."""
-        ok = self._wait(lambda: self.telemetry.has_fix and self.telemetry.heading_rad is not None, timeout_s,
+        ok = self.wait_for(lambda: self.telemetry.has_fix and self.telemetry.heading_rad is not None, timeout_s,
                         resend=self.request_telemetry, resend_every_s=5.0)
         if not ok:
             raise LinkError(f"no usable position from the vehicle within {timeout_s:.0f} s "
@@ -236,7 +237,7 @@ class VehicleLink:
         """Request an ArduRover mode and wait until the HEARTBEAT reports it."""
         def send():
             self.command_long(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
-        if not self._wait(lambda: self.telemetry.mode == mode, timeout_s, resend=send):
+        if not self.wait_for(lambda: self.telemetry.mode == mode, timeout_s, resend=send):
             got = MODE_NAMES.get(self.telemetry.mode, self.telemetry.mode)
             raise LinkError(f"vehicle did not enter {MODE_NAMES.get(mode, mode)} within {timeout_s:.0f} s "
                             f"(still {got}){self._last_text()}")
@@ -245,7 +246,7 @@ class VehicleLink:
         """Arm, retrying while pre-arm checks fail (EKF/GPS settling); confirmed from HEARTBEAT."""
         def send():
             self.command_long(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        if not self._wait(lambda: self.telemetry.armed, timeout_s, resend=send, resend_every_s=retry_every_s):
+        if not self.wait_for(lambda: self.telemetry.armed, timeout_s, resend=send, resend_every_s=retry_every_s):
             raise LinkError(f"vehicle refused to arm for {timeout_s:.0f} s{self._last_text()}")
 
     def _last_text(self) -> str:
