@@ -98,7 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--target-system", type=int, help="only accept this vehicle system id (default: first heard)")
     ap.add_argument("--steering-channel", type=int, default=1)
     ap.add_argument("--throttle-channel", type=int, default=3)
-    ap.add_argument("--pwm", default="1100,1500,1900", help="RC PWM min,trim,max in µs (default 1100,1500,1900)")
+    ap.add_argument("--pwm", help="RC PWM min,trim,max in µs for both channels (default: the vehicle's "
+                                  "RCn_MIN/TRIM/MAX, else 1000,1500,2000)")
     ap.add_argument("--cruise-throttle", type=float, default=LinkConfig.cruise_throttle,
                     help="normalised throttle during the mission (default %(default)s → 1550 µs, ≈ 2 m/s on "
                          "ArduPilot's SITL motorboat)")
@@ -202,6 +203,9 @@ class MissionRunner:
                 raise LinkError(f"no radar scan on {self.args.radar_key!r} within {a.radar_timeout:.0f} s "
                                 f"(received {self.radar.received}, malformed {self.radar.malformed})")
             self.event(link.telemetry.boot_s, "radar scans arriving")
+        if a.pwm is None:
+            for note in link.read_rc_ranges():
+                self.event(link.telemetry.boot_s, note)
         link.set_mode(ARDUROVER_MODES["MANUAL"])
         self.event(link.telemetry.boot_s, "MANUAL confirmed")
         if a.arm:
@@ -335,13 +339,15 @@ def main(argv=None) -> int:
     except MissionError as e:
         print(f"usv-runtime: invalid mission, nothing sent to the vehicle:\n{e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        pwm = tuple(int(v) for v in args.pwm.split(","))
-        if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
-            raise ValueError
-    except ValueError:
-        print(f"usv-runtime: --pwm expects min,trim,max with min < trim < max, got {args.pwm!r}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    pwm = None
+    if args.pwm is not None:
+        try:
+            pwm = tuple(int(v) for v in args.pwm.split(","))
+            if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
+                raise ValueError
+        except ValueError:
+            print(f"usv-runtime: --pwm expects min,trim,max with min < trim < max, got {args.pwm!r}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
         policies = load_policies(args.models or default_models_dir())
     except PolicyFileError as e:
@@ -359,12 +365,13 @@ def fly(args, mission, policies, pwm, runner_box: dict | None = None) -> int:
 
     link_cfg = LinkConfig(source_system=args.source_system, target_system=args.target_system,
                           steering_channel=args.steering_channel, throttle_channel=args.throttle_channel,
-                          pwm_min_us=pwm[0], pwm_trim_us=pwm[1], pwm_max_us=pwm[2],
                           cruise_throttle=args.cruise_throttle,
                           telemetry_rate_hz=max(10.0, 2.0 / control_period_s(policies)))
     session = open_session(args.zenoh_connect, args.zenoh_listen, args.zenoh_config)
     radar = RadarSubscriber(session, args.radar_key)
     status = StatusPublisher(session, args.status_key)
+    if pwm is not None:
+        link_cfg.steering_pwm_us = link_cfg.throttle_pwm_us = pwm
     link = VehicleLink(args.link, link_cfg)
     log = open(args.log, "a") if args.log else None
     runner = MissionRunner(args, mission, policies, link, radar, status, log)

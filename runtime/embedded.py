@@ -140,7 +140,7 @@ def run_embedded(args, mission, policies) -> int:
     t0 = time.monotonic()
     runner_box = {}
     try:
-        code = fly(args, mission, policies, (1100, 1500, 1900), runner_box=runner_box)
+        code = fly(args, mission, policies, None, runner_box=runner_box)
     finally:
         _stop(world, "world")
         _stop(mock, "mock")

@@ -48,12 +48,14 @@ class LinkConfig:
     """Accept vehicle messages from this system only; None: the first autopilot heard."""
     steering_channel: int = 1
     throttle_channel: int = 3
-    pwm_min_us: int = 1100
-    pwm_trim_us: int = 1500
-    pwm_max_us: int = 1900
-    cruise_throttle: float = 0.125
-    """Normalised throttle while the mission runs: 0.125 → 1550 µs, 1521 µs at the servo after
-    ArduRover's 30 µs dead zone, ≈ 2.06 m/s on ArduPilot's SITL motorboat (v = sqrt(0.2·(servo − 1500)))."""
+    steering_pwm_us: tuple[int, int, int] = (1000, 1500, 2000)
+    """(min, trim, max) of the steering RC channel; ArduRover SITL's RC1_MIN/TRIM/MAX. The
+    runtime reads the vehicle's own RCn_MIN/TRIM/MAX at start-up (:meth:`VehicleLink.read_rc_ranges`)."""
+    throttle_pwm_us: tuple[int, int, int] = (1000, 1500, 2000)
+    cruise_throttle: float = 0.1
+    """Normalised throttle while the mission runs: 0.1 → 1550 µs on a 1000–2000 channel, 1521 µs
+    at the servo after ArduRover's 30 µs dead zone, ≈ 2.06 m/s on ArduPilot's SITL motorboat
+    (v = sqrt(0.2·(servo − 1500)))."""
     telemetry_rate_hz: float = 10.0
     heartbeat_period_s: float = 1.0
     signing_key: bytes | None = None
@@ -79,6 +81,7 @@ class Telemetry:
     yaw_rate_rps: float = 0.0
     home: tuple[float, float] | None = None
     statustext: deque = field(default_factory=lambda: deque(maxlen=20))
+    params: dict = field(default_factory=dict)
     ignored_foreign: int = 0
     bad_data: int = 0
 
@@ -153,6 +156,8 @@ class VehicleLink:
             t.home = (msg.latitude * 1e-7, msg.longitude * 1e-7)
         elif kind == "STATUSTEXT":
             t.statustext.append(msg.text)
+        elif kind == "PARAM_VALUE":
+            t.params[msg.param_id] = float(msg.param_value)
         return 1
 
     def _clock_tick(self, boot_s: float, wall: float) -> None:
@@ -191,8 +196,8 @@ class VehicleLink:
 
     def send_rc(self, steering: float, throttle: float) -> tuple[int, int]:
         """Steering and throttle in [-1, 1] (ArduRover signs) as RC override PWM; returns the PWM sent."""
-        steer_pwm = cv.normalised_to_pwm(steering, self.cfg.pwm_min_us, self.cfg.pwm_trim_us, self.cfg.pwm_max_us)
-        thr_pwm = cv.normalised_to_pwm(throttle, self.cfg.pwm_min_us, self.cfg.pwm_trim_us, self.cfg.pwm_max_us)
+        steer_pwm = cv.normalised_to_pwm(steering, *self.cfg.steering_pwm_us)
+        thr_pwm = cv.normalised_to_pwm(throttle, *self.cfg.throttle_pwm_us)
         channels = [UINT16_IGNORE] * 8
         channels[self.cfg.steering_channel - 1] = steer_pwm
         channels[self.cfg.throttle_channel - 1] = thr_pwm
@@ -208,6 +213,8 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ blocking steps
     def wait_for(self, condition, timeout_s: float, resend=None, resend_every_s: float = 1.0) -> bool:
+        """Poll (and keep our heartbeat going) until ``condition()`` or the timeout; ``resend`` is
+        called every ``resend_every_s`` meanwhile. Returns whether the condition came true."""
         deadline = self.clock() + timeout_s
         last = -math.inf
         while self.clock() < deadline:
@@ -232,6 +239,30 @@ class VehicleLink:
         if not ok:
             raise LinkError(f"no usable position from the vehicle within {timeout_s:.0f} s "
                             f"(last GLOBAL_POSITION_INT lat/lon: {self.telemetry.lat_deg}, {self.telemetry.lon_deg})")
+
+    def read_params(self, names, timeout_s: float = 3.0) -> dict[str, float]:
+        """PARAM_REQUEST_READ each name; returns those the vehicle answered within the timeout."""
+        def send():
+            for name in names:
+                if name not in self.telemetry.params:
+                    self.conn.mav.param_request_read_send(self.target_system, self.target_component,
+                                                          name.encode(), -1)
+        self.wait_for(lambda: all(n in self.telemetry.params for n in names), timeout_s, resend=send)
+        return {n: self.telemetry.params[n] for n in names if n in self.telemetry.params}
+
+    def read_rc_ranges(self, timeout_s: float = 3.0) -> list[str]:
+        """Adopt the vehicle's RCn_MIN/TRIM/MAX for the steering and throttle channels; returns
+        a line per channel saying which range is used."""
+        notes = []
+        for attr, ch in (("steering_pwm_us", self.cfg.steering_channel), ("throttle_pwm_us", self.cfg.throttle_channel)):
+            names = [f"RC{ch}_MIN", f"RC{ch}_TRIM", f"RC{ch}_MAX"]
+            got = self.read_params(names, timeout_s)
+            if len(got) == 3 and got[names[0]] < got[names[1]] < got[names[2]]:
+                setattr(self.cfg, attr, tuple(int(round(got[n])) for n in names))
+                notes.append(f"RC{ch} range {getattr(self.cfg, attr)} µs from the vehicle")
+            else:
+                notes.append(f"RC{ch} range {getattr(self.cfg, attr)} µs (vehicle did not report {', '.join(names)})")
+        return notes
 
     def set_mode(self, mode: int, timeout_s: float = 10.0) -> None:
         """Request an ArduRover mode and wait until the HEARTBEAT reports it."""

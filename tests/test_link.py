@@ -22,7 +22,9 @@ def free_udp_port():
 
 
 class ScriptedBoat(threading.Thread):
-    """A minimal ArduRover-like peer: heartbeats, modes, arming after refusals, RC capture."""
+    """A minimal ArduRover-like peer: heartbeats, modes, arming after refusals, RC capture, RC params."""
+
+    PARAMS = {"RC1_MIN": 1100, "RC1_TRIM": 1500, "RC1_MAX": 1900, "RC3_MIN": 1000, "RC3_TRIM": 1500, "RC3_MAX": 2000}
 
     def __init__(self, port, refuse_arms=2, sysid=1):
         super().__init__(daemon=True)
@@ -63,6 +65,11 @@ class ScriptedBoat(threading.Thread):
                         self.conn.mav.statustext_send(MAV.MAV_SEVERITY_CRITICAL, b"PreArm: GPS not healthy")
                     else:
                         self.armed = msg.param1 == 1
+            elif kind == "PARAM_REQUEST_READ":
+                name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                if name in self.PARAMS:
+                    self.conn.mav.param_value_send(name.encode(), self.PARAMS[name], MAV.MAV_PARAM_TYPE_INT16,
+                                                   len(self.PARAMS), 0)
             elif kind == "RC_CHANNELS_OVERRIDE":
                 self.overrides.append((msg.get_srcSystem(), msg.chan1_raw, msg.chan2_raw, msg.chan3_raw))
 
@@ -97,14 +104,18 @@ def test_heartbeat_mode_arm_and_overrides(boat_and_link):
     link.arm(timeout_s=10, retry_every_s=0.2)
     assert link.telemetry.armed and boat.armed
     assert any("PreArm" in s for s in link.telemetry.statustext)
-    # rudder to port (+δ) is ArduRover steering −1: PWM below trim
+    # the vehicle's own RC ranges are adopted
+    notes = link.read_rc_ranges(timeout_s=3)
+    assert link.cfg.steering_pwm_us == (1100, 1500, 1900) and link.cfg.throttle_pwm_us == (1000, 1500, 2000)
+    assert all("from the vehicle" in n for n in notes)
+    # rudder to port (+δ) is ArduRover steering −1: PWM below trim; cruise 0.1 of 500 µs above trim
     steer, thr = link.send_rc(-1.0, 0.1)
-    assert (steer, thr) == (1100, 1540)
+    assert (steer, thr) == (1100, 1550)
     link.release_rc()
     deadline = time.monotonic() + 3
     while len(boat.overrides) < 2 and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert boat.overrides[0] == (255, 1100, 65535, 1540)
+    assert boat.overrides[0] == (255, 1100, 65535, 1550)
     assert boat.overrides[1] == (255, 0, 65535, 0)
     deadline = time.monotonic() + 3
     while boat.gcs_heartbeats < 1 and time.monotonic() < deadline:
