@@ -1,0 +1,79 @@
+"""SITL-in-the-loop: the whole chain over real sockets.
+
+* the embedded mission (mock ArduRover autopilot + world simulator as separate processes,
+  UDP MAVLink, Zenoh on loopback, ONNX policies) — always runs;
+* the same runtime against a user-installed ArduRover SITL — skipped with the reason when
+  no binary is found (ArduPilot cannot be installed by this project).
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sitl.ardurover import SitlNotFound, find_binary, find_defaults
+
+
+def run_runtime(args, timeout_s):
+    return subprocess.run([sys.executable, "-m", "runtime.app", *args], capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+@pytest.mark.slow
+def test_embedded_multi_buoy_mission_completes(tmp_path):
+    proc = run_runtime(["--mission", "examples/buoys.yaml", "--speedup", "8", "--out-dir", str(tmp_path)], 300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    events = [json.loads(line) for line in (tmp_path / "mission-log.jsonl").read_text().splitlines()]
+    texts = [e["event"] for e in events if "event" in e]
+    assert any("buoy B1 inspected" in t for t in texts) and any("buoy B2 inspected" in t for t in texts)
+    assert "home reached" in texts
+    assert texts.index(next(t for t in texts if "B1 inspected" in t)) < texts.index(
+        next(t for t in texts if "B2 inspected" in t)) < texts.index("home reached")
+    assert any("-> avoid" in t for t in texts), "the scripted encounters never engaged the avoidance module"
+    ticks = [e for e in events if "module" in e]
+    assert {"circle", "goal", "avoid"} <= {t["module"] for t in ticks}
+    # the control period is the policies' 0.2 s on the vehicle clock
+    dts = [b["t"] - a["t"] for a, b in zip(ticks, ticks[1:]) if a["module"] == b["module"] != "blind"]
+    assert 0.19 <= sorted(dts)[len(dts) // 2] <= 0.21
+    figures = json.loads((tmp_path / "mission-figures.json").read_text())
+    assert figures["exit_code"] == 0 and set(figures["closest_approach_m"]) == {"O1", "O2"}
+    assert all(v is not None for v in figures["closest_approach_m"].values()), "an encounter never spawned"
+    assert (tmp_path / "mission.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_invalid_mission_sends_nothing_and_exits_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("buoys:\n  - id: B1\n    position: {x: 1}\n")
+    proc = run_runtime(["--mission", str(bad), "--link", "udpin:127.0.0.1:9"], 60)
+    assert proc.returncode == 2 and "position.y" in proc.stderr and "nothing sent" in proc.stderr
+
+
+def _ardurover_or_skip():
+    try:
+        binary = find_binary()
+        find_defaults(binary)
+    except SitlNotFound as e:
+        pytest.skip(str(e))
+
+
+@pytest.mark.sitl
+def test_runtime_flies_one_buoy_on_ardurover_sitl(tmp_path):
+    _ardurover_or_skip()
+    from sitl.ardurover import ArduRoverSitl
+
+    mission = tmp_path / "one.yaml"
+    mission.write_text("buoys:\n  - id: B1\n    position: {x: 0.0, y: 25.0}\n")
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(f"mission: {mission}\n")
+    with ArduRoverSitl(speedup=5, workdir=tmp_path / "sitl"):
+        world = subprocess.Popen([sys.executable, "-m", "sitl.world_sim", "--scenario", str(scenario), "--link",
+                                  "tcp:127.0.0.1:5762", "--zenoh-listen", "tcp/127.0.0.1:7461", "--quiet"])
+        try:
+            proc = run_runtime(["--mission", str(mission), "--link", "tcp:127.0.0.1:5760", "--arm",
+                                "--zenoh-connect", "tcp/127.0.0.1:7461", "--position-timeout", "120",
+                                "--log", str(tmp_path / "log.jsonl")], 600)
+        finally:
+            world.terminate()
+            world.wait(10)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
