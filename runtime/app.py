@@ -135,6 +135,7 @@ class MissionRunner:
         self.plan = None
         self._last_progress = -math.inf
         self._poses: deque[BoatState] = deque(maxlen=50)
+        self._last_scan_wall = -math.inf
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict) -> None:
@@ -163,6 +164,7 @@ class MissionRunner:
         if latest is None:
             return None
         scan, received_wall = latest
+        self._last_scan_wall = received_wall
         age_s = (time.monotonic() - received_wall) * self.clock_rate.rate
         if age_s > RADAR_STALE_S:
             return None
@@ -216,7 +218,7 @@ class MissionRunner:
     def run(self) -> int:
         decide, origin, plan = self.start()
         link, cfg = self.link, self.link.cfg
-        last_tick = -math.inf
+        next_tick = -math.inf
         lost_since = None
         blind = False
         t_start = None
@@ -248,13 +250,26 @@ class MissionRunner:
                 except LinkError as e:
                     self.event(tel.boot_s, f"could not re-confirm MANUAL: {e}")
                     continue
-                last_tick = -math.inf
+                next_tick = -math.inf
 
-            vt = link.vehicle_time_s()
-            if vt is None or vt - last_tick < self.period_s - 1e-6:
-                time.sleep(0.002)
+            # pacing: one tick per control period of the vehicle clock (extrapolated between
+            # telemetry messages), taken as soon as a scan newer than the last one used has
+            # arrived — so the override follows the scan within milliseconds — from a quarter
+            # period before the tick's due time, and never later than half a period after it
+            vt = link.vehicle_time_s(self.clock_rate.rate, max_extrapolation_s=self.period_s)
+            if vt is None or vt < next_tick - 0.25 * self.period_s:
+                time.sleep(0.0005)
                 continue
-            last_tick = vt  # paced by the vehicle clock; no catch-up bursts after a gap
+            if self.radar is not None:
+                latest = self.radar.latest()
+                fresh = latest is not None and latest[1] > self._last_scan_wall
+                if not fresh and vt < next_tick + 0.5 * self.period_s:
+                    time.sleep(0.0005)
+                    continue
+            elif vt < next_tick:
+                time.sleep(0.0005)
+                continue
+            next_tick = next_tick + self.period_s if abs(vt - next_tick) < self.period_s else vt + self.period_s
             t_start = vt if t_start is None else t_start
             if vt - t_start > self.args.max_mission_time:
                 self.event(vt, f"mission not complete after {self.args.max_mission_time:.0f} s: giving up")

@@ -71,6 +71,8 @@ class Telemetry:
     system_status: int | None = None
     boot_s: float | None = None
     """Vehicle clock (time_boot_ms / 1000) of the newest timed message."""
+    boot_wall_s: float = -math.inf
+    """Local monotonic time when ``boot_s`` was received."""
     position_boot_s: float | None = None
     lat_deg: float | None = None
     lon_deg: float | None = None
@@ -165,10 +167,16 @@ class VehicleLink:
         if t.boot_s is not None and boot_s < t.boot_s - 1.0:
             t.statustext.append(f"[runtime] vehicle clock went back from {t.boot_s:.1f} s to {boot_s:.1f} s: reboot?")
         t.boot_s = boot_s
+        t.boot_wall_s = wall
 
-    def vehicle_time_s(self) -> float | None:
-        """The newest vehicle clock reading (s since the autopilot booted), None before any."""
-        return self.telemetry.boot_s
+    def vehicle_time_s(self, rate: float | None = None, max_extrapolation_s: float = 0.5) -> float | None:
+        """The vehicle clock (s since the autopilot booted), None before any reading. With
+        ``rate`` (vehicle seconds per wall second) it is extrapolated from the newest reading
+        to now, by at most ``max_extrapolation_s``."""
+        t = self.telemetry
+        if t.boot_s is None or rate is None:
+            return t.boot_s
+        return t.boot_s + min((self.clock() - t.boot_wall_s) * rate, max_extrapolation_s)
 
     def heartbeat_age_s(self) -> float:
         return self.clock() - self.telemetry.heartbeat_wall_s

@@ -1,0 +1,229 @@
+"""Runtime latency and memory (issue 5 targets), measured side by side in one run.
+
+    python bench/bench_runtime.py [--ticks 2000] [--seconds 20]
+
+A. One control tick with the avoidance module active, in process: decode a 360-beam
+   LaserScan (CDR bytes), mask the target buoy, detect, encode the radar image, build the
+   local-frame motion vector, run the ONNX policy, convert and send the RC override over
+   a real UDP socket. For the shipped avoidance model's image size and, when torch is
+   installed, a freshly initialised 256×256 model. Target: median ≤ 3 ms, p99 ≤ 10 ms.
+B. Across processes on loopback: this script plays the vehicle (pymavlink over UDP,
+   vehicle clock = wall clock) and the radar (Zenoh publisher, 10 Hz); ``usv-runtime``
+   runs as its own process between them with an obstacle in view, so every tick runs the
+   avoidance policy. Latency = RC override received − newest scan published before it.
+   Target: p99 ≤ 15 ms. Also the runtime process's peak resident memory (target ≤ 300 MB).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pymavlink import mavutil  # noqa: E402
+
+from runtime import conventions as cv  # noqa: E402
+from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan  # noqa: E402
+from runtime.laserscan import decode_laserscan, encode_laserscan  # noqa: E402
+from runtime.policy import default_models_dir, load_policies, load_policy  # noqa: E402
+
+MAV = mavutil.mavlink
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def obstacle_ranges(n_beams=360, distance_m=2.5, radius_m=0.75):
+    """A circle dead ahead: d·cos δ − sqrt(R² − d² sin² δ) where a beam meets it."""
+    ang = np.arange(n_beams) * 2 * math.pi / n_beams
+    delta = np.remainder(ang + math.pi, 2 * math.pi) - math.pi
+    disc = radius_m**2 - (distance_m * np.sin(delta)) ** 2
+    hit = (disc >= 0) & (np.cos(delta) > 0)
+    return np.where(hit, distance_m * np.cos(delta) - np.sqrt(np.where(hit, disc, 0.0)), 10.0)
+
+
+def pct(values, q):
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+# ------------------------------------------------------------------------- A. in process
+def tick_latency(avoid_policy, ticks: int) -> list[float]:
+    plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
+    unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px))
+    sink = free_port()
+    out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sink}", source_system=255)
+    payload = encode_laserscan(obstacle_ranges(), 0.0, 2 * math.pi / 360, 0.0, 10.0, 1.0)
+    times = []
+    for k in range(ticks + 50):
+        t0 = time.perf_counter()
+        scan = decode_laserscan(payload)
+        boat = BoatState(0.2 * k, 0.0, 0.4 * k, math.pi / 2, 0.0, 2.0, 0.0)
+        cmd = unit.update(boat, RadarScan(boat.t_s, scan.ranges_m, scan.angles_rad, scan.range_max_m))
+        rudder = float(avoid_policy.run(cmd.inputs).reshape(-1)[0])
+        steer = cv.normalised_to_pwm(cv.rudder_to_steering(rudder), 1000, 1500, 2000)
+        out.mav.rc_channels_override_send(1, 1, steer, 65535, 1550, 65535, 65535, 65535, 65535, 65535)
+        if k >= 50:  # warm-up excluded
+            times.append((time.perf_counter() - t0) * 1e3)
+        assert cmd.module == "avoid"
+    out.close()
+    return times
+
+
+def fresh_avoid_model(size_px: int, folder: Path):
+    try:
+        from export.to_onnx import export_policy, fresh_checkpoint
+    except Exception as e:  # torch missing
+        print(f"(no {size_px}px case: {e})")
+        return None
+    ckpt = folder / f"avoid{size_px}.pt"
+    fresh_checkpoint(ckpt, "avoid", seed=0, image_size_px=size_px, global_step=0)
+    onnx_path = folder / "avoid.onnx"
+    export_policy(ckpt, onnx_path, parity_samples=50)
+    return load_policy(onnx_path, "avoid")
+
+
+# ------------------------------------------------------------------------- B. across processes
+class BenchVehicle(threading.Thread):
+    """Heartbeat, position and attitude at 20 Hz on the wall clock; records RC override arrivals."""
+
+    def __init__(self, port: int):
+        super().__init__(daemon=True)
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        self.stop = threading.Event()
+        self.overrides: list[float] = []
+        self.mode, self.armed, self.t0 = 0, False, time.monotonic()
+
+    def run(self):
+        last = 0.0
+        while not self.stop.is_set():
+            now = time.monotonic()
+            if now - last >= 0.05:
+                last = now
+                boot = int((now - self.t0) * 1000)
+                base = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+                self.conn.mav.heartbeat_send(MAV.MAV_TYPE_SURFACE_BOAT, MAV.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                             self.mode, MAV.MAV_STATE_ACTIVE)
+                self.conn.mav.global_position_int_send(boot, int(22.25e7), int(113.53e7), 0, 0, 200, 0, 0, 0)
+                self.conn.mav.attitude_send(boot, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            msg = self.conn.recv_match(blocking=True, timeout=0.002)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "RC_CHANNELS_OVERRIDE" and msg.chan1_raw not in (0, 65535):
+                self.overrides.append(time.monotonic())
+            elif kind == "COMMAND_LONG" and msg.command == MAV.MAV_CMD_DO_SET_MODE:
+                self.mode = int(msg.param2)
+
+
+def rss_mb(pid: int) -> float:
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def cross_process(seconds: float):
+    import zenoh
+
+    from runtime.radar_input import open_session
+
+    work = Path(tempfile.mkdtemp(prefix="usv-bench-"))
+    mission = work / "far.yaml"
+    mission.write_text("buoys:\n  - id: FAR\n    position: {x: 0.0, y: 500.0}\n")
+    mav_port, z_port = free_port(), free_port(socket.SOCK_STREAM)
+    vehicle = BenchVehicle(mav_port)
+    vehicle.start()
+    session = open_session(listen=[f"tcp/127.0.0.1:{z_port}"])
+    pub = session.declare_publisher("usv/radar/scan")
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--link",
+                             f"udpin:127.0.0.1:{mav_port}", "--zenoh-connect", f"tcp/127.0.0.1:{z_port}", "--quiet",
+                             "--max-mission-time", str(seconds * 3)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    ranges = obstacle_ranges()
+    published: list[float] = []
+    peak_rss = 0.0
+    t_end = time.monotonic() + seconds
+    t_first = time.monotonic()
+    k = 0
+    while time.monotonic() < t_end and proc.poll() is None:
+        stamp = time.monotonic() - vehicle.t0
+        payload = encode_laserscan(ranges, 0.0, 2 * math.pi / 360, 0.0, 10.0, stamp)
+        published.append(time.monotonic())
+        pub.put(payload)
+        k += 1
+        if k % 10 == 0:
+            peak_rss = max(peak_rss, rss_mb(proc.pid))
+        time.sleep(max(0.0, t_first + 0.1 * k - time.monotonic()))  # 10 Hz
+    err = ""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    else:
+        err = proc.stderr.read()
+    vehicle.stop.set()
+    vehicle.join(2)
+    session.close()
+    pub_arr = np.array(published)
+    lat = []
+    for t in vehicle.overrides:
+        i = np.searchsorted(pub_arr, t) - 1
+        if i >= 0:
+            lat.append((t - pub_arr[i]) * 1e3)
+    return lat[10:], peak_rss, err
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ticks", type=int, default=2000)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    args = ap.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    shipped = load_policies(default_models_dir())["avoid"]
+    rows = [(f"tick, avoid active, shipped model ({shipped.image_size_px}x{shipped.image_size_px})",
+             tick_latency(shipped, args.ticks))]
+    with tempfile.TemporaryDirectory() as d:
+        big = fresh_avoid_model(256, Path(d))
+        if big is not None:
+            rows.append(("tick, avoid active, 256x256 model (fresh weights)", tick_latency(big, args.ticks)))
+    lat, rss, err = cross_process(args.seconds)
+    print(f"{'figure':60s} {'n':>6s} {'median':>9s} {'p99':>9s} {'target':>16s}")
+    for name, t in rows:
+        ok = "ok" if statistics.median(t) <= 3 and pct(t, 99) <= 10 else "MISSED"
+        print(f"{name:60s} {len(t):6d} {statistics.median(t):8.2f}ms {pct(t, 99):8.2f}ms {'≤3 / ≤10 ms ' + ok:>16s}")
+    if lat:
+        ok = "ok" if pct(lat, 99) <= 15 else "MISSED"
+        print(f"{'scan published -> RC override on the wire (2 processes)':60s} {len(lat):6d} "
+              f"{statistics.median(lat):8.2f}ms {pct(lat, 99):8.2f}ms {'p99 ≤15 ms ' + ok:>16s}")
+    else:
+        print("scan -> override: no overrides received; runtime said:\n" + err[-2000:])
+    print(f"{'usv-runtime peak resident memory':60s} {'':6s} {rss:8.1f}MB {'':9s} "
+          f"{'≤300 MB ' + ('ok' if rss <= 300 else 'MISSED'):>16s}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
