@@ -158,6 +158,7 @@ def cross_process(seconds: float):
     pub = session.declare_publisher("usv/radar/scan")
     proc = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--link",
                              f"udpin:127.0.0.1:{mav_port}", "--zenoh-connect", f"tcp/127.0.0.1:{z_port}", "--quiet",
+                             "--log", str(work / "runtime.jsonl"),
                              "--max-mission-time", str(seconds * 3)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     ranges = obstacle_ranges()
@@ -193,6 +194,12 @@ def cross_process(seconds: float):
         i = np.searchsorted(pub_arr, t) - 1
         if i >= 0:
             lat.append((t - pub_arr[i]) * 1e3)
+    import json
+    ages = [r["scan_age_ms"] for r in map(json.loads, (work / "runtime.jsonl").read_text().splitlines())
+            if r.get("scan_age_ms") is not None] if (work / "runtime.jsonl").exists() else []
+    if ages:
+        print(f"(runtime side: scan received -> tick start, median {statistics.median(ages):.2f} ms, "
+              f"p99 {pct(ages, 99):.2f} ms over {len(ages)} ticks)")
     return lat[10:], peak_rss, err
 
 

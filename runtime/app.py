@@ -136,6 +136,7 @@ class MissionRunner:
         self._last_progress = -math.inf
         self._poses: deque[BoatState] = deque(maxlen=50)
         self._last_scan_wall = -math.inf
+        self.scan_age_wall_ms = None
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict) -> None:
@@ -169,6 +170,7 @@ class MissionRunner:
         if age_s > RADAR_STALE_S:
             return None
         stamp = now_vehicle_s - age_s
+        self.scan_age_wall_ms = (time.monotonic() - received_wall) * 1e3
         return RadarScan(stamp, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(stamp))
 
     def _pose_at(self, t_s: float):
@@ -219,6 +221,7 @@ class MissionRunner:
         decide, origin, plan = self.start()
         link, cfg = self.link, self.link.cfg
         next_tick = -math.inf
+        window_open_wall = None
         lost_since = None
         blind = False
         t_start = None
@@ -253,23 +256,29 @@ class MissionRunner:
                 next_tick = -math.inf
 
             # pacing: one tick per control period of the vehicle clock (extrapolated between
-            # telemetry messages), taken as soon as a scan newer than the last one used has
-            # arrived — so the override follows the scan within milliseconds — from a quarter
-            # period before the tick's due time, and never later than half a period after it
+            # telemetry messages). Within a quarter period either side of the due time a tick
+            # waits for a scan newer than the last one used, so the override follows the scan
+            # within milliseconds; the schedule drifts towards the scans' phase so that, with
+            # a steady radar, every tick finds a fresh scan at once.
             vt = link.vehicle_time_s(self.clock_rate.rate, max_extrapolation_s=self.period_s)
             if vt is None or vt < next_tick - 0.25 * self.period_s:
                 time.sleep(0.0005)
                 continue
+            if window_open_wall is None:
+                window_open_wall = now_wall
             if self.radar is not None:
                 latest = self.radar.latest()
-                fresh = latest is not None and latest[1] > self._last_scan_wall
-                if not fresh and vt < next_tick + 0.5 * self.period_s:
+                # fresh: arrived since this tick's window opened (and not used yet)
+                fresh = latest is not None and latest[1] >= window_open_wall and latest[1] > self._last_scan_wall
+                if not fresh and vt < next_tick + 0.25 * self.period_s:
                     time.sleep(0.0005)
                     continue
             elif vt < next_tick:
                 time.sleep(0.0005)
                 continue
-            next_tick = next_tick + self.period_s if abs(vt - next_tick) < self.period_s else vt + self.period_s
+            lag = vt - next_tick
+            next_tick = next_tick + self.period_s + 0.5 * lag if abs(lag) < self.period_s else vt + self.period_s
+            window_open_wall = None
             t_start = vt if t_start is None else t_start
             if vt - t_start > self.args.max_mission_time:
                 self.event(vt, f"mission not complete after {self.args.max_mission_time:.0f} s: giving up")
@@ -323,6 +332,7 @@ class MissionRunner:
                   "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
                   "obstacle": cmd.obstacle if cmd else None,
                   "min_range": cmd.min_range_m if cmd and math.isfinite(cmd.min_range_m) else None,
+                  "scan_age_ms": self.scan_age_wall_ms,
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}
         self.log(record)
@@ -381,7 +391,7 @@ def fly(args, mission, policies, pwm, runner_box: dict | None = None) -> int:
     link_cfg = LinkConfig(source_system=args.source_system, target_system=args.target_system,
                           steering_channel=args.steering_channel, throttle_channel=args.throttle_channel,
                           cruise_throttle=args.cruise_throttle,
-                          telemetry_rate_hz=max(10.0, 2.0 / control_period_s(policies)))
+                          telemetry_rate_hz=max(25.0, 5.0 / control_period_s(policies)))
     session = open_session(args.zenoh_connect, args.zenoh_listen, args.zenoh_config)
     radar = RadarSubscriber(session, args.radar_key)
     status = StatusPublisher(session, args.status_key)
