@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime import conventions as cv
+from runtime.actuation import RudderFilter
 from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan
 from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
 from runtime.mission import MissionError, load_mission
@@ -103,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--cruise-throttle", type=float, default=LinkConfig.cruise_throttle,
                     help="normalised throttle during the mission (default %(default)s → 1550 µs, ≈ 2 m/s on "
                          "ArduPilot's SITL motorboat)")
+    ap.add_argument("--rudder-filter", type=float, metavar="TAU_S",
+                    help="first-order low-pass on the rudder command, seconds (default 0 = none; 0.6 for a hull "
+                         "that turns without lag, such as ArduPilot's SITL motorboat: see runtime/actuation.py)")
     ap.add_argument("--radar-timeout", type=float, default=30.0, help="seconds to wait for the first radar scan")
     ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the vehicle")
     ap.add_argument("--position-timeout", type=float, default=120.0, help="seconds to wait for a usable position")
@@ -128,6 +132,7 @@ class MissionRunner:
         self.link, self.radar, self.status, self.log_file = link, radar, status, log
         self.out = out
         self.period_s = control_period_s(policies)
+        self.rudder_filter = RudderFilter(args.rudder_filter or 0.0, self.period_s)
         self.clock_rate = ClockRate()
         self.faults: list[str] = []
         self.track: list[tuple[float, float, float, str]] = []
@@ -314,6 +319,7 @@ class MissionRunner:
                 self.faults.append(f"{vt:.1f} s: {cmd.module} policy returned {rudder}")
                 self.event(vt, f"fault: non-finite {cmd.module} output, rudder amidships")
                 rudder = 0.0
+            rudder = self.rudder_filter(rudder)
             steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(rudder)), cfg.cruise_throttle)
             self.track.append((boat.x_m, boat.y_m, vt, cmd.module))
             self._publish(vt, boat, cmd, rudder, steer_pwm, thr_pwm)

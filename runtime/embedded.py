@@ -137,6 +137,8 @@ def run_embedded(args, mission, policies) -> int:
     args.link = f"udpin:127.0.0.1:{p_runtime}"
     args.zenoh_connect = list(args.zenoh_connect) + [f"tcp/127.0.0.1:{z_port}"]
     args.arm = True
+    if getattr(args, "hull", None) == "ardurover" and args.rudder_filter is None:
+        args.rudder_filter = 0.6  # the lag-free SITL motorboat needs the steering actuator lag (runtime/actuation.py)
     t0 = time.monotonic()
     runner_box = {}
     try:

@@ -136,7 +136,7 @@ class PolicyController:
 
     name = "ppo"
 
-    def __init__(self, checkpoint_path: str | Path, action: str = "mean"):
+    def __init__(self, checkpoint_path: str | Path, action: str = "mean", rudder_filter_s: float = 0.0):
         import torch
 
         from training.ppo import load_policy
@@ -148,6 +148,8 @@ class PolicyController:
         self.model, self.cfg, ckpt = load_policy(self.path)
         self.task = self.cfg.task
         self.global_step = int(ckpt.get("global_step", 0))
+        self.rudder_filter_s = rudder_filter_s
+        self._filter = None
         self.update = int(ckpt.get("update", 0))
 
     def info(self) -> dict:
@@ -158,16 +160,21 @@ class PolicyController:
     def reset(self, env: NavVecEnv) -> None:
         if env.task != self.task:
             raise ValueError(f"checkpoint {self.path} is a {self.task!r} policy, the environment is {env.task!r}")
+        from runtime.actuation import RudderFilter
+
+        self._filter = RudderFilter(self.rudder_filter_s, env.dt_s, np.zeros(env.n_envs))
 
     def act(self, env: NavVecEnv) -> np.ndarray:
         obs = self._torch.as_tensor(env.observe())
         with self._torch.no_grad():
             if self.action == "mean":
-                return self.model.deterministic_rudder(obs)[:, 0].numpy().astype(float)
-            from training import networks as N
+                rudder = self.model.deterministic_rudder(obs)[:, 0].numpy().astype(float)
+            else:
+                from training import networks as N
 
-            alpha, beta = N.beta_params(self.model.actor(self.model.norm(obs)))
-            return N.unit_to_rudder(N.beta_mode(alpha, beta)).numpy().astype(float)
+                alpha, beta = N.beta_params(self.model.actor(self.model.norm(obs)))
+                rudder = N.unit_to_rudder(N.beta_mode(alpha, beta)).numpy().astype(float)
+        return self._filter(rudder) if self._filter is not None else rudder
 
 
 def buoy_to_port(env: NavVecEnv) -> np.ndarray:
@@ -498,6 +505,7 @@ class EvalContext:
     scenario_max_steps: int = SCENARIO_MAX_STEPS
     los_direction: str = "auto"
     policy_action: str = "mean"
+    rudder_filter_s: float = 0.0
     out_dir: Path = Path("out/eval")
     figures: bool = True
     progress: bool = True
@@ -539,7 +547,7 @@ def _scenario_records(ctx: EvalContext, controllers: list[Controller]) -> tuple[
 
 def evaluate_navigation(ctx: EvalContext) -> list[dict]:
     """Goal or circle: randomised batch and/or scenarios; the circle module adds the LOS baseline."""
-    policy = PolicyController(ctx.checkpoint, ctx.policy_action)
+    policy = PolicyController(ctx.checkpoint, ctx.policy_action, ctx.rudder_filter_s)
     if policy.task != ctx.module:
         raise CheckpointError(f"{ctx.checkpoint} holds a {policy.task!r} policy, not {ctx.module!r}")
     ctx.checkpoint_info = policy.info()
@@ -762,6 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="orbit direction of the LOS baseline (default auto: towards the side the buoy is on)")
     p.add_argument("--policy-action", choices=("mode", "mean"), default="mean",
                    help="deterministic action of the PPO policy: the Beta mean (default, as exported) or its mode")
+    p.add_argument("--rudder-filter", type=float, default=0.0, metavar="TAU_S",
+                   help="first-order rudder filter of the PPO policy (runtime.actuation; default 0: none)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -811,7 +821,7 @@ def main(argv: list[str] | None = None) -> int:
                           randomise=not args.no_randomise, overrides=overrides, random=not args.scenarios_only,
                           scenarios=not args.random_only, max_steps=args.max_steps,
                           scenario_max_steps=args.scenario_steps, los_direction=args.los_direction,
-                          policy_action=args.policy_action, out_dir=args.out, figures=not args.no_figures,
+                          policy_action=args.policy_action, rudder_filter_s=args.rudder_filter, out_dir=args.out, figures=not args.no_figures,
                           progress=not args.quiet)
         if not args.quiet:
             print(f"usv-eval: {module} ← {ctx.checkpoint}", file=sys.stderr, flush=True)
