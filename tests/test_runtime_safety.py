@@ -1,0 +1,119 @@
+"""usv-runtime's safety behaviour against the mock autopilot over real sockets.
+
+This test plays the radar (a Zenoh publisher it controls), so it can go silent; the
+vehicle is the mock ArduRover autopilot in its own process, so it can be frozen
+(SIGSTOP) to lose its heartbeat. The runtime's JSON-lines log is the observation.
+"""
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from runtime.laserscan import encode_laserscan
+from runtime.radar_input import open_session
+
+
+def free_port(kind=socket.SOCK_DGRAM):
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def read_log(path):
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass  # a line being written
+    return out
+
+
+def wait_event(path, text, timeout_s, publish=None):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if publish:
+            publish()
+        if any(text in r.get("event", "") for r in read_log(path)):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.slow
+def test_blind_heartbeat_loss_and_sigterm(tmp_path):
+    mission = tmp_path / "far.yaml"
+    mission.write_text("buoys:\n  - id: FAR\n    position: {x: 0.0, y: 400.0}\n")
+    log = tmp_path / "log.jsonl"
+    p_rt, z = free_port(), free_port(socket.SOCK_STREAM)
+    mock = subprocess.Popen([sys.executable, "-m", "sitl.mock_autopilot", "--out", f"udpout:127.0.0.1:{p_rt}",
+                             "--speedup", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    session = open_session(listen=[f"tcp/127.0.0.1:{z}"])
+    pub = session.declare_publisher("usv/radar/scan")
+    stamp = [0.0]
+
+    def publish():
+        stamp[0] += 0.1
+        pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, stamp[0]))
+
+    rt = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--link",
+                           f"udpin:127.0.0.1:{p_rt}", "--zenoh-connect", f"tcp/127.0.0.1:{z}", "--arm",
+                           "--log", str(log), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert wait_event(log, "armed", 30, publish), read_log(log)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 2.0:          # flying normally
+            publish()
+            time.sleep(0.05)
+        ticks = [r for r in read_log(log) if r.get("module") == "circle"]
+        assert ticks and ticks[-1]["throttle_pwm"] > 1500
+
+        # 1. radar silent for > 1 s of vehicle time: blind, throttle neutral, rudder amidships
+        assert wait_event(log, "radar stale", 5)
+        time.sleep(0.5)
+        blind = [r for r in read_log(log) if r.get("module") == "blind"]
+        assert blind and all(r["throttle_pwm"] == 1500 and r["steering_pwm"] == 1500 for r in blind)
+        assert wait_event(log, "radar back", 5, publish)
+
+        # 2. vehicle heartbeat lost (autopilot frozen): overrides stop, mission kept
+        n_ticks = len([r for r in read_log(log) if "module" in r])
+        os.kill(mock.pid, signal.SIGSTOP)
+        try:
+            assert wait_event(log, "heartbeat lost", 6, publish)
+            frozen = len([r for r in read_log(log) if "module" in r])
+            time.sleep(1.0)
+            assert len([r for r in read_log(log) if "module" in r]) == frozen  # nothing commanded meanwhile
+        finally:
+            os.kill(mock.pid, signal.SIGCONT)
+        assert wait_event(log, "heartbeat back", 10, publish)
+        assert wait_event(log, "re-confirming MANUAL", 1)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            publish()
+            time.sleep(0.05)
+        after = [r for r in read_log(log) if r.get("module") == "circle"]
+        assert len(after) > n_ticks - len(blind) and after[-1]["buoy_index"] == 0  # same mission, resumed
+
+        # 3. SIGTERM: overrides released, HOLD confirmed, exit 128 + 15
+        rt.send_signal(signal.SIGTERM)
+        out, _ = rt.communicate(timeout=15)
+        assert rt.returncode == 143, out
+        assert any("overrides released, HOLD confirmed" in r.get("event", "") for r in read_log(log))
+    finally:
+        if rt.poll() is None:
+            rt.kill()
+        mock.send_signal(signal.SIGINT)
+        mock.wait(10)
+        session.close()
