@@ -204,6 +204,10 @@ class MissionRunner:
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
         decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size))
         self.plan = plan
+        forced = [f"{i} ({d})" for i, d in zip(resolved.ids, resolved.directions) if d != "either"]
+        if forced:
+            self.event(tel.boot_s, "warning: orbit direction is not enforced yet — the circle policy chooses it; "
+                                   f"requested for {', '.join(forced)}; the direction flown is logged per buoy")
         self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
                                f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
         if self.radar is not None:  # no steering before the radar is seen to work

@@ -182,8 +182,9 @@ class DecideAndEncode:
             self.orbit.update(float(bearing), float(d - self.plan.orbit_radius_m[self.buoy_index]))
             laps = int(self.plan.laps[self.buoy_index])
             if abs(self.orbit.theta_total_rad) >= laps * 2 * math.pi - C.ORBIT_ANGLE_TOLERANCE_RAD:
+                flown = "ccw" if self.orbit.theta_total_rad > 0 else "cw"
                 events.append(f"buoy {self.plan.buoy_ids[self.buoy_index]} inspected "
-                              f"({self.orbit.theta_total_rad:+.2f} rad)")
+                              f"({self.orbit.theta_total_rad:+.2f} rad, {flown})")
                 self.buoy_index += 1
                 self.orbit = ob.OrbitProgress()
                 # the inspected buoy turns from masked target into an obstacle: its sudden
