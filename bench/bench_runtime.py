@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink import mavutil  # noqa: E402
 
 from runtime import conventions as cv  # noqa: E402
+from runtime.embedded import free_port  # noqa: E402
 from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan  # noqa: E402
 from runtime.laserscan import decode_laserscan, encode_laserscan  # noqa: E402
 from runtime.policy import default_models_dir, load_policies, load_policy  # noqa: E402
@@ -43,12 +44,6 @@ from runtime.policy import default_models_dir, load_policies, load_policy  # noq
 MAV = mavutil.mavlink
 
 
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def obstacle_ranges(n_beams=360, distance_m=2.5, radius_m=0.75):

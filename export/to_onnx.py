@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime as _dt
-import hashlib
 import json
 import math
 import os
@@ -61,6 +60,7 @@ from runtime import constants as C  # noqa: E402
 from runtime.conventions import RUDDER_LIMIT_RAD  # noqa: E402
 from runtime.observations import CIRCLE_OBS_NAMES, GOAL_OBS_NAMES, MOTION_NAMES  # noqa: E402
 from runtime.radar_image import CONTOUR_JOIN_MAX_M  # noqa: E402
+from runtime.policy import file_sha256  # noqa: E402
 from sitl.vessel import CONTROL_PERIOD_S  # noqa: E402
 from training import networks as N  # noqa: E402
 from training.ppo import PPOConfig, RunningMeanStd, load_policy, save_checkpoint  # noqa: E402
@@ -250,12 +250,6 @@ def git_commit(root: Path = ROOT) -> str:
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
 
 
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _utc_now() -> str:

@@ -677,26 +677,30 @@ def _node_lines(node, path: str, out: dict[str, int], depth: int = 0) -> None:
             _node_lines(item, p, out, depth + 1)
 
 
-def load_mission(path: str | os.PathLike) -> Mission:
-    """Read, parse and validate a mission file. Every failure is a :class:`MissionError`
-    naming the file: missing or unreadable file, not UTF-8, empty, YAML syntax (with line
-    and column), duplicate keys, and every schema and geometry problem."""
-    source = os.fspath(path)
+def read_yaml_file(source: str, kind: str = "mission", error: type[MissionError] | None = None) -> tuple[Any, Any]:
+    """(data, root node) of a YAML file read with the strict loader (duplicate keys refused).
+    Every failure — missing or unreadable file, not UTF-8, YAML syntax (with line and column)
+    — raises ``error`` (default :class:`MissionError`) naming the file; ``kind`` names the
+    file in the messages ("mission", "scenario")."""
+    error = error or MissionError
+
+    def fail(message: str, line: int | None = None, column: int | None = None):
+        return error(source, [MissionIssue("", message, line, column)])
+
     try:
         with open(source, "rb") as f:
             raw = f.read()
     except FileNotFoundError:
-        raise MissionError(source, [MissionIssue("", "cannot read the mission file: no such file")]) from None
+        raise fail(f"cannot read the {kind} file: no such file") from None
     except IsADirectoryError:
-        raise MissionError(source, [MissionIssue("", "cannot read the mission file: it is a directory")]) from None
+        raise fail(f"cannot read the {kind} file: it is a directory") from None
     except OSError as exc:
-        raise MissionError(source, [MissionIssue("", f"cannot read the mission file: {exc.strerror or exc}")]) from None
+        raise fail(f"cannot read the {kind} file: {exc.strerror or exc}") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise MissionError(source, [MissionIssue(
-            "", f"expected UTF-8 text, got byte 0x{raw[exc.start]:02x} at offset {exc.start}", line)]) from None
+        raise fail(f"expected UTF-8 text, got byte 0x{raw[exc.start]:02x} at offset {exc.start}",
+                   raw[:exc.start].count(b"\n") + 1) from None
     text = text.removeprefix("\ufeff")
 
     loader = None
@@ -708,21 +712,27 @@ def load_mission(path: str | os.PathLike) -> Mission:
         mark = exc.problem_mark or exc.context_mark
         problem = exc.problem or "invalid YAML"
         context = f" ({exc.context})" if exc.context else ""
-        raise MissionError(source, [MissionIssue(
-            "", f"invalid YAML: {problem}{context}",
-            mark.line + 1 if mark else None, mark.column + 1 if mark else None)]) from None
+        raise fail(f"invalid YAML: {problem}{context}", mark.line + 1 if mark else None,
+                   mark.column + 1 if mark else None) from None
     except yaml.reader.ReaderError as exc:
         line = text[:exc.position].count("\n") + 1
-        raise MissionError(source, [MissionIssue(
-            "", f"invalid YAML: unacceptable character #x{exc.character:04x} ({exc.reason})", line)]) from None
+        raise fail(f"invalid YAML: unacceptable character #x{exc.character:04x} ({exc.reason})", line) from None
     except yaml.YAMLError as exc:
-        raise MissionError(source, [MissionIssue("", f"invalid YAML: {exc}")]) from None
+        raise fail(f"invalid YAML: {exc}") from None
     except RecursionError:
-        raise MissionError(source, [MissionIssue("", "invalid YAML: nested too deeply")]) from None
+        raise fail("invalid YAML: nested too deeply") from None
     finally:
         if loader is not None:
             loader.dispose()
+    return data, node
 
+
+def load_mission(path: str | os.PathLike) -> Mission:
+    """Read, parse and validate a mission file. Every failure is a :class:`MissionError`
+    naming the file: missing or unreadable file, not UTF-8, empty, YAML syntax (with line
+    and column), duplicate keys, and every schema and geometry problem."""
+    source = os.fspath(path)
+    data, node = read_yaml_file(source, "mission")
     if data is None:
         raise MissionError(source, [MissionIssue(
             "", "the file is empty: expected a mapping with a 'buoys' list (see docs/mission-file.md)")])

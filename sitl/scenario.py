@@ -37,11 +37,11 @@ import yaml
 from runtime import conventions as cv
 from runtime.constants import BUOY_RADIUS_M, OBSTACLE_RADIUS_M, RADAR_BEAMS, RADAR_RANGE_M
 from runtime.mission import (
-    MAX_RANGE_M, Buoy, Mission, MissionError, MissionIssue, Position, load_mission, parse_mission,
+    MAX_RANGE_M, Buoy, Mission, MissionError, MissionIssue, Position, load_mission, parse_mission, read_yaml_file,
 )
 # the mission file's validation helpers: one implementation of every message and rule
 from runtime.mission import (  # private helpers, shared on purpose
-    _MISSING, _Checker, _check_id, _check_position, _describe, _node_lines, _StrictLoader,
+    _MISSING, _Checker, _check_id, _check_position, _describe, _node_lines,
 )
 from sitl.world import ENCOUNTERS
 
@@ -610,47 +610,11 @@ def parse_scenario(data: Any, source: str = "<scenario>", *, lines: Mapping[str,
 
 
 # ------------------------------------------------------------------ reading
-def _read_yaml(source: str) -> tuple[Any, Any]:
-    """(data, root node) of a YAML file read with the mission file's strict loader (duplicate keys
-    refused); every failure a :class:`ScenarioError` naming the file."""
-    def fail(message: str, line: int | None = None, column: int | None = None):
-        return ScenarioError(source, [MissionIssue("", message, line, column)])
-
-    try:
-        with open(source, "rb") as f:
-            raw = f.read()
-    except FileNotFoundError:
-        raise fail("cannot read the scenario file: no such file") from None
-    except IsADirectoryError:
-        raise fail("cannot read the scenario file: it is a directory") from None
-    except OSError as exc:
-        raise fail(f"cannot read the scenario file: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8").removeprefix("\ufeff")
-    except UnicodeDecodeError as exc:
-        raise fail(f"expected UTF-8 text, got byte 0x{raw[exc.start]:02x} at offset {exc.start}",
-                   raw[:exc.start].count(b"\n") + 1) from None
-    loader = _StrictLoader(text)
-    try:
-        node = loader.get_single_node()
-        data = loader.construct_document(node) if node is not None else None
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        context = f" ({exc.context})" if exc.context else ""
-        raise fail(f"invalid YAML: {exc.problem or 'invalid YAML'}{context}", mark.line + 1 if mark else None,
-                   mark.column + 1 if mark else None) from None
-    except (yaml.YAMLError, RecursionError) as exc:
-        raise fail(f"invalid YAML: {exc if isinstance(exc, yaml.YAMLError) else 'nested too deeply'}") from None
-    finally:
-        loader.dispose()
-    return data, node
-
-
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read, parse and validate a scenario file (and the mission file it names, relative to the
     scenario file's folder). Every failure is a :class:`ScenarioError` naming the file."""
     source = os.fspath(path)
-    data, node = _read_yaml(source)
+    data, node = read_yaml_file(source, "scenario", ScenarioError)
     if data is None:
         raise ScenarioError(source, [MissionIssue(
             "", "the file is empty: expected a mapping with buoys (or mission) and obstacles "

@@ -65,10 +65,14 @@ def test_example_is_the_papers_multi_buoy_scenario():
     assert s.wind.speed_mps == 1.0 and s.wind.towards_enu_rad == pytest.approx(0.0, abs=1e-12)  # towards east
     r = s.resolve(22.25, 113.53)
     np.testing.assert_allclose(r.buoy_xy, [[0.0, 60.0], [50.0, 90.0]])
-    # trigger on the leg home -> B1, the other on the leg B1 -> B2, both outside every orbit
-    assert r.obstacles[0].trigger_xy == (0.0, 20.0)
-    x, y = r.obstacles[1].trigger_xy
-    assert 0 < x < 50 and 60 < y < 90
+    # each trigger is a circle round the buoy of its leg, wide enough that any approach path
+    # fires it before the orbit (and the radar's reach of it), and excluding the leg's start:
+    # home for O1 (leg home -> B1), B1's orbit for O2 (leg B1 -> B2)
+    for o, buoy, leg_start, start_radius in ((r.obstacles[0], (0.0, 60.0), (0.0, 0.0), 0.0),
+                                             (r.obstacles[1], (50.0, 90.0), (0.0, 60.0), 5.0)):
+        assert o.trigger_xy == buoy
+        assert o.trigger_radius_m > 5.0 + s.radar.range_m
+        assert math.dist(buoy, leg_start) > o.trigger_radius_m + start_radius
 
 
 def test_defaults_and_compass_courses():

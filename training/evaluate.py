@@ -87,7 +87,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import math
 import shlex
@@ -98,6 +97,8 @@ from pathlib import Path
 from typing import Callable, Protocol
 
 import numpy as np
+
+from runtime.policy import file_sha256
 
 from runtime import constants as C
 from runtime.conventions import clip_rudder
@@ -399,12 +400,6 @@ def summarise(episodes: list[dict], task: str) -> dict:
     return out
 
 
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 # =========================================================================== scenarios
