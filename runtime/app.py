@@ -200,14 +200,10 @@ class MissionRunner:
         resolved = self.mission.resolve(origin[0], origin[1], boat_xy=(float(x0), float(y0)))
         plan = MissionPlan(tuple(resolved.ids), np.asarray(resolved.centres_xy, float),
                            np.asarray(resolved.orbit_radii_m, float), np.asarray(resolved.laps, int),
-                           np.asarray(resolved.home_xy, float))
+                           np.asarray(resolved.home_xy, float), tuple(resolved.directions))
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
         decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size))
         self.plan = plan
-        forced = [f"{i} ({d})" for i, d in zip(resolved.ids, resolved.directions) if d != "either"]
-        if forced:
-            self.event(tel.boot_s, "warning: orbit direction is not enforced yet — the circle policy chooses it; "
-                                   f"requested for {', '.join(forced)}; the direction flown is logged per buoy")
         self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
                                f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
         if self.radar is not None:  # no steering before the radar is seen to work
@@ -318,7 +314,7 @@ class MissionRunner:
                                 "closest_return_m": min_range_seen}
                 return EXIT_OK
             min_range_seen = min(min_range_seen, cmd.min_range_m)
-            rudder = float(self.policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
+            rudder = cmd.rudder_sign * float(self.policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
             if not math.isfinite(rudder):
                 self.faults.append(f"{vt:.1f} s: {cmd.module} policy returned {rudder}")
                 self.event(vt, f"fault: non-finite {cmd.module} output, rudder amidships")

@@ -12,6 +12,15 @@ Decision rules
 * Known buoys (DESIGN.md): returns within R_buoy + :attr:`DecideConfig.buoy_mask_margin_m`
   of the buoy being approached or circled are removed before detection and encoding;
   every other buoy stays an obstacle.
+* Orbit direction: for a buoy that asks for ``cw`` or ``ccw`` the goal-directed policy first
+  flies to the orbit's tangent point for that sense (:func:`orbit_entry_point`) and the
+  circle policy takes over 3 m before it (or within 1.5 m of the orbit); only progress in
+  the requested sense counts. A trained policy may prefer one sense; when the orbit builds
+  up 0.5 rad the wrong way the unit *mirrors* the circle policy's world — it is fed
+  [−θ_e, d_e, −r, −θ_total] and its rudder is negated, so the sense it prefers becomes the
+  requested one (once per buoy: the turn-round takes the policy a while). Should the boat still settle into the other
+  sense, a full lap that way also ends the inspection, with a warning, so the mission
+  always goes on.
 * Avoidance starts when the masked scan shows an *approaching* obstacle: some return
   closer than R_radar whose nearest range is closing faster than
   :attr:`DecideConfig.closing_speed_mps` over the last second, or any return inside
@@ -77,14 +86,40 @@ class MissionPlan:
     orbit_radius_m: np.ndarray
     laps: np.ndarray
     home_xy: np.ndarray
+    directions: tuple[str, ...] = ()
+    """Per buoy ``cw``, ``ccw`` or ``either`` (empty: all ``either``)."""
 
     @classmethod
-    def of(cls, buoy_xy, home_xy, orbit_radius_m=C.ORBIT_RADIUS_M, laps=1, buoy_ids=None) -> "MissionPlan":
+    def of(cls, buoy_xy, home_xy, orbit_radius_m=C.ORBIT_RADIUS_M, laps=1, buoy_ids=None,
+           directions=None) -> "MissionPlan":
         xy = np.asarray(buoy_xy, dtype=float).reshape(-1, 2)
         k = xy.shape[0]
         ids = tuple(buoy_ids) if buoy_ids is not None else tuple(f"B{i + 1}" for i in range(k))
+        dirs = tuple(directions) if directions is not None else ("either",) * k
         return cls(ids, xy, np.broadcast_to(np.asarray(orbit_radius_m, float), (k,)).copy(),
-                   np.broadcast_to(np.asarray(laps, int), (k,)).copy(), np.asarray(home_xy, dtype=float))
+                   np.broadcast_to(np.asarray(laps, int), (k,)).copy(), np.asarray(home_xy, dtype=float), dirs)
+
+    def direction(self, i: int) -> str:
+        return self.directions[i] if self.directions else "either"
+
+
+def orbit_entry_point(boat_xy, centre_xy, radius_m: float, direction: str):
+    """Tangent point of the orbit from the boat for a ``ccw`` or ``cw`` orbit, or None when the
+    boat is inside (or on) the orbit. Flying straight at it, the boat meets the orbit moving
+    along it in the requested sense, which is the sense the circle policy then keeps."""
+    b, c = np.asarray(boat_xy, float), np.asarray(centre_xy, float)
+    rel = b - c
+    d = float(np.hypot(*rel))
+    if d <= radius_m * 1.05:
+        return None
+    phi, beta = math.atan2(rel[1], rel[0]), math.acos(radius_m / d)
+    for a in (phi + beta, phi - beta):
+        t = c + radius_m * np.array([math.cos(a), math.sin(a)])
+        v, r = t - b, t - c
+        ccw = r[0] * v[1] - r[1] * v[0] > 0
+        if ccw == (direction == "ccw"):
+            return t
+    return None
 
 
 @dataclass(frozen=True)
@@ -110,6 +145,8 @@ class Command:
     obstacle: bool
     min_range_m: float
     events: list[str] = field(default_factory=list)
+    rudder_sign: float = 1.0
+    """Multiply the policy's rudder by this (−1 while the circle policy flies a mirrored world)."""
 
 
 def mask_known_buoy(ranges_m, angles_rad, boat_xy, heading_rad, buoy_xy, mask_radius_m, range_max_m):
@@ -129,6 +166,11 @@ class DecideAndEncode:
         self.phase = CIRCLE if len(plan.buoy_ids) else HOME
         self.buoy_index = 0
         self.orbit = ob.OrbitProgress()
+        self.entering = True
+        self.mirrored = False
+        self.mirror_flips = 0
+        self.preferred_sense: str | None = None
+        """The sense the unmirrored circle policy settled into, once seen."""
         self.avoiding = False
         self.reference = (0.0, 0.0, math.pi / 2)
         self.avoid_steps = 0
@@ -181,12 +223,29 @@ class DecideAndEncode:
             bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, buoy[0], buoy[1])
             self.orbit.update(float(bearing), float(d - self.plan.orbit_radius_m[self.buoy_index]))
             laps = int(self.plan.laps[self.buoy_index])
-            if abs(self.orbit.theta_total_rad) >= laps * 2 * math.pi - C.ORBIT_ANGLE_TOLERANCE_RAD:
-                flown = "ccw" if self.orbit.theta_total_rad > 0 else "cw"
-                events.append(f"buoy {self.plan.buoy_ids[self.buoy_index]} inspected "
-                              f"({self.orbit.theta_total_rad:+.2f} rad, {flown})")
+            wanted = self.plan.direction(self.buoy_index)
+            theta = self.orbit.theta_total_rad
+            done = laps * 2 * math.pi - C.ORBIT_ANGLE_TOLERANCE_RAD
+            progress = abs(theta) if wanted == "either" else (theta if wanted == "ccw" else -theta)
+            if wanted != "either" and progress < -0.5 and self.mirror_flips < 1 and not self.entering:
+                if not self.mirrored:
+                    self.preferred_sense = "cw" if wanted == "ccw" else "ccw"
+                self.mirrored = not self.mirrored
+                self.mirror_flips += 1
+                self.orbit = ob.OrbitProgress()
+                theta, progress = 0.0, 0.0
+                events.append(f"orbiting {self.plan.buoy_ids[self.buoy_index]} the wrong way: circle policy "
+                              f"{'mirrored' if self.mirrored else 'unmirrored'}")
+            if progress >= done or abs(theta) >= done:
+                flown = "ccw" if theta > 0 else "cw"
+                events.append(f"buoy {self.plan.buoy_ids[self.buoy_index]} inspected ({theta:+.2f} rad, {flown})"
+                              + ("" if progress >= done else f"; warning: {wanted} was requested"))
                 self.buoy_index += 1
                 self.orbit = ob.OrbitProgress()
+                self.entering = True
+                self.mirror_flips = 0
+                nxt = self.plan.direction(self.buoy_index) if self.buoy_index < len(self.plan.buoy_ids) else "either"
+                self.mirrored = self.preferred_sense is not None and nxt not in ("either", self.preferred_sense)
                 # the inspected buoy turns from masked target into an obstacle: its sudden
                 # appearance is not a closing obstacle, so the closing-speed history restarts
                 self._min_ranges.clear()
@@ -237,13 +296,28 @@ class DecideAndEncode:
 
         course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
         theta_e = ob.heading_error(course, bearing)
+        if self.phase == CIRCLE and self.entering:
+            wanted = self.plan.direction(self.buoy_index)
+            radius = float(self.plan.orbit_radius_m[self.buoy_index])
+            entry = None if wanted == "either" else orbit_entry_point((boat.x_m, boat.y_m), target, radius, wanted)
+            if entry is None or math.hypot(boat.x_m - entry[0], boat.y_m - entry[1]) < 3.0 or d - radius < 1.5:
+                self.entering = False
+            else:
+                e_bearing, e_dist = ob.goal_bearing(boat.x_m, boat.y_m, entry[0], entry[1])
+                obs = ob.goal_observation(ob.heading_error(course, e_bearing), e_dist, boat.yaw_rate_rps)
+                self._switch(boat.t_s, "goal", f"to the {wanted} entry of buoy {self.plan.buoy_ids[self.buoy_index]}",
+                             events)
+                return self._command("goal", {"obs": obs[None]}, obstacle, min_range, events)
         if self.phase == CIRCLE:
             radius = float(self.plan.orbit_radius_m[self.buoy_index])
             # beyond one lap the policy sees the progress of the current lap (it was trained on one)
             theta_obs = math.copysign(math.fmod(abs(self.orbit.theta_total_rad), 2 * math.pi), self.orbit.theta_total_rad)
-            obs = ob.circle_observation(theta_e, d - radius, boat.yaw_rate_rps, theta_obs)
+            sign = -1.0 if self.mirrored else 1.0
+            obs = ob.circle_observation(sign * theta_e, d - radius, sign * boat.yaw_rate_rps, sign * theta_obs)
             self._switch(boat.t_s, "circle", f"circle buoy {self.plan.buoy_ids[self.buoy_index]}", events)
-            return self._command("circle", {"obs": obs[None]}, obstacle, min_range, events)
+            cmd = self._command("circle", {"obs": obs[None]}, obstacle, min_range, events)
+            cmd.rudder_sign = sign
+            return cmd
         obs = ob.goal_observation(theta_e, d, boat.yaw_rate_rps)
         self._switch(boat.t_s, "goal", "return home", events)
         return self._command("goal", {"obs": obs[None]}, obstacle, min_range, events)

@@ -153,3 +153,36 @@ def test_radar_blind_during_avoidance_stops():
     u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), scan_at(0.0, (0.0, 0.0), math.pi / 2, [(0.0, 3.0, 0.75)]))
     cmd = u.update(BoatState(0.2, 0.0, 0.4, math.pi / 2, 0.0, 2.0, 0.0), None)
     assert cmd.module == "stop"
+
+
+def test_orbit_entry_point_geometry_by_hand():
+    from runtime.decide import orbit_entry_point
+    # boat 10 m south of a 5 m orbit: tangent points at ±60° from the boat's bearing
+    c = (0.0, 10.0)
+    ccw = orbit_entry_point((0.0, 0.0), c, 5.0, "ccw")
+    cw = orbit_entry_point((0.0, 0.0), c, 5.0, "cw")
+    # flying north, the ccw entry is on the east side (buoy to port), the cw on the west
+    np.testing.assert_allclose(ccw, [5 * math.sin(math.radians(60)), 10 - 5 * math.cos(math.radians(60))], atol=1e-9)
+    np.testing.assert_allclose(cw, [-5 * math.sin(math.radians(60)), 10 - 5 * math.cos(math.radians(60))], atol=1e-9)
+    assert orbit_entry_point((0.0, 8.0), c, 5.0, "ccw") is None      # inside the orbit
+
+
+def test_requested_direction_flies_to_the_entry_then_counts_only_that_sense():
+    u = DecideAndEncode(MissionPlan.of([(0.0, 30.0)], (0.0, 0.0), directions=("cw",)), DecideConfig(image_size_px=64))
+    cmd = u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), None)
+    assert cmd.module == "goal" and "cw entry" in u.switches[-1][3]
+    entry = np.array([-5 * math.sin(math.acos(5 / 30)), 30 - 5 * math.cos(math.acos(5 / 30))])
+    assert cmd.inputs["obs"][0, 1] == pytest.approx(np.hypot(*entry), abs=1e-4)
+    # near the entry: the circle policy takes over
+    cmd = u.update(BoatState(0.2, entry[0] + 1.0, entry[1] - 1.0, math.pi / 2, 0.0, 2.0, 0.0), None)
+    assert cmd.module == "circle"
+    # a counter-clockwise lap does not finish a clockwise inspection until a full lap (then with a warning)
+    t = 1.0
+    for k in range(120):
+        b = orbit_boat(t, (0.0, 30.0), 5.0, 0.4)
+        cmd = u.update(b, None)
+        t += 0.2
+        if cmd.phase != "circle":
+            break
+    assert u.preferred_sense == "ccw"   # it tried the mirrored world once and learned the preference
+    assert any("warning: cw was requested" in e for e in cmd.events)
