@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -126,6 +127,13 @@ def main(argv=None) -> int:
 
     log_fn, writer = _tensorboard_logger(out)
     out.mkdir(parents=True, exist_ok=True)
+    # provenance: every invocation of the run, in order (a resumed run may change its settings)
+    import json as _json
+    import time as _time
+    with open(out / "history.jsonl", "w" if args.restart or not args.resume else "a") as f:
+        f.write(_json.dumps({"utc": _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime()),
+                             "argv": ["usv-train", *(sys.argv[1:] if argv is None else argv)],
+                             "config": dataclasses.asdict(cfg)}) + "\n")
     try:
         path = train(cfg, out, resume=ckpt if args.resume else None, progress=not args.quiet, log_fn=log_fn)
     except KeyboardInterrupt:
