@@ -117,3 +117,42 @@ def test_blind_heartbeat_loss_and_sigterm(tmp_path):
         mock.send_signal(signal.SIGINT)
         mock.wait(10)
         session.close()
+
+
+class NanPolicy:
+    """A policy file stand-in whose output is not a number."""
+
+    control_period_s = 0.2
+    image_size_px = 64
+
+    def run(self, feeds):
+        return np.array([[np.nan]], np.float32)
+
+
+def test_non_finite_policy_output_gives_neutral_rudder_and_a_fault(tmp_path):
+    from runtime.app import EXIT_LINK_LOST, MissionRunner, build_parser
+    from runtime.link import LinkConfig, VehicleLink
+    from runtime.mission import load_mission
+
+    mission = tmp_path / "m.yaml"
+    mission.write_text("buoys:\n  - id: B1\n    position: {x: 0.0, y: 100.0}\n")
+    port = free_port()
+    mock = subprocess.Popen([sys.executable, "-m", "sitl.mock_autopilot", "--out", f"udpout:127.0.0.1:{port}",
+                             "--speedup", "4"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", LinkConfig())
+    args = build_parser().parse_args(["--mission", str(mission), "--quiet", "--max-mission-time", "3"])
+    log = open(tmp_path / "log.jsonl", "w")
+    nan = NanPolicy()
+    runner = MissionRunner(args, load_mission(mission), {"circle": nan, "goal": nan, "avoid": nan}, link,
+                           radar=None, status=None, log=log)
+    try:
+        assert runner.run() == EXIT_LINK_LOST          # stopped by --max-mission-time, not by a crash
+    finally:
+        runner.shutdown()
+        log.close()
+        link.close()
+        mock.send_signal(signal.SIGINT)
+        mock.wait(10)
+    assert runner.faults and "returned nan" in runner.faults[0]
+    ticks = [r for r in read_log(tmp_path / "log.jsonl") if r.get("module") == "circle"]
+    assert ticks and all(r["rudder"] == 0.0 and r["steering_pwm"] == 1500 for r in ticks)
