@@ -72,3 +72,13 @@ def test_smoke_training_runs_checkpoints_and_resumes(tmp_path, task):
     assert int(rows[-1]["global_step"]) == 2 * steps
     model, cfg, ckpt = load_policy(out / "checkpoint.pt")
     assert ckpt["global_step"] == 2 * steps and cfg.task == task
+
+
+def test_resume_keeps_the_checkpoints_settings(tmp_path):
+    out = tmp_path / "circle"
+    base = ["circle", "--n-envs", "4", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1"]
+    assert train_main([*base, "--steps", "512", "--orbit-radius-range", "3,12"]) == 0
+    # resuming without repeating --orbit-radius-range must not silently drop it
+    assert train_main([*base, "--steps", "1024", "--resume"]) == 0
+    _, cfg, ckpt = load_policy(out / "checkpoint.pt")
+    assert tuple(cfg.orbit_radius_range_m) == (3.0, 12.0) and ckpt["global_step"] == 1024

@@ -207,9 +207,9 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
         obs, _ = env.reset(seed=cfg.seed + 1_000_003 * start_update)
         obs = as_dict(obs)
     else:
-        with open(out_dir / "config.json", "w") as f:
-            json.dump(dataclasses.asdict(cfg), f, indent=2)
         metrics_path.unlink(missing_ok=True)
+    with open(out_dir / "config.json", "w") as f:  # the settings the run continues with
+        json.dump(dataclasses.asdict(cfg), f, indent=2)
 
     n, T = cfg.n_envs, cfg.num_steps
     buf_obs = {k: np.zeros((T, n, *v.shape[1:]), dtype=v.dtype) for k, v in obs.items()}

@@ -118,9 +118,10 @@ def main(argv=None) -> int:
     if args.orbit_radius_range:
         overrides["orbit_radius_range_m"] = args.orbit_radius_range
     cfg = PPOConfig.for_task(args.task, **overrides)
-    if args.resume:  # the run's own hyperparameters win over defaults; the step budget may grow
-        import json
-        saved = json.loads((out / "config.json").read_text())
+    if args.resume:  # the checkpoint's own hyperparameters win over defaults; the step budget may grow
+        import torch
+
+        saved = dict(torch.load(ckpt, map_location="cpu", weights_only=False)["config"])
         saved.update({k: v for k, v in overrides.items()
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m")})
         cfg = PPOConfig(**saved)
