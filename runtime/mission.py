@@ -482,19 +482,28 @@ def _check_radius(chk: _Checker, value: Any, path: str) -> float | None:
     return None
 
 
-def _check_direction(chk: _Checker, value: Any, path: str) -> str | None:
-    if isinstance(value, str) and value.strip().lower() in DIRECTIONS:
+def _check_choice(chk: _Checker, value: Any, path: str, choices: Sequence[str], aliases: Mapping[str, str],
+                  underscores: bool = False) -> str | None:
+    """One of ``choices`` (case-insensitive, trimmed), else an issue with a did-you-mean drawn
+    from ``aliases`` (keys without separators) or difflib (on the word with ``-``/spaces read
+    as ``_`` when ``underscores``)."""
+    if isinstance(value, str) and value.strip().lower() in choices:
         return value.strip().lower()
     hint = ""
     if isinstance(value, str):
         word = value.strip().lower()
-        close = _DIRECTION_ALIASES.get(word.replace("-", "").replace(" ", "").replace("_", ""))
+        close = aliases.get(word.replace("-", "").replace(" ", "").replace("_", ""))
         if close is None:
-            matches = difflib.get_close_matches(word, DIRECTIONS, n=1, cutoff=0.6)
+            probe = word.replace("-", "_").replace(" ", "_") if underscores else word
+            matches = difflib.get_close_matches(probe, choices, n=1, cutoff=0.6)
             close = matches[0] if matches else None
         hint = f"; did you mean {close!r}?" if close else ""
-    chk.add(path, f"expected one of cw, ccw, either, got {_describe(value)}{hint}")
+    chk.add(path, f"expected one of {', '.join(choices)}, got {_describe(value)}{hint}")
     return None
+
+
+def _check_direction(chk: _Checker, value: Any, path: str) -> str | None:
+    return _check_choice(chk, value, path, DIRECTIONS, _DIRECTION_ALIASES)
 
 
 def _check_laps(chk: _Checker, value: Any, path: str) -> int | None:

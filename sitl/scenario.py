@@ -23,7 +23,6 @@ Encounter geometry is :func:`sitl.world.encounter_course` and
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 import os
@@ -41,7 +40,7 @@ from runtime.mission import (
 )
 # the mission file's validation helpers: one implementation of every message and rule
 from runtime.mission import (  # private helpers, shared on purpose
-    _MISSING, _Checker, _check_id, _check_position, _describe, _node_lines,
+    _MISSING, _Checker, _check_choice, _check_id, _check_position, _describe, _node_lines,
 )
 from sitl.world import ENCOUNTERS
 
@@ -336,19 +335,7 @@ def _mapping(chk: _Checker, value: Any, path: str, what: str) -> Mapping | None:
 
 
 def _check_encounter(chk: _Checker, value: Any, path: str) -> str | None:
-    if isinstance(value, str) and value.strip().lower() in ENCOUNTERS:
-        return value.strip().lower()
-    hint = ""
-    if isinstance(value, str):
-        word = value.strip().lower()
-        close = _ENCOUNTER_ALIASES.get(word.replace("-", "").replace(" ", "").replace("_", ""))
-        if close is None:
-            matches = difflib.get_close_matches(word.replace("-", "_").replace(" ", "_"), ENCOUNTERS, n=1,
-                                                cutoff=0.6)
-            close = matches[0] if matches else None
-        hint = f"; did you mean {close!r}?" if close else ""
-    chk.add(path, f"expected one of {', '.join(ENCOUNTERS)}, got {_describe(value)}{hint}")
-    return None
+    return _check_choice(chk, value, path, ENCOUNTERS, _ENCOUNTER_ALIASES, underscores=True)
 
 
 def _check_trigger(chk: _Checker, value: Any, path: str) -> Trigger | None:
