@@ -53,7 +53,10 @@ HEARTBEAT_LOST_S = 2.0
 RADAR_STALE_S = 1.0
 
 
-class Interrupted(Exception):
+class Interrupted(BaseException):
+    """SIGINT/SIGTERM as an exception. A BaseException, like KeyboardInterrupt, so that the
+    ``except Exception`` guards around frame decoding never swallow a stop request."""
+
     def __init__(self, signum: int):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum

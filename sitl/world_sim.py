@@ -341,8 +341,8 @@ class World:
 
 
 # =========================================================================== the shell
-class Interrupted(Exception):
-    pass
+class Interrupted(BaseException):
+    """SIGINT/SIGTERM; a BaseException so that no ``except Exception`` guard swallows it."""
 
 
 class WorldSim:

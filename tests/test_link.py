@@ -2,6 +2,7 @@
 
 import math
 import socket
+import signal
 import threading
 import time
 
@@ -158,4 +159,30 @@ def test_messages_from_another_system_are_ignored():
     finally:
         intruder.stop.set()
         intruder.join(2)
+        link.close()
+
+
+def test_a_stop_signal_raised_while_reading_is_not_swallowed_as_a_corrupt_frame():
+    """poll() counts and skips any ordinary exception from a frame decode, but SIGINT/SIGTERM
+    arrive as ``Interrupted`` from the signal handler at whatever line is running: it must
+    propagate, or the runtime keeps steering after it was told to stop (a CI flake once)."""
+    from runtime.app import Interrupted
+
+    link = VehicleLink(f"udpin:127.0.0.1:{free_udp_port()}")
+    calls = []
+
+    def recv_match(blocking=False):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("corrupt frame")      # counted, skipped
+        if len(calls) == 2:
+            raise Interrupted(signal.SIGTERM)
+        return None                                # (a swallowing poll would end here)
+
+    link.conn.recv_match = recv_match
+    try:
+        with pytest.raises(Interrupted):
+            link.poll()
+        assert link.telemetry.bad_data == 1 and len(calls) == 2
+    finally:
         link.close()
