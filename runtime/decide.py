@@ -21,9 +21,10 @@ Decision rules
   requested one (once per buoy: the turn-round takes the policy a while). Should the boat still settle into the other
   sense, a full lap that way also ends the inspection, with a warning, so the mission
   always goes on.
-* Avoidance starts when the masked scan shows an *approaching* obstacle: some return
-  closer than R_radar whose nearest range is closing faster than
-  :attr:`DecideConfig.closing_speed_mps` over the last second, or any return inside
+* Avoidance starts when the masked scans show an *approaching* obstacle: returns closer
+  than R_radar in two consecutive scans (one scan alone may be clutter) whose nearest
+  range is closing faster than :attr:`DecideConfig.closing_speed_mps` since the first
+  scan of that unbroken run of returns (within the last second), or a confirmed return inside
   :attr:`DecideConfig.imminent_range_m`. (A return that is opening — the buoy just
   inspected, a vessel that has passed — does not start a manoeuvre.) At that moment
   (x_ref, y_ref, θ_ref) are locked, the radar history is cleared, and the avoidance
@@ -125,7 +126,8 @@ def orbit_entry_point(boat_xy, centre_xy, radius_m: float, direction: str):
 @dataclass(frozen=True)
 class DecideConfig:
     image_size_px: int = C.RADAR_IMAGE_SIZE_PX
-    buoy_mask_margin_m: float = 0.5
+    buoy_mask_margin_m: float = 0.75
+    """Around R_buoy: covers 0.1 s of pose/scan misalignment at orbit speed (0.4 rad/s at 5 m)."""
     closing_speed_mps: float = 0.2
     imminent_range_m: float = 3.0
     closing_window_s: float = 1.0
@@ -179,6 +181,34 @@ class DecideAndEncode:
         """(time, from module, to module, reason) of every module switch."""
         self._module = None
 
+    # ------------------------------------------------------------- persistence
+    def progress_state(self) -> dict:
+        """What a restarted runtime needs to go on with the mission (JSON-ready; logged each tick).
+        The avoidance state is not kept: a restarted runtime looks at the radar afresh."""
+        return {"phase": self.phase, "buoy_index": self.buoy_index, "theta_total": self.orbit.theta_total_rad,
+                "entering": self.entering, "mirrored": self.mirrored, "mirror_flips": self.mirror_flips,
+                "preferred_sense": self.preferred_sense}
+
+    def restore(self, state: dict) -> None:
+        """Continue from :meth:`progress_state` of an earlier run of the same plan. θ_total is kept;
+        the orbit's bearing history is not, so the arc flown while no runtime watched (or the
+        boat drifted) is not counted — and if the boat has left the orbit band, eq. 11 restarts
+        the count at the first tick."""
+        phase, k = state["phase"], int(state["buoy_index"])
+        if phase not in (CIRCLE, HOME, DONE) or not 0 <= k <= len(self.plan.buoy_ids) \
+                or (phase == CIRCLE and k == len(self.plan.buoy_ids)):
+            raise ValueError(f"progress {state!r} does not fit a plan of {len(self.plan.buoy_ids)} buoys")
+        self.phase, self.buoy_index = phase, k
+        self.orbit = ob.OrbitProgress()
+        self.orbit.theta_total_rad = float(state.get("theta_total") or 0.0) if phase == CIRCLE else 0.0
+        self.entering = bool(state.get("entering", True))
+        self.mirrored = bool(state.get("mirrored", False))
+        self.mirror_flips = int(state.get("mirror_flips", 0))
+        self.preferred_sense = state.get("preferred_sense")
+        self.avoiding = False
+        self._min_ranges.clear()
+        self._module = None
+
     # ------------------------------------------------------------- helpers
     @property
     def target_xy(self) -> np.ndarray:
@@ -198,9 +228,15 @@ class DecideAndEncode:
             window.popleft()
         if min_range >= range_max:
             return False
+        if len(window) < 2 or window[-2][1] >= range_max:
+            return False   # a return in one scan only (clutter, a glitch): confirm it on the next scan
         if min_range < self.cfg.imminent_range_m:
             return True
-        t0, r0 = window[0]
+        t0, r0 = window[-1]
+        for t, r in reversed(window):   # back to the first scan of the current unbroken run of returns
+            if r >= range_max:
+                break
+            t0, r0 = t, r
         return t_s - t0 > 0 and (r0 - min_range) / (t_s - t0) > self.cfg.closing_speed_mps
 
     def _lock(self, boat: BoatState) -> None:

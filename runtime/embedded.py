@@ -31,6 +31,14 @@ from runtime import constants as C
 DEFAULT_SPEEDUP = 5.0
 
 
+def check_fault_spec(module: str, spec: str) -> str | None:
+    """Parse a fault spec with the simulator's own parser (``python -m MODULE --check SPEC``,
+    a process: the runtime never imports the simulator), so a typo fails before anything
+    starts; returns the parser's complaint, or None."""
+    proc = subprocess.run([sys.executable, "-m", module, "--check", spec], capture_output=True, text=True)
+    return None if proc.returncode == 0 else (proc.stderr.strip() or f"{module} refused {spec!r}")
+
+
 def free_port(kind=socket.SOCK_DGRAM) -> int:
     s = socket.socket(socket.AF_INET, kind)
     s.bind(("127.0.0.1", 0))
@@ -107,6 +115,73 @@ def near_own_track(obstacle_track, runtime_track, within_m: float = 20.0) -> np.
     return obs[keep, 1:3]
 
 
+class EmbeddedWorld:
+    """The simulated boat and world as processes on loopback: the mock autopilot, the world
+    simulator and — with link faults — the fault-injecting proxy between the mock and the
+    runtime (the world simulator's own MAVLink link stays clean: it plays the radar, not the
+    radio). The runtime connects to :attr:`link` and :attr:`zenoh_endpoint`."""
+
+    def __init__(self, scenario: Path, work_dir: Path, speedup: float = DEFAULT_SPEEDUP, hull: str = "ours",
+                 link_faults: str = "", radar_faults: str = "", mock_args: tuple[str, ...] = ()):
+        self.scenario, self.work, self.speedup, self.hull = Path(scenario), Path(work_dir), float(speedup), hull
+        self.link_faults, self.radar_faults, self.mock_args = link_faults, radar_faults, tuple(mock_args)
+        self.p_runtime, self.p_world, self.z_port = free_port(), free_port(), free_port(socket.SOCK_STREAM)
+        self.p_proxy = free_port() if link_faults else None
+        self.link = f"udpin:127.0.0.1:{self.p_runtime}"
+        self.zenoh_endpoint = f"tcp/127.0.0.1:{self.z_port}"
+        self.record_path = self.work / "world.json"
+        self.env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.mock = self.world = self.proxy = None
+        self.mock_starts = 0
+
+    def _spawn(self, cmd, name):
+        return subprocess.Popen(cmd, stdout=open(self.work / f"{name}.log", "a"), stderr=subprocess.STDOUT, env=self.env)
+
+    def start_mock(self) -> None:
+        wind_speed, wind_towards = scenario_wind(self.scenario)
+        to_runtime = self.p_proxy if self.p_proxy is not None else self.p_runtime
+        cmd = [sys.executable, "-m", "sitl.mock_autopilot", "--out", f"udpout:127.0.0.1:{to_runtime}",
+               "--out", f"udpout:127.0.0.1:{self.p_world}", "--speedup", f"{self.speedup:g}",
+               "--wind", f"{wind_speed:g},{(wind_towards + 180.0) % 360.0:g}", "--hull", self.hull, *self.mock_args]
+        self.mock = self._spawn(cmd, "mock")
+        self.mock_starts += 1
+
+    def start(self) -> "EmbeddedWorld":
+        if self.p_proxy is not None:
+            self.proxy = self._spawn([sys.executable, "-m", "sitl.fault_proxy", "--listen", f"127.0.0.1:{self.p_proxy}",
+                                      "--forward", f"127.0.0.1:{self.p_runtime}", "--faults", self.link_faults,
+                                      "--time-scale", f"{self.speedup:g}"], "proxy")
+        self.start_mock()
+        world_cmd = [sys.executable, "-m", "sitl.world_sim", "--scenario", str(self.scenario), "--link",
+                     f"udpin:127.0.0.1:{self.p_world}", "--zenoh-listen", self.zenoh_endpoint, "--record",
+                     str(self.record_path), "--quiet"]
+        if self.radar_faults:
+            world_cmd += ["--radar-faults", self.radar_faults]
+        self.world = self._spawn(world_cmd, "world")
+        return self
+
+    def restart_mock(self, kill: bool = True) -> None:
+        """Stop the autopilot (SIGKILL: a crash; else SIGINT) and boot a new one on the same ports."""
+        if kill:
+            self.mock.kill()
+            self.mock.wait()
+        else:
+            _stop(self.mock, "mock")
+        self.start_mock()
+
+    def stop(self) -> None:
+        for proc, name in ((self.world, "world"), (self.mock, "mock"), (self.proxy, "proxy")):
+            if proc is not None:
+                _stop(proc, name)
+
+    def log_text(self, name: str) -> str:
+        path = self.work / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def record(self) -> dict:
+        return json.loads(self.record_path.read_text()) if self.record_path.exists() else {}
+
+
 def run_embedded(args, mission, policies) -> int:
     from runtime.app import fly
     from runtime.plot import mission_chart
@@ -116,26 +191,27 @@ def run_embedded(args, mission, policies) -> int:
     work = Path(tempfile.mkdtemp(prefix="usv-embedded-"))
     scenario = Path(args.scenario) if getattr(args, "scenario", None) else default_scenario(args.mission, work)
     speedup = float(getattr(args, "speedup", None) or DEFAULT_SPEEDUP)
-    wind_speed, wind_towards = scenario_wind(scenario)
-    p_runtime, p_world, z_port = free_port(), free_port(), free_port(socket.SOCK_STREAM)
-    record_path = work / "world.json"
+    link_faults, radar_faults = getattr(args, "link_faults", "") or "", getattr(args, "radar_faults", "") or ""
+    for spec, module in ((link_faults, "sitl.fault_proxy"), (radar_faults, "sitl.radar_faults")):
+        problem = check_fault_spec(module, spec) if spec else None
+        if problem:
+            print(f"usv-runtime: {problem}", file=sys.stderr)
+            from runtime.app import EXIT_BAD_INPUT
+            return EXIT_BAD_INPUT
     log_path = args.log or out_dir / "mission-log.jsonl"
     if args.log is None and log_path.exists():
         log_path.unlink()
     args.log = log_path
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    mock_cmd = [sys.executable, "-m", "sitl.mock_autopilot", "--out", f"udpout:127.0.0.1:{p_runtime}",
-                "--out", f"udpout:127.0.0.1:{p_world}", "--speedup", f"{speedup:g}",
-                "--wind", f"{wind_speed:g},{(wind_towards + 180.0) % 360.0:g}", "--hull", getattr(args, "hull", None) or "ours"]
-    world_cmd = [sys.executable, "-m", "sitl.world_sim", "--scenario", str(scenario), "--link",
-                 f"udpin:127.0.0.1:{p_world}", "--zenoh-listen", f"tcp/127.0.0.1:{z_port}", "--record",
-                 str(record_path), "--quiet"]
-    print(f"usv-runtime: embedded simulator at {speedup:g}x: mock autopilot -> udp 127.0.0.1:{p_runtime}, "
-          f"world {scenario} -> zenoh tcp/127.0.0.1:{z_port}")
-    mock = subprocess.Popen(mock_cmd, stdout=open(work / "mock.log", "w"), stderr=subprocess.STDOUT, env=env)
-    world = subprocess.Popen(world_cmd, stdout=open(work / "world.log", "w"), stderr=subprocess.STDOUT, env=env)
-    args.link = f"udpin:127.0.0.1:{p_runtime}"
-    args.zenoh_connect = list(args.zenoh_connect) + [f"tcp/127.0.0.1:{z_port}"]
+    sim = EmbeddedWorld(scenario, work, speedup, getattr(args, "hull", None) or "ours", link_faults, radar_faults)
+    record_path = sim.record_path
+    faults = "; ".join(f for f in (link_faults and f"link faults {link_faults}",
+                                   radar_faults and f"radar faults {radar_faults}") if f)
+    print(f"usv-runtime: embedded simulator at {speedup:g}x: mock autopilot -> udp 127.0.0.1:{sim.p_runtime}"
+          f"{' via the fault proxy' if link_faults else ''}, world {scenario} -> zenoh {sim.zenoh_endpoint}"
+          + (f" ({faults})" if faults else ""))
+    sim.start()
+    args.link = sim.link
+    args.zenoh_connect = list(args.zenoh_connect) + [sim.zenoh_endpoint]
     args.arm = True
     if getattr(args, "hull", None) == "ardurover" and args.rudder_filter is None:
         args.rudder_filter = 0.6  # the lag-free SITL motorboat needs the steering actuator lag (runtime/actuation.py)
@@ -144,9 +220,12 @@ def run_embedded(args, mission, policies) -> int:
     try:
         code = fly(args, mission, policies, None, runner_box=runner_box)
     finally:
-        _stop(world, "world")
-        _stop(mock, "mock")
+        sim.stop()
     wall = time.monotonic() - t0
+    if link_faults:
+        proxy_lines = [ln for ln in sim.log_text("proxy").splitlines() if "to runtime" in ln]
+        if proxy_lines:
+            print(f"usv-runtime: fault proxy: {proxy_lines[-1].partition(': ')[2]}")
     runner = runner_box.get("runner")
     record = json.loads(record_path.read_text()) if record_path.exists() else {}
     if runner is None or not runner.track:
@@ -155,6 +234,10 @@ def run_embedded(args, mission, policies) -> int:
     plan = runner.plan
     obstacles = [near_own_track(o.get("track", []), runtime_track=runner.track) for o in record.get("obstacles", [])]
     closest = {o.get("id"): (o.get("closest_approach") or {}).get("surface_m") for o in record.get("obstacles", [])}
+    closest_buoy = {b.get("id"): (b.get("closest_approach") or {}).get("surface_m") for b in record.get("buoys", [])}
+    # contact: an obstacle's or buoy's surface inside the own ship's safety radius R_usv (the
+    # training's collision rule)
+    contacts = sorted(k for k, v in {**closest, **closest_buoy}.items() if v is not None and v < C.SAFETY_RADIUS_M)
     xt = orbit_cross_track(runner.track, plan.buoy_xy, plan.orbit_radius_m)
     switches = [s for s in runner.summary.get("switches", [])] if runner.summary else []
     lines = [f"exit {code}; mission time {runner.track[-1][2] - runner.track[0][2]:.1f} s (vehicle clock, {speedup:g}x, "
@@ -170,7 +253,8 @@ def run_embedded(args, mission, policies) -> int:
     chart.save(png)
     figures = {"exit_code": code, "mission_time_s": runner.track[-1][2] - runner.track[0][2], "wall_s": wall,
                "speedup": speedup, "module_switches": max(len(switches) - 1, 0), "switches": switches,
-               "closest_approach_m": closest, "orbit_cross_track": xt, "png": str(png), "log": str(log_path)}
+               "closest_approach_m": closest, "closest_buoy_m": closest_buoy, "contacts": contacts,
+               "orbit_cross_track": xt, "png": str(png), "log": str(log_path)}
     (out_dir / "mission-figures.json").write_text(json.dumps(figures, indent=2, default=str))
     for line in lines:
         print(f"usv-runtime: {line}")

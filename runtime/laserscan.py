@@ -42,7 +42,10 @@ A payload is refused with :class:`MalformedScan` (a ``ValueError``) when:
    (``(B − 1)·|angle_increment|``): not a physical scan;
 9. ``range_max`` is not finite or ``≤ 0``;
 10. ``range_min`` is NaN or ``> range_max`` (no beam could be a return);
-11. intensities are neither empty nor one per beam.
+11. intensities are neither empty nor one per beam;
+12. every beam is NaN. REP 117 reads NaN as a failed measurement; one NaN beam is a beam with
+    no return (the contract), but a scan with no valid beam at all is a radar fault, not a
+    picture of an empty sea: dropped, so that the runtime's stale-radar rule takes over.
 """
 
 from __future__ import annotations
@@ -190,6 +193,9 @@ def decode_laserscan(payload) -> Scan:
         raise MalformedScan(f"range_min {range_min} is NaN or above range_max {range_max}")
     if inten.shape[0] not in (0, n):
         raise MalformedScan(f"{inten.shape[0]} intensities for {n} beams")
+
+    if np.isnan(ranges).all():
+        raise MalformedScan(f"every one of the {n} beams is NaN (a failed scan)")
 
     angles = angle_min + np.arange(n, dtype=np.float64) * increment
     clean = sanitize_ranges(ranges, range_max, max(range_min, 0.0))

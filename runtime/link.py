@@ -28,12 +28,18 @@ from dataclasses import dataclass, field
 from pymavlink import mavutil
 
 from runtime import conventions as cv
+from runtime.signing import enable_signing
 
 MAV = mavutil.mavlink
 ARDUROVER_MODES = {"MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
                    "CIRCLE": 9, "AUTO": 10, "RTL": 11, "SMART_RTL": 12, "GUIDED": 15, "INITIALISING": 16}
 MODE_NAMES = {v: k for k, v in ARDUROVER_MODES.items()}
 UINT16_IGNORE = 65535
+
+
+def _finite_fields(msg) -> bool:
+    """Every numeric field of a message is finite (ATTITUDE carries floats that may be NaN)."""
+    return all(math.isfinite(v) for v in msg.to_dict().values() if isinstance(v, float))
 
 
 class LinkError(RuntimeError):
@@ -66,6 +72,8 @@ class Telemetry:
     """Latest vehicle state, world ENU / SI, with the vehicle clock of each part."""
 
     heartbeat_wall_s: float = -math.inf
+    message_wall_s: float = -math.inf
+    """Local monotonic time of the newest message of any kind from the target vehicle."""
     mode: int | None = None
     armed: bool = False
     system_status: int | None = None
@@ -86,6 +94,8 @@ class Telemetry:
     params: dict = field(default_factory=dict)
     ignored_foreign: int = 0
     bad_data: int = 0
+    reboots: int = 0
+    """Autopilot restarts seen: the vehicle clock (time_boot_ms) went back by more than 1 s."""
 
     @property
     def has_fix(self) -> bool:
@@ -101,8 +111,8 @@ class VehicleLink:
                                                        source_component=self.cfg.source_component,
                                                        dialect="ardupilotmega", autoreconnect=True)
         self.conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
-        if self.cfg.signing_key is not None:
-            self.conn.setup_signing(self.cfg.signing_key, sign_outgoing=True)
+        if self.cfg.signing_key is not None:  # MAVLink 2, sign all, refuse unsigned (runtime/signing.py)
+            enable_signing(self.conn, self.cfg.signing_key)
         self.target_system = self.cfg.target_system
         self.target_component = 1
         self.telemetry = Telemetry()
@@ -136,6 +146,7 @@ class VehicleLink:
             t.ignored_foreign += 1
             return 0
         now = self.clock()
+        t.message_wall_s = now
         if kind == "HEARTBEAT":
             if msg.get_srcComponent() != self.target_component:
                 return 0
@@ -143,6 +154,9 @@ class VehicleLink:
             t.mode = msg.custom_mode
             t.armed = bool(msg.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
             t.system_status = msg.system_status
+        elif kind in ("GLOBAL_POSITION_INT", "ATTITUDE") and not _finite_fields(msg):
+            t.bad_data += 1   # a NaN heading or position must never reach the policies
+            return 0
         elif kind == "GLOBAL_POSITION_INT":
             self._clock_tick(msg.time_boot_ms / 1000.0, now)
             t.position_boot_s = msg.time_boot_ms / 1000.0
@@ -165,6 +179,7 @@ class VehicleLink:
     def _clock_tick(self, boot_s: float, wall: float) -> None:
         t = self.telemetry
         if t.boot_s is not None and boot_s < t.boot_s - 1.0:
+            t.reboots += 1
             t.statustext.append(f"[runtime] vehicle clock went back from {t.boot_s:.1f} s to {boot_s:.1f} s: reboot?")
         t.boot_s = boot_s
         t.boot_wall_s = wall
@@ -180,6 +195,11 @@ class VehicleLink:
 
     def heartbeat_age_s(self) -> float:
         return self.clock() - self.telemetry.heartbeat_wall_s
+
+    def link_age_s(self) -> float:
+        """Wall seconds since any message from the vehicle (liveness of the link: a lossy radio
+        may drop a few 1 Hz HEARTBEATs while 25 Hz telemetry still gets through)."""
+        return self.clock() - self.telemetry.message_wall_s
 
     # ------------------------------------------------------------------ send
     def send_heartbeat(self, force: bool = False) -> None:

@@ -644,6 +644,22 @@ _MISSING = _Missing()
 class _StrictLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses duplicate mapping keys (safe_load keeps the last)."""
 
+    def construct_object(self, node, deep=False):
+        # PyYAML's scalar constructors let plain Python errors escape for values that match a
+        # tag's pattern but do not convert: an int of more than 4300 digits (int() limit),
+        # "2001-13-45" (a timestamp with month 13), "!!int 09", "!!float abc", "!!bool maybe"
+        # (a KeyError), "!!timestamp yesterday" (an AttributeError). Re-raise them as a
+        # ConstructorError with the node's position, so read_yaml_file reports file:line.
+        try:
+            return super().construct_object(node, deep=deep)
+        except (yaml.YAMLError, RecursionError):
+            raise  # read_yaml_file reports these itself
+        except Exception as exc:  # noqa: BLE001 - whatever a constructor lets out is a bad value
+            value = node.value if isinstance(node, yaml.ScalarNode) else node.tag
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read {_safe_repr(value)} as {node.tag.rsplit(':', 1)[-1]}: {exc}",
+                node.start_mark) from None
+
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
             seen: dict[Any, Any] = {}

@@ -110,6 +110,8 @@ def read_manifest(models_dir) -> dict | None:
         return None
     try:
         manifest = json.loads(path.read_text())
+    except RecursionError:  # json raises it for deeply nested arrays/objects ("[[[[..."), not ValueError
+        raise PolicyFileError(path, "manifest is not readable JSON (nested too deeply)") from None
     except (OSError, ValueError) as e:
         raise PolicyFileError(path, f"manifest is not readable JSON ({e})") from None
     if not isinstance(manifest, dict) or not isinstance(manifest.get("modules"), dict):
@@ -166,8 +168,13 @@ class OnnxPolicy:
         except Exception as e:  # onnxruntime raises its own exception types (InvalidProtobuf, Fail, ...)
             msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             raise PolicyFileError(self.path, f"not a loadable ONNX model (truncated or corrupt?): {msg}") from None
-        self.metadata: dict[str, str] = dict(self.session.get_modelmeta().custom_metadata_map)
-        self._check(image_size_px, n_beams, encoder)
+        try:
+            self.metadata: dict[str, str] = dict(self.session.get_modelmeta().custom_metadata_map)
+            self._check(image_size_px, n_beams, encoder)
+        except UnicodeDecodeError as e:
+            # onnxruntime loads a model whose metadata (or a graph input/output name) is not
+            # UTF-8 — a corrupted byte in a string — and then raises this when Python reads it.
+            raise PolicyFileError(self.path, f"a metadata or graph name string is not UTF-8 (corrupt?): {e}") from None
 
     # ------------------------------------------------------------------ loading
     def _read(self, expected_sha256: str | None) -> bytes:

@@ -83,6 +83,10 @@ def open_session(connect: Iterable[str] = (), listen: Iterable[str] = (),
 
 
 # --------------------------------------------------------------------------- radar
+CLOCK_RESET_S = 2.0
+"""A scan stamped this much before the kept one starts a new epoch instead of being dropped."""
+
+
 class RadarSubscriber:
     """Newest good radar scan from a Zenoh key, thread-safe.
 
@@ -94,6 +98,9 @@ class RadarSubscriber:
       handling a sample, so the Zenoh thread never sees an exception); ``last_error`` keeps the
       reason of the latest one;
     - ``out_of_order``: good scans whose stamp is older than the kept scan's (dropped);
+    - ``clock_resets``: good scans whose stamp is older than the kept one by more than
+      ``CLOCK_RESET_S`` — the sensor or the simulator restarted its clock. These are kept
+      (a fresh epoch), or a restarted radar would be ignored for ever;
     - ``duplicates``: good scans with the same stamp as the kept one (dropped: a republished
       scan must not make a stuck sensor look fresh).
 
@@ -111,6 +118,7 @@ class RadarSubscriber:
         self.malformed = 0
         self.out_of_order = 0
         self.duplicates = 0
+        self.clock_resets = 0
         self.last_error: str | None = None
         self._subscriber = session.declare_subscriber(self.key, self._on_sample)
 
@@ -131,7 +139,9 @@ class RadarSubscriber:
         with self._lock:
             if self._latest is not None:
                 kept = self._latest[0].stamp_s
-                if scan.stamp_s < kept:
+                if scan.stamp_s < kept - CLOCK_RESET_S:
+                    self.clock_resets += 1
+                elif scan.stamp_s < kept:
                     self.out_of_order += 1
                     return
                 if scan.stamp_s == kept:
@@ -162,6 +172,7 @@ class RadarSubscriber:
         with self._lock:
             out = {"received": self.received, "malformed": self.malformed,
                    "out_of_order": self.out_of_order, "duplicates": self.duplicates,
+                   "clock_resets": self.clock_resets,
                    "last_error": self.last_error,
                    "stamp_s": None if self._latest is None else self._latest[0].stamp_s}
         out["age_s"] = self.age_s()

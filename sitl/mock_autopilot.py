@@ -42,6 +42,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from runtime.conventions import (enu_to_geodetic, geodetic_to_enu, heading_enu_to_ned, heading_ned_to_enu,
                                  velocity_enu_to_ned, yaw_rate_enu_to_ned)
+from runtime.signing import SIGNATURE_INVALID, SigningKeyError, enable_signing, load_signing_key
 from sitl import hulls as H
 from sitl.vessel import PSI, R, X, Y, VesselParams
 
@@ -296,7 +297,10 @@ class Vehicle:
         self.failsafe_triggered = False
         self._last_prearm_report_us: int | None = None
         self._boot_texts_sent = False
-        self.stats = {"received": 0, "bad_data": 0, "unhandled": 0, "not_for_us": 0, "rejected_override": 0}
+        self.stats = {"received": 0, "bad_data": 0, "unhandled": 0, "not_for_us": 0, "rejected_override": 0,
+                      "refused_signature": 0}
+        """``refused_signature``: packets the shell refused, with ``--signing-key``, for a missing or
+        wrong MAVLink 2 signature (they never reach :meth:`handle`)."""
         self.unix_start_s = time.time()
 
     # -------------------------------------------------------------- clocks
@@ -874,7 +878,7 @@ class MockAutopilot:
 
     def __init__(self, vehicle: Vehicle, endpoints: list[str], physics_hz: float = 50.0,
                  duration_s: float | None = None, log_path: str | None = None, out=print,
-                 max_lag_s: float = 0.25):
+                 max_lag_s: float = 0.25, signing_key: bytes | None = None):
         if not endpoints:
             raise ValueError("at least one endpoint (--out or --listen) is needed")
         self.vehicle = vehicle
@@ -890,6 +894,9 @@ class MockAutopilot:
         self._log = None
         self._announced_gcs = False
         self._last_tcp_check = 0.0
+        self.signing_key = signing_key
+        """MAVLink 2 signing key: sign everything, refuse what is not signed with it (runtime/signing.py)."""
+        self._announced_refused = False
 
     # -------------------------------------------------------------- connections
     def open(self) -> None:
@@ -901,6 +908,8 @@ class MockAutopilot:
                                               source_component=self.vehicle.compid, dialect="ardupilotmega",
                                               autoreconnect=True)
             conn.mav.robust_parsing = True
+            if self.signing_key is not None:   # as ArduPilot once a key is set: RADIO_STATUS/RADIO pass unsigned
+                enable_signing(conn, self.signing_key)
             self.conns.append(conn)
             self.vehicle.link(len(self.conns) - 1)   # stream to every endpoint from the start
         if self.log_path:
@@ -967,6 +976,13 @@ class MockAutopilot:
                 if msg is None:
                     break
                 n += 1
+                if msg.get_type() == "BAD_DATA" and getattr(msg, "reason", None) == SIGNATURE_INVALID:
+                    self.vehicle.stats["refused_signature"] += 1   # unsigned, wrongly signed or replayed
+                    if not self._announced_refused:
+                        self._announced_refused = True
+                        self.out(f"usv-mock-autopilot: refused a packet without a valid signature on "
+                                 f"{self.endpoint_names[link]} (signing is on; counted, not announced again)")
+                    continue
                 if msg.get_type() != "BAD_DATA":
                     self._log_buf(msg.get_msgbuf())
                 self.send(self.vehicle.handle(msg, link))
@@ -1071,6 +1087,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="stop after this many seconds of simulation time")
     ap.add_argument("--log", default=None, metavar="FILE", help="append every message sent and received as a .tlog")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing: sign everything sent and refuse incoming packets not signed with this key "
+                         "(RADIO_STATUS/RADIO excepted, as ArduPilot). FILE holds 64 hex digits or a passphrase "
+                         "(key = SHA-256 of it, as MAVProxy's 'signing setup'); see docs/security.md")
     return ap
 
 
@@ -1083,6 +1103,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.speedup <= 0 or args.physics_hz <= 0:
         print("usv-mock-autopilot: --speedup and --physics-hz must be positive", file=sys.stderr)
         return 2
+    signing_key = None
+    if args.signing_key is not None:
+        try:
+            signing_key = load_signing_key(args.signing_key,
+                                           warn=lambda w: print(f"usv-mock-autopilot: warning: {w}", file=sys.stderr))
+        except SigningKeyError as e:
+            print(f"usv-mock-autopilot: --signing-key: {e}", file=sys.stderr)
+            return 2
     cfg = VehicleConfig(hull=args.hull, home_lat_deg=args.home[0], home_lon_deg=args.home[1],
                         heading_deg=args.heading, wind_speed_mps=args.wind[0], wind_from_deg=args.wind[1],
                         ready_after_s=args.ready_after, init_time_s=args.init_time, initial_mode=args.initial_mode,
@@ -1090,7 +1118,7 @@ def main(argv: list[str] | None = None) -> int:
                         speedup=args.speedup, sysid=args.sysid)
     vehicle = Vehicle(cfg)
     shell = MockAutopilot(vehicle, endpoints, physics_hz=args.physics_hz, duration_s=args.duration,
-                          log_path=args.log, out=lambda s: print(s, flush=True))
+                          log_path=args.log, out=lambda s: print(s, flush=True), signing_key=signing_key)
     try:
         shell.open()
     except Exception as e:   # a port in use, an unreachable host
@@ -1103,7 +1131,8 @@ def main(argv: list[str] | None = None) -> int:
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"usv-mock-autopilot: {vehicle.hull.describe()}, system {vehicle.sysid}, speedup {args.speedup:g}, "
-          f"ready after {vehicle.ready_after_s:g} s, on {', '.join(endpoints)}", flush=True)
+          f"ready after {vehicle.ready_after_s:g} s, on {', '.join(endpoints)}"
+          f"{', MAVLink 2 signing on' if signing_key is not None else ''}", flush=True)
     try:
         rc = shell.run()
     finally:
@@ -1111,9 +1140,10 @@ def main(argv: list[str] | None = None) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
     st = vehicle.stats
+    refused = f", {st['refused_signature']} refused for their signature" if signing_key is not None else ""
     print(f"usv-mock-autopilot: stopped at sim {vehicle.time_s:.1f} s; received {st['received']} "
           f"({st['bad_data']} bad, {st['unhandled']} unhandled, {st['rejected_override']} overrides from "
-          f"other systems)", flush=True)
+          f"other systems{refused})", flush=True)
     return rc
 
 

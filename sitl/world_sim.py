@@ -53,6 +53,7 @@ from runtime import conventions as cv
 from runtime.laserscan import encode_laserscan
 from runtime.link import LinkConfig, LinkError, VehicleLink
 from runtime.radar_input import DEFAULT_RADAR_KEY, open_session, to_jsonable
+from sitl.radar_faults import RadarFaultModel, RadarFaults
 from sitl.radar import cast_radar
 from sitl.scenario import (
     MIN_ASSUMED_OWN_SPEED_MPS, ResolvedConstant, ResolvedEncounter, ResolvedScenario, Scenario,
@@ -279,10 +280,10 @@ class World:
                           f"(own speed assumed {own_speed:.2f} m/s)")
 
     # ------------------------------------------------------------ radar
-    def scan(self, own: OwnPose) -> np.ndarray:
+    def scan(self, own: OwnPose, n_beams: int | None = None) -> np.ndarray:
         """Ranges (beams,) along body angles i·2π/beams CCW from the bow; no return reads range_m."""
         centres, radii, active = self.circles()
-        return cast_radar(own.xy, own.heading_rad, centres, radii, self.radar.beams, self.radar.range_m,
+        return cast_radar(own.xy, own.heading_rad, centres, radii, n_beams or self.radar.beams, self.radar.range_m,
                           active)[0]
 
     # ------------------------------------------------------------ record
@@ -349,8 +350,11 @@ class WorldSim:
     """The world simulator on an opened link and publisher (``publisher.put(bytes)``)."""
 
     def __init__(self, scenario: Scenario, link: VehicleLink, publisher, *, duration_s: float | None = None,
-                 quiet: bool = False, out=print, err=None, clock=time.monotonic):
+                 quiet: bool = False, out=print, err=None, clock=time.monotonic,
+                 radar_faults: RadarFaults | None = None):
         self.scenario = scenario
+        self.radar_faults = RadarFaultModel(radar_faults, scenario.radar.range_m) if radar_faults and radar_faults.any \
+            else None
         self.link = link
         self.publisher = publisher
         self.duration_s = duration_s if duration_s is not None else scenario.duration_s
@@ -518,11 +522,20 @@ class WorldSim:
             return
         for event in world.advance(t_world, pose):
             self.say(event.t_s, event.message)
-        ranges = world.scan(pose)
         rc = self.scenario.radar
-        self.publisher.put(encode_laserscan(ranges, 0.0, rc.angle_increment_rad, 0.0, rc.range_m, t_vehicle,
-                                            rc.frame_id))
-        self.published += 1
+        if self.radar_faults is None:
+            ranges = world.scan(pose)
+            self.publisher.put(encode_laserscan(ranges, 0.0, rc.angle_increment_rad, 0.0, rc.range_m, t_vehicle,
+                                                rc.frame_id))
+            self.published += 1
+            return
+        n = self.radar_faults.beam_count(t_world - world.start_time_s, rc.beams)
+        payload = self.radar_faults.apply(
+            t_vehicle, world.scan(pose, n),
+            lambda r, stamp: encode_laserscan(r, 0.0, 2 * math.pi / len(r), 0.0, rc.range_m, stamp, rc.frame_id))
+        if payload is not None:
+            self.publisher.put(payload)
+            self.published += 1
 
     # ------------------------------------------------------------ run
     def run(self, idle_sleep_s: float = 0.002) -> None:
@@ -535,12 +548,19 @@ class WorldSim:
         for line in self.world.summary():
             self.say(self.world.t_s, line)
         self.say(self.world.t_s, f"{self.published} scans published")
+        if self.radar_faults is not None:
+            c = self.radar_faults.counts
+            self.say(self.world.t_s, f"radar faults ({self.radar_faults.faults.describe()}): {c['dropped']} dropped, "
+                                     f"{c['frozen']} frozen, {c['nan']} all-NaN, {c['spurious']} with false returns, "
+                                     f"{c['bursts']} bursts")
 
     def record(self) -> dict:
         rec = self.world.record() if self.world is not None else {"scenario": self.scenario.source}
         rec.update(origin_source=self.origin_source, scans_published=self.published,
                    scans_skipped_stale=self.skipped_stale, link_outages=self.outages,
-                   vehicle_system=self.link.target_system, stopped_by=self.stop_requested)
+                   vehicle_system=self.link.target_system, stopped_by=self.stop_requested,
+                   radar_faults=None if self.radar_faults is None else {
+                       "settings": self.radar_faults.faults.describe(), **self.radar_faults.counts})
         return rec
 
 
@@ -570,6 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
     ap.add_argument("--zenoh-config", type=Path, help="a standard Zenoh JSON5 config file")
     ap.add_argument("--radar-key", default=DEFAULT_RADAR_KEY, help="default %(default)s")
+    ap.add_argument("--radar-faults", default="", metavar="SPEC",
+                    help="inject radar faults, e.g. dropout=0.2,freeze=0.01+2,nan=0.01+1,spurious=0.01+1,beams=60+720 "
+                         "(see sitl/radar_faults.py)")
     ap.add_argument("--record", type=Path, help="write tracks, trigger times and closest approaches here (JSON)")
     ap.add_argument("--duration", type=float, metavar="S",
                     help="stop after S seconds of vehicle time (default: the scenario's duration_s, else run until "
@@ -585,6 +608,11 @@ def main(argv=None) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         print(f"usv-sim-world: --duration: expected a positive number of seconds, got {args.duration}",
               file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        radar_faults = RadarFaults.parse(args.radar_faults)
+    except ValueError as exc:
+        print(f"usv-sim-world: --radar-faults: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         scenario = load_scenario(args.scenario)
@@ -618,7 +646,7 @@ def main(argv=None) -> int:
         telemetry_hz = max(10.0, 2.0 * scenario.radar.rate_hz)
         link = VehicleLink(args.link, LinkConfig(source_system=SOURCE_SYSTEM, telemetry_rate_hz=telemetry_hz))
         sim = WorldSim(scenario, link, publisher, duration_s=args.duration, quiet=args.quiet,
-                       out=lambda text: print(text, flush=True))
+                       out=lambda text: print(text, flush=True), radar_faults=radar_faults)
         try:
             sim.start(args.connect_timeout, args.position_timeout)
         except LinkError as exc:

@@ -22,7 +22,8 @@ def test_encounters_start_in_radar_range_on_a_collision_course(encounter):
     for _ in range(200):
         v0 = rng.uniform(1.5, 3.0)
         start, course, speed, radius = A.encounter_start(rng, encounter, v0)
-        assert 6.0 - 0.51 <= np.linalg.norm(start) <= 9.5 + 0.01
+        edge_range = np.linalg.norm(start) - radius   # nearest point of the obstacle's hull
+        assert C.RADAR_RANGE_M - 2.0 - 1e-9 <= edge_range <= C.RADAR_RANGE_M + 1e-9
         # closest approach if both hold course and speed (own ship from the origin, north)
         rel_v = np.array([speed * math.cos(course), speed * math.sin(course) - v0])
         t_cpa = max(0.0, -np.dot(start, rel_v) / np.dot(rel_v, rel_v))
@@ -119,3 +120,12 @@ def test_gymnasium_make_avoid():
     check_env(env.unwrapped, skip_render_check=True)
     obs, _ = env.reset(seed=1)
     assert obs["radar_image"].shape == (1, 32, 32)
+
+
+def test_every_encounter_is_on_the_radar_at_the_first_frame():
+    env = A.AvoidVecEnv(64, seed=3)
+    env.reset()
+    # an independent ray-free check: the nearest hull point is inside the radar range
+    edge = np.linalg.norm(env.obstacle_xy - env.state[:, :2], axis=1) - env.obstacle_r
+    assert np.all(edge < C.RADAR_RANGE_M)
+    assert np.all(env.ranges.min(axis=1) < C.RADAR_RANGE_M)    # and the radar returns it

@@ -148,10 +148,24 @@ def test_obstacle_during_return_home_and_the_inspected_buoy_stays_an_obstacle():
     assert cmd.module == "goal"
 
 
+def test_a_return_in_a_single_scan_is_confirmed_before_avoiding():
+    u = unit(buoys=((0.0, 100.0),))
+    boat = lambda t: BoatState(t, 0.0, 2.0 * t, math.pi / 2, 0.0, 2.0, 0.0)
+    clutter = [(0.0, 2.5, 0.3)]       # 2.2 m ahead: "imminent" if it were real
+    assert u.update(boat(0.0), scan_at(0.0, (0.0, 0.0), math.pi / 2, [])).module == "circle"
+    assert u.update(boat(0.2), scan_at(0.2, (0.0, 0.4), math.pi / 2, clutter)).module == "circle"   # one scan only
+    assert u.update(boat(0.4), scan_at(0.4, (0.0, 0.8), math.pi / 2, [])).module == "circle"        # gone again
+    # a real obstacle: seen in two consecutive scans, closing → avoidance on the second
+    assert u.update(boat(0.6), scan_at(0.6, (0.0, 1.2), math.pi / 2, [(0.0, 10.9, 0.75)])).module == "circle"
+    assert u.update(boat(0.8), scan_at(0.8, (0.0, 1.6), math.pi / 2, [(0.0, 10.7, 0.75)])).module == "avoid"
+
+
 def test_radar_blind_during_avoidance_stops():
     u = unit(buoys=((0.0, 100.0),))
     u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), scan_at(0.0, (0.0, 0.0), math.pi / 2, [(0.0, 3.0, 0.75)]))
-    cmd = u.update(BoatState(0.2, 0.0, 0.4, math.pi / 2, 0.0, 2.0, 0.0), None)
+    cmd = u.update(BoatState(0.2, 0.0, 0.4, math.pi / 2, 0.0, 2.0, 0.0), scan_at(0.2, (0.0, 0.4), math.pi / 2, [(0.0, 3.0, 0.75)]))
+    assert cmd.module == "avoid"
+    cmd = u.update(BoatState(0.4, 0.0, 0.8, math.pi / 2, 0.0, 2.0, 0.0), None)
     assert cmd.module == "stop"
 
 

@@ -148,6 +148,7 @@ def test_negative_range_min_reads_as_zero():
     pytest.param(raw_bytes() + b"\x00" * 4, id="trailing-bytes"),
     pytest.param(raw_bytes(frame_id="r") [:16] + b"\xff" + raw_bytes(frame_id="r")[17:], id="frame-id-not-utf8"),
     pytest.param(raw_bytes(ranges=[]), id="zero-beams"),
+    pytest.param(raw_bytes(ranges=[float("nan")] * 360), id="every-beam-nan"),
     pytest.param(raw_bytes(angle_min=float("nan")), id="angle-min-nan"),
     pytest.param(raw_bytes(angle_min=float("inf")), id="angle-min-inf"),
     pytest.param(raw_bytes(angle_increment=float("nan")), id="increment-nan"),

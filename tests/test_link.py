@@ -186,3 +186,25 @@ def test_a_stop_signal_raised_while_reading_is_not_swallowed_as_a_corrupt_frame(
         assert link.telemetry.bad_data == 1 and len(calls) == 2
     finally:
         link.close()
+
+
+def test_non_finite_telemetry_from_the_vehicle_is_refused():
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+    link = VehicleLink(f"udpin:127.0.0.1:{free_udp_port()}", LinkConfig(target_system=1))
+    sender = mav2.MAVLink(None, srcSystem=1, srcComponent=1)
+    reader = mav2.MAVLink(None)
+
+    def received(msg):
+        return reader.decode(bytearray(msg.pack(sender)))
+
+    try:
+        link._handle(received(sender.attitude_encode(1000, 0.0, 0.0, 0.5, 0.0, 0.0, 0.1)))
+        heading = link.telemetry.heading_rad
+        assert heading is not None and math.isfinite(heading)
+        link._handle(received(sender.attitude_encode(1200, 0.0, 0.0, float("nan"), 0.0, 0.0, 0.1)))
+        link._handle(received(sender.attitude_encode(1400, 0.0, 0.0, 0.5, 0.0, 0.0, float("inf"))))
+        assert link.telemetry.heading_rad == heading and link.telemetry.bad_data == 2
+        assert link.telemetry.attitude_boot_s == 1.0
+    finally:
+        link.close()

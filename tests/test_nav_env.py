@@ -120,3 +120,47 @@ def test_gymnasium_make_and_env_checker(env_id):
     obs, _ = env.reset(seed=0)
     obs2, r, te, tr, info = env.step(env.action_space.sample())
     assert env.observation_space.shape == obs.shape and isinstance(r, float)
+
+
+@pytest.mark.parametrize("fraction, expect_nominal", [(0.0, 0.0), (1.0, 1.0), (0.3, 0.3)])
+def test_orbit_radius_nominal_fraction(fraction, expect_nominal):
+    env = NavVecEnv("circle", 2000, seed=5, orbit_radius_range_m=(3.0, 12.0), orbit_radius_nominal_fraction=fraction)
+    env.reset()
+    radii = env.orbit_radii_m
+    share = np.mean(radii == C.ORBIT_RADIUS_M)
+    assert abs(share - expect_nominal) < 0.035          # binomial sd at 2000 episodes ≈ 0.01
+    others = radii[radii != C.ORBIT_RADIUS_M]
+    assert others.size == 0 or (others.min() >= 3.0 and others.max() <= 12.0)
+    with pytest.raises(ValueError, match="nominal_fraction"):
+        NavVecEnv("circle", 1, orbit_radius_range_m=(3.0, 12.0), orbit_radius_nominal_fraction=1.5)
+
+
+def test_actuation_delay_holds_the_previous_rudder_for_the_delay():
+    """Lag-free yaw, no speed loss: the heading change over a step is K·u·(δ_prev·d + δ·(T − d)), by hand."""
+    d, dt = 0.08, V.CONTROL_PERIOD_S
+    nominal = V.VesselParams(yaw_time_constant_s=0.0, turn_speed_loss=0.0, wind_speed_mps=0.0)
+    env = NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=nominal,
+                    actuation_delay_range_s=(d, d))
+    env.reset()
+    u = float(nominal.hull_speed_mps)
+    env.state[0, V.U] = u                        # at steady surge already
+    k = nominal.rudder_gain_per_m * u
+    psi0 = env.state[0, V.PSI]
+    env.step(np.array([0.5]))                    # δ_prev = 0 (reset), δ = 0.5
+    assert env.state[0, V.PSI] == pytest.approx(wrap(psi0 + k * 0.5 * (dt - d)), abs=1e-9)
+    psi1 = env.state[0, V.PSI]
+    env.step(np.array([-0.3]))
+    assert env.state[0, V.PSI] == pytest.approx(wrap(psi1 + k * (0.5 * d - 0.3 * (dt - d))), abs=1e-9)
+    # without the option the same commands act at once
+    env0 = NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=nominal)
+    env0.reset()
+    env0.state[0, V.U] = u
+    psi0 = env0.state[0, V.PSI]
+    env0.step(np.array([0.5]))
+    assert env0.state[0, V.PSI] == pytest.approx(wrap(psi0 + k * 0.5 * dt), abs=1e-9)
+    with pytest.raises(ValueError, match="actuation_delay"):
+        NavVecEnv("circle", 1, actuation_delay_range_s=(0.0, dt))
+
+
+def wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi

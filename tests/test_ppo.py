@@ -82,3 +82,16 @@ def test_resume_keeps_the_checkpoints_settings(tmp_path):
     assert train_main([*base, "--steps", "1024", "--resume"]) == 0
     _, cfg, ckpt = load_policy(out / "checkpoint.pt")
     assert tuple(cfg.orbit_radius_range_m) == (3.0, 12.0) and ckpt["global_step"] == 1024
+
+
+def test_snapshots_and_nominal_fraction_are_kept_and_resumable(tmp_path):
+    out = tmp_path / "circle"
+    base = ["circle", "--n-envs", "4", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1"]
+    # buffer 4 × 128 = 512 steps per update: snapshots every 1024 steps at 1024 and 2048
+    assert train_main([*base, "--steps", "1536", "--orbit-radius-range", "3,12", "--snapshot-every", "1024"]) == 0
+    assert sorted(p.name for p in out.glob("checkpoint_*.pt")) == ["checkpoint_1024.pt"]
+    assert train_main([*base, "--steps", "2048", "--resume", "--orbit-radius-nominal-fraction", "0.5"]) == 0
+    assert sorted(p.name for p in out.glob("checkpoint_*.pt")) == ["checkpoint_1024.pt", "checkpoint_2048.pt"]
+    _, cfg, ckpt = load_policy(out / "checkpoint.pt")
+    assert cfg.orbit_radius_nominal_fraction == 0.5 and tuple(cfg.orbit_radius_range_m) == (3.0, 12.0)
+    assert load_policy(out / "checkpoint_1024.pt")[2]["global_step"] == 1024

@@ -144,7 +144,7 @@ def test_garbage_counted_and_dropped(radar):
 def test_out_of_order_and_duplicate_dropped(radar):
     sub, pub = radar
     pub.put(scan_bytes(10.0, value=1.0))
-    pub.put(scan_bytes(5.0, value=2.0))   # older: dropped
+    pub.put(scan_bytes(9.5, value=2.0))   # older (within the clock-reset margin): dropped
     pub.put(scan_bytes(10.0, value=3.0))  # same stamp: dropped
     pub.put(scan_bytes(11.0, value=4.0))
     pub.put(scan_bytes(10.5, value=5.0))  # older than 11: dropped
@@ -152,6 +152,19 @@ def test_out_of_order_and_duplicate_dropped(radar):
     scan, _ = sub.latest()
     assert scan.stamp_s == 11.0 and scan.ranges_m[0] == 4.0
     assert sub.out_of_order == 2 and sub.duplicates == 1 and sub.malformed == 0
+
+
+def test_a_restarted_radar_clock_is_a_new_epoch_not_a_stale_sensor(radar):
+    sub, pub = radar
+    pub.put(scan_bytes(500.0, value=1.0))
+    wait_for(lambda: sub.latest() is not None, what="the first scan")
+    pub.put(scan_bytes(499.0, value=2.0))  # 1 s older: jitter/reordering, dropped
+    pub.put(scan_bytes(0.1, value=3.0))    # 499.9 s older: the sensor restarted, kept
+    pub.put(scan_bytes(0.2, value=4.0))    # and the new epoch goes on
+    wait_for(lambda: sub.received == 4, what="four scans")
+    scan, _ = sub.latest()
+    assert scan.stamp_s == pytest.approx(0.2) and scan.ranges_m[0] == 4.0
+    assert sub.out_of_order == 1 and sub.clock_resets == 1
 
 
 def test_delete_samples_ignored(sessions, route):

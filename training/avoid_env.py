@@ -11,9 +11,11 @@ Reward             r6 + 0.5·r7 + 0.5·r8 + r9 per step (§3.3.4, :mod:`training
 Start state        own ship at (0, 0) heading north at its hull speed; reference locked
                    there, (x_ref, y_ref, θ_ref) = (0, 0, π/2). One obstacle vessel (radius
                    U(0.5, 1.0) m, constant course and speed) from one of the four COLREGs
-                   encounters, placed 6–9.5 m away on a collision course (closest approach
-                   within ±0.5 m of dead-on if the own ship held its course). Hull and wind
-                   drawn from the randomisation ranges.
+                   encounters, on a collision course (closest approach within ±0.5 m of
+                   dead-on if the own ship held its course), its near edge 8–10 m away: just
+                   inside the radar, as the runtime first sees an obstacle coming over the
+                   radar horizon (paper §4.3: obstacles appear just outside the detection
+                   range). Hull and wind drawn from the randomisation ranges.
 Episode end        terminated: any beam < R_usv = 1 m (collision) or every beam reads
                    R_radar = 10 m (clear); truncated after 100 steps
 =================  =======================================================================
@@ -63,6 +65,14 @@ def colregs_compliant(encounter, heading_dev_rad, lateral_offset_m):
     return np.where(give_way, not_to_port, np.where(encounter == LEFT_CROSSING, stand_on, True))
 
 
+ENCOUNTER_EDGE_DEPTH_M = (0.0, 2.0)
+"""How far inside the radar range the obstacle's near edge starts: R_radar − U(0, 2) m. Two
+metres is what a 5 m/s closing speed covers in the two 0.2 s scans the runtime's approach
+detection needs. (Our first version spawned the centre 6–9.5 m away; head-on there left no
+room — a scripted 90° starboard turn still collided in 11.5 % of head-on encounters, against
+1.3 % with this distribution.)"""
+
+
 def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: float):
     """Obstacle (position (2,), course, speed, radius) on a collision course with an own ship
     at the origin heading north at ``own_speed_mps`` (ranges in the table above)."""
@@ -75,9 +85,12 @@ def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: flo
     else:
         raise ValueError(f"unknown encounter {encounter}")
     course = encounter_course(ENCOUNTERS[encounter], REFERENCE_HEADING_RAD, offset)
+    radius = rng.uniform(0.5, 1.0)
+    centre_range = radius + C.RADAR_RANGE_M - rng.uniform(*ENCOUNTER_EDGE_DEPTH_M)
+    miss = rng.uniform(-0.5, 0.5)    # the start lies `miss` off the relative track: range² = along² + miss²
     start = collision_course_start((0.0, 0.0), REFERENCE_HEADING_RAD, own_speed_mps, course, speed,
-                                   distance_m=rng.uniform(6.0, 9.5), miss_m=rng.uniform(-0.5, 0.5))
-    return start, float(wrap_angle(course)), speed, rng.uniform(0.5, 1.0)
+                                   distance_m=math.sqrt(centre_range ** 2 - miss ** 2), miss_m=miss)
+    return start, float(wrap_angle(course)), speed, radius
 
 
 class AvoidVecEnv:

@@ -281,7 +281,7 @@ def run_episodes(env: NavVecEnv, controller: Controller, label: str = "", progre
         rudder = clip_rudder(np.asarray(controller.act(env), dtype=float).reshape(n))
         # The next state of every boat, before the environment restarts the finished ones
         # (vessel.step is pure; checked against the environment below).
-        nxt = V.step(env.state, env.params, rudder, 1.0, env.dt_s)
+        nxt = env.advance(rudder)
         _obs, _rew, term, trunc, info = env.step(rudder)
         done = term | trunc
         if not np.allclose(nxt[~done], env.state[~done], rtol=0, atol=1e-9):
@@ -437,11 +437,15 @@ SCENARIOS: dict[str, list[Scenario]] = {
 }
 
 
+def _delay(actuation_delay_s: float):
+    return (actuation_delay_s, actuation_delay_s) if actuation_delay_s else None
+
+
 def scenario_env(sc: Scenario, overrides: dict[str, float], max_steps: int = SCENARIO_MAX_STEPS,
-                 seed: int = 0) -> NavVecEnv:
+                 seed: int = 0, actuation_delay_s: float = 0.0) -> NavVecEnv:
     """A one-boat environment placed at the scenario's start (nominal hull + wind + overrides)."""
     env = NavVecEnv(sc.module, 1, seed=seed, randomisation=V.NO_RANDOMISATION, orbit_radius_m=sc.orbit_radius_m,
-                    max_steps=max_steps)
+                    max_steps=max_steps, actuation_delay_range_s=_delay(actuation_delay_s))
     env.reset()
     params = V.VesselParams(wind_speed_mps=sc.wind_speed_mps, wind_direction_rad=sc.wind_direction_rad).replace(**overrides)
     x, y, psi = sc.start_xy_psi
@@ -451,9 +455,10 @@ def scenario_env(sc: Scenario, overrides: dict[str, float], max_steps: int = SCE
 
 # =========================================================================== randomised batches
 def random_env(task: str, n: int, seed: int, randomise: bool, overrides: dict[str, float],
-               max_steps: int = 500) -> NavVecEnv:
+               max_steps: int = 500, actuation_delay_s: float = 0.0) -> NavVecEnv:
     """N episodes of the training distribution, reset under ``seed``, overrides applied after the draw."""
-    env = NavVecEnv(task, n, seed=seed, randomisation=None if randomise else V.NO_RANDOMISATION, max_steps=max_steps)
+    env = NavVecEnv(task, n, seed=seed, randomisation=None if randomise else V.NO_RANDOMISATION, max_steps=max_steps,
+                    actuation_delay_range_s=_delay(actuation_delay_s))
     env.reset()
     apply_overrides(env, overrides)
     return env
@@ -501,6 +506,8 @@ class EvalContext:
     los_direction: str = "auto"
     policy_action: str = "mean"
     rudder_filter_s: float = 0.0
+    actuation_delay_s: float = 0.0
+    """Navigation: the previous rudder holds this long into every step (link latency)."""
     out_dir: Path = Path("out/eval")
     figures: bool = True
     progress: bool = True
@@ -517,11 +524,13 @@ def _trajectory_record(ro: Rollout, i: int = 0, decimals: int = 3) -> dict:
 def _random_records(ctx: EvalContext, controllers: list[Controller]) -> list[dict]:
     records = []
     for ctrl in controllers:
-        env = random_env(ctx.module, ctx.episodes, ctx.seed, ctx.randomise, ctx.overrides, ctx.max_steps)
+        env = random_env(ctx.module, ctx.episodes, ctx.seed, ctx.randomise, ctx.overrides, ctx.max_steps,
+                         ctx.actuation_delay_s)
         ro = run_episodes(env, ctrl, label=f"{ctx.module} random {ctrl.name}", progress=ctx.progress)
         eps = [episode_metrics(ro, i) for i in range(ro.n)]
         records.append({"module": ctx.module, "kind": "random", "scenario": "random", "controller": ctrl.name,
                         "seed": ctx.seed, "randomise": ctx.randomise, "max_steps": ctx.max_steps,
+                        "actuation_delay_s": ctx.actuation_delay_s,
                         "metrics": summarise(eps, ctx.module), "episodes": eps})
     return records
 
@@ -530,7 +539,7 @@ def _scenario_records(ctx: EvalContext, controllers: list[Controller]) -> tuple[
     records, rollouts = [], {}
     for sc in SCENARIOS[ctx.module]:
         for ctrl in controllers:
-            env = scenario_env(sc, ctx.overrides, ctx.scenario_max_steps, ctx.seed)
+            env = scenario_env(sc, ctx.overrides, ctx.scenario_max_steps, ctx.seed, ctx.actuation_delay_s)
             ro = run_episodes(env, ctrl, label=f"{sc.name} {ctrl.name}", progress=False)
             rollouts[(sc.name, ctrl.name)] = ro
             m = episode_metrics(ro, 0)
@@ -767,6 +776,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="deterministic action of the PPO policy: the Beta mean (default, as exported) or its mode")
     p.add_argument("--rudder-filter", type=float, default=0.0, metavar="TAU_S",
                    help="first-order rudder filter of the PPO policy (runtime.actuation; default 0: none)")
+    p.add_argument("--actuation-delay", type=float, default=0.0, metavar="S",
+                   help="navigation: hold the previous rudder S seconds into every step (latency; default 0)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -816,7 +827,8 @@ def main(argv: list[str] | None = None) -> int:
                           randomise=not args.no_randomise, overrides=overrides, random=not args.scenarios_only,
                           scenarios=not args.random_only, max_steps=args.max_steps,
                           scenario_max_steps=args.scenario_steps, los_direction=args.los_direction,
-                          policy_action=args.policy_action, rudder_filter_s=args.rudder_filter, out_dir=args.out, figures=not args.no_figures,
+                          policy_action=args.policy_action, rudder_filter_s=args.rudder_filter,
+                          actuation_delay_s=args.actuation_delay, out_dir=args.out, figures=not args.no_figures,
                           progress=not args.quiet)
         if not args.quiet:
             print(f"usv-eval: {module} ← {ctx.checkpoint}", file=sys.stderr, flush=True)

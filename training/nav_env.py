@@ -10,7 +10,8 @@ Action             rudder δ ∈ [-π/2, π/2] rad, + turns to port (§3.2.2); t
 Reward             circle: r1 + 2·r2 + r3, +1000 on success, −1000 on hitting the buoy;
                    goal: r4 + r5, +1000 on success (§3.2.4, :mod:`training.rewards`)
 Orbit radius       R_r = 5 m (§3.2.1), or per episode U(lo, hi) with ``orbit_radius_range_m``
-                   (our training uses 3–12 m so one policy holds 5 m and 10 m orbits)
+                   (our training uses 3–12 m so one policy holds 5 m and 10 m orbits);
+                   ``orbit_radius_nominal_fraction`` of the episodes keep R_r = 5 m
 Start state        (x0, y0) ~ U(−12, 12)², ψ0 ~ U(0, 2π), r_g0 ~ U(50, 70), ψ_g0 ~ U(0, 2π),
                    goal = (x0, y0) + r_g0·(cos ψ_g0, sin ψ_g0) (§3.2.1); surge speed
                    U(0.5, 1)·hull speed; hull and wind drawn from the randomisation ranges
@@ -44,13 +45,24 @@ class NavVecEnv:
                  randomisation: V.VesselRandomisation | None = None,
                  orbit_radius_m: float = C.ORBIT_RADIUS_M, max_steps: int = 500,
                  dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
-                 orbit_radius_range_m: tuple[float, float] | None = None):
+                 orbit_radius_range_m: tuple[float, float] | None = None,
+                 orbit_radius_nominal_fraction: float = 0.0,
+                 actuation_delay_range_s: tuple[float, float] | None = None):
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         self.task, self.n_envs, self.max_steps, self.dt_s = task, n_envs, max_steps, dt_s
         self.orbit_radius_m = orbit_radius_m
         self.orbit_radius_range_m = orbit_radius_range_m
+        if not 0.0 <= orbit_radius_nominal_fraction <= 1.0:
+            raise ValueError(f"orbit_radius_nominal_fraction must lie in [0, 1], got {orbit_radius_nominal_fraction}")
+        self.orbit_radius_nominal_fraction = float(orbit_radius_nominal_fraction)
         self.orbit_radii_m = np.full(n_envs, float(orbit_radius_m))
+        if actuation_delay_range_s is not None and not 0.0 <= actuation_delay_range_s[0] <= actuation_delay_range_s[1] < dt_s:
+            raise ValueError(f"actuation_delay_range_s must satisfy 0 ≤ lo ≤ hi < dt = {dt_s} s, got {actuation_delay_range_s}")
+        self.actuation_delay_range_s = actuation_delay_range_s
+        self.actuation_delay_s = np.zeros(n_envs)
+        """Per episode: the previous rudder holds this long into each step (link + loop latency)."""
+        self.last_rudder = np.zeros(n_envs)
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
         self.nominal = nominal or V.VesselParams()
         self.obs_dim = 4 if task == "circle" else 3
@@ -86,9 +98,13 @@ class NavVecEnv:
             u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
             V.put_params(self.params, i, p)
             if self.orbit_radius_range_m is not None:
-                self.orbit_radii_m[i] = rng.uniform(*self.orbit_radius_range_m)
+                nominal = self.orbit_radius_nominal_fraction > 0 and rng.uniform() < self.orbit_radius_nominal_fraction
+                self.orbit_radii_m[i] = self.orbit_radius_m if nominal else rng.uniform(*self.orbit_radius_range_m)
             self.goal_xy[i] = (x0 + r_g0 * math.cos(psi_g0), y0 + r_g0 * math.sin(psi_g0))
             self.state[i] = (x0, y0, psi0, u0, 0.0, 0.0)
+            if self.actuation_delay_range_s is not None:
+                self.actuation_delay_s[i] = rng.uniform(*self.actuation_delay_range_s)
+        self.last_rudder[idx] = 0.0
         self.steps[idx] = 0
         self.theta_total[idx] = 0.0
         bearing, _ = ob.goal_bearing(self.state[idx, V.X], self.state[idx, V.Y], self.goal_xy[idx, 0], self.goal_xy[idx, 1])
@@ -106,6 +122,7 @@ class NavVecEnv:
         if params is not None:
             V.put_params(self.params, i, params)
         self.steps[i] = 0
+        self.last_rudder[i] = 0.0
         self.theta_total[i] = 0.0
         self.bearing_prev[i] = ob.goal_bearing(self.state[i, V.X], self.state[i, V.Y], *self.goal_xy[i])[0]
         return self.observe()[i]
@@ -131,9 +148,20 @@ class NavVecEnv:
         return ob.goal_observation(theta_e, d_g, self.state[:, V.R])
 
     # ----------------------------------------------------------------- step
+    def advance(self, rudder_rad) -> np.ndarray:
+        """The next state under ``rudder_rad`` (pure): the previous command holds for the episode's
+        actuation delay, the new one for the rest of the control period."""
+        rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
+        if self.actuation_delay_range_s is None:
+            return V.step(self.state, self.params, rudder, 1.0, self.dt_s)
+        delay = self.actuation_delay_s
+        mid = V.step(self.state, self.params, self.last_rudder, 1.0, delay, substeps=2)
+        return V.step(mid, self.params, rudder, 1.0, self.dt_s - delay)
+
     def step(self, rudder_rad):
         rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
-        self.state = V.step(self.state, self.params, rudder, 1.0, self.dt_s)
+        self.state = self.advance(rudder)
+        self.last_rudder = np.clip(rudder, -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD).copy()
         self.steps += 1
         theta_e, d_g, d_e, bearing = self.geometry()
         if self.task == "circle":

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,12 +53,20 @@ class PPOConfig:
     randomise_vessel: bool = True
     orbit_radius_range_m: tuple[float, float] | None = None
     """Circle only: draw each episode's orbit radius from this range (None: R_r = 5 m)."""
+    orbit_radius_nominal_fraction: float = 0.0
+    """Circle only, with a range: the share of episodes that use R_r = 5 m instead of the range."""
+    actuation_delay_range_s: tuple[float, float] | None = None
+    """Navigation: per episode the previous rudder holds U(lo, hi) s into each step, so the policy
+    learns to fly with the link and loop latency of a real boat (None: no delay, as the paper)."""
     image_size_px: int = 64
     """Avoidance only: side of the radar image the network sees."""
     device: str = "cpu"
     torch_threads: int = 2
     checkpoint_every: int = 20
     """Updates between checkpoints."""
+    snapshot_every_steps: int = 0
+    """Also keep ``checkpoint_<steps>.pt`` about every this many steps (0: only the latest),
+    so that the best of a long run can be picked by ``usv-eval`` afterwards."""
 
     @classmethod
     def for_task(cls, task: str, **overrides) -> "PPOConfig":
@@ -123,6 +132,9 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
     extra = {}
     if cfg.task == "circle" and cfg.orbit_radius_range_m is not None:
         extra["orbit_radius_range_m"] = tuple(cfg.orbit_radius_range_m)
+        extra["orbit_radius_nominal_fraction"] = cfg.orbit_radius_nominal_fraction
+    if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:
+        extra["actuation_delay_range_s"] = tuple(cfg.actuation_delay_range_s)
     return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,
                         randomisation=rand, image_size_px=cfg.image_size_px, **extra)
 
@@ -230,6 +242,7 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
         bar = tqdm(total=num_updates * cfg.buffer_size, initial=global_step, unit="step", dynamic_ncols=True,
                    desc=f"train {cfg.task}")
     t_start, steps_at_start = time.time(), global_step
+    last_checkpoint_step = global_step
 
     for update in range(start_update, num_updates):
         # 0. learning-rate schedule and the normalisation the policy sees this round
@@ -353,6 +366,10 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
                 model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
                 model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))
             save_checkpoint(out_dir / "checkpoint.pt", cfg, model, optimizer, obs_rms, ret_rms, global_step, update + 1)
+            if cfg.snapshot_every_steps and (global_step // cfg.snapshot_every_steps
+                                             > last_checkpoint_step // cfg.snapshot_every_steps):
+                shutil.copyfile(out_dir / "checkpoint.pt", out_dir / f"checkpoint_{global_step}.pt")
+            last_checkpoint_step = global_step
     if bar is not None:
         bar.close()
     return out_dir / "checkpoint.pt"

@@ -90,6 +90,12 @@ def main(argv=None) -> int:
     ap.add_argument("--image-size", type=int, default=64, help="avoidance: radar image side in pixels (default 64)")
     ap.add_argument("--orbit-radius-range", type=lambda t: tuple(float(v) for v in t.split(",")),
                     help="circle: draw each episode's orbit radius from LO,HI metres (default: 5 m as the paper)")
+    ap.add_argument("--orbit-radius-nominal-fraction", type=float,
+                    help="circle, with --orbit-radius-range: share of episodes at R_r = 5 m (default 0)")
+    ap.add_argument("--actuation-delay-range", type=lambda t: tuple(float(v) for v in t.split(",")),
+                    metavar="LO,HI", help="goal/circle: per-episode actuation delay U(LO, HI) seconds (default none)")
+    ap.add_argument("--snapshot-every", type=int, metavar="STEPS",
+                    help="also keep checkpoint_<steps>.pt about every STEPS steps (default: latest only)")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
     ap.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints (default 10)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -111,6 +117,12 @@ def main(argv=None) -> int:
 
     overrides = dict(seed=args.seed, device=args.device, torch_threads=args.threads, image_size_px=args.image_size,
                      randomise_vessel=not args.no_randomise, checkpoint_every=args.checkpoint_every)
+    if args.snapshot_every is not None:
+        overrides["snapshot_every_steps"] = args.snapshot_every
+    if args.actuation_delay_range:
+        overrides["actuation_delay_range_s"] = args.actuation_delay_range
+    if args.orbit_radius_nominal_fraction is not None:
+        overrides["orbit_radius_nominal_fraction"] = args.orbit_radius_nominal_fraction
     if args.steps:
         overrides["total_steps"] = args.steps
     if args.n_envs:
@@ -123,7 +135,8 @@ def main(argv=None) -> int:
 
         saved = dict(torch.load(ckpt, map_location="cpu", weights_only=False)["config"])
         saved.update({k: v for k, v in overrides.items()
-                      if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m")})
+                      if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
+                               "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s")})
         cfg = PPOConfig(**saved)
 
     log_fn, writer = _tensorboard_logger(out)

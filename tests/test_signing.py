@@ -1,0 +1,329 @@
+"""MAVLink 2 signing (docs/security.md): key files, the runtime's link and the mock autopilot.
+
+Socket tests start ``python -m sitl.mock_autopilot --signing-key FILE`` and talk to it over
+loopback UDP with the runtime's :class:`runtime.link.VehicleLink` (signed) and with plain
+pymavlink connections playing an unsigned or wrongly keyed ground station that spoofs the
+GCS system id 255 — what an intruder on the radio link would do.
+"""
+
+import hashlib
+import io
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v10 import ardupilotmega as V1
+from pymavlink.dialects.v20 import ardupilotmega as V2
+
+from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
+from runtime.signing import (ACCEPT_UNSIGNED, SigningKeyError, enable_signing, harden, load_signing_key,
+                             parse_key_text, passphrase_to_key, refused_count)
+
+pytestmark = pytest.mark.faults
+
+ROOT = Path(__file__).resolve().parents[1]
+MANUAL, HOLD = ARDUROVER_MODES["MANUAL"], ARDUROVER_MODES["HOLD"]
+PASSPHRASE = "usv-signing-test"
+ARM, FORCE = V2.MAV_CMD_COMPONENT_ARM_DISARM, 21196
+
+
+def write_key(tmp_path, text, name="key"):
+    p = tmp_path / name
+    p.write_text(text)
+    p.chmod(0o600)
+    return p
+
+
+# ====================================================================== key files
+def test_passphrase_and_hex_key_files(tmp_path):
+    # MAVProxy's `signing setup PASSPHRASE`: SHA-256 of the ASCII passphrase
+    assert passphrase_to_key(PASSPHRASE) == hashlib.sha256(PASSPHRASE.encode("ascii")).digest()
+    assert load_signing_key(write_key(tmp_path, PASSPHRASE + "\n")) == passphrase_to_key(PASSPHRASE)
+    raw = bytes(range(1, 33))
+    assert load_signing_key(write_key(tmp_path, "  " + raw.hex().upper() + "\r\n")) == raw
+    warnings = []
+    loose = write_key(tmp_path, PASSPHRASE, "loose")
+    loose.chmod(0o644)
+    load_signing_key(loose, warn=warnings.append)
+    assert warnings and "chmod 600" in warnings[0]
+    assert ACCEPT_UNSIGNED == {V2.MAVLINK_MSG_ID_RADIO_STATUS, V2.MAVLINK_MSG_ID_RADIO}
+
+
+@pytest.mark.parametrize("content, reason", [
+    (None, "does not exist"),
+    ("", "empty"),
+    ("two words", "spaces"),
+    ("line1\nline2", "more than one line"),
+    ("pässphrase", "not ASCII"),
+    ("0" * 64, "all zeros"),
+])
+def test_bad_key_files_are_refused_with_the_file_named(tmp_path, content, reason):
+    p = tmp_path / "bad.key"
+    if content is not None:
+        p.write_bytes(content.encode("utf-8"))
+    with pytest.raises(SigningKeyError, match=reason) as e:
+        load_signing_key(p)
+    assert str(p) in str(e.value)
+
+
+def test_directories_and_binary_keys_are_refused(tmp_path):
+    with pytest.raises(SigningKeyError, match="not a regular file"):
+        load_signing_key(tmp_path)
+    binary = tmp_path / "binary.key"
+    binary.write_bytes(bytes(range(200, 232)))                      # a raw 32-byte key must be written as hex
+    with pytest.raises(SigningKeyError, match="not ASCII"):
+        load_signing_key(binary)
+
+
+def test_64_hex_digits_are_the_key_else_a_passphrase():
+    assert parse_key_text("ab" * 32) == bytes([0xAB] * 32)
+    assert parse_key_text("ab" * 31) == passphrase_to_key("ab" * 31)       # 62 digits: a passphrase
+
+
+# ====================================================================== pymavlink behaviour
+class _Sink(io.BytesIO):
+    pass
+
+
+def _signed_bytes(key, timestamp, src=255, comp=190, link_id=0):
+    mav = V2.MAVLink(_Sink(), srcSystem=src, srcComponent=comp)
+    mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+    mav.signing.link_id, mav.signing.timestamp = link_id, timestamp
+    return mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+
+
+class _FakeConn:
+    """Just enough of a mavutil connection for :func:`enable_signing`."""
+
+    WIRE_PROTOCOL_VERSION = "2.0"
+    first_byte = False
+    setup_signing = mavutil.mavfile.setup_signing
+
+    def __init__(self):
+        self.mav = V2.MAVLink(_Sink(), srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+
+
+def _parse(mav, buf):
+    return mav.parse_buffer(buf) or []
+
+
+def test_refusals_are_bad_data_and_a_forged_timestamp_cannot_lock_out_the_gcs():
+    key, wrong = passphrase_to_key(PASSPHRASE), passphrase_to_key("not-the-key")
+    rx = _FakeConn()
+    enable_signing(rx, key)
+    now = rx.mav.signing.timestamp
+    # a forged packet with the GCS's (link, system, component) and a far-future timestamp…
+    forged = _parse(rx.mav, _signed_bytes(wrong, now + 10**12))
+    assert [(m.get_type(), m.reason) for m in forged] == [("BAD_DATA", "Invalid signature")]
+    # …does not make the genuine stream look replayed (unhardened pymavlink 2.4.50 refuses it)
+    good = _parse(rx.mav, _signed_bytes(key, now + 1))
+    assert [m.get_type() for m in good] == ["COMMAND_LONG"]
+    # a replay of the same genuine packet is refused
+    assert _parse(rx.mav, _signed_bytes(key, now + 1))[0].get_type() == "BAD_DATA"
+    unsigned = V2.MAVLink(_Sink(), srcSystem=255, srcComponent=190)
+    out = _parse(rx.mav, unsigned.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(unsigned))
+    assert out[0].get_type() == "BAD_DATA"
+    radio = _parse(rx.mav, unsigned.radio_status_encode(200, 190, 100, 10, 10, 0, 0).pack(unsigned))
+    assert radio[0].get_type() == "RADIO_STATUS"                    # let through unsigned, as ArduPilot does
+    assert refused_count(rx) == 3
+    harden(rx.mav)                                                  # idempotent
+
+
+# ====================================================================== over real sockets
+class SignedMock:
+    """``python -m sitl.mock_autopilot --signing-key`` sending to the given UDP ports."""
+
+    def __init__(self, ports, *args):
+        outs = [a for p in ports for a in ("--out", f"udpout:127.0.0.1:{p}")]
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl.mock_autopilot", *outs, "--speedup", "5",
+                                      "--init-time", "0.5", "--initial-mode", "HOLD", *args], cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        return self.proc.returncode, out
+
+
+@pytest.fixture
+def mocks():
+    started = []
+
+    def start(ports, *args):
+        m = SignedMock(ports, *args)
+        started.append(m)
+        return m
+
+    yield start
+    for m in started:
+        m.stop()
+
+
+def signed_link(key_file):
+    link = VehicleLink("udpin:127.0.0.1:0", LinkConfig(signing_key=load_signing_key(key_file)))
+    return link, link.conn.port.getsockname()[1]
+
+
+def refused_at_exit(out):
+    m = re.search(r"(\d+) refused for their signature", out)
+    assert m, out
+    return int(m.group(1))
+
+
+def test_signed_runtime_link_flies_a_signed_mock(tmp_path, mocks):
+    key_file = write_key(tmp_path, PASSPHRASE)
+    link, port = signed_link(key_file)
+    try:
+        mock = mocks([port], "--signing-key", str(key_file))
+        link.wait_heartbeat(timeout_s=15)
+        assert link.wait_for(lambda: link.telemetry.mode == HOLD, 5)
+        link.set_mode(MANUAL, timeout_s=5)                          # confirmed from the (signed) HEARTBEAT
+        link.arm(timeout_s=5, retry_every_s=0.5)
+        assert link.telemetry.armed
+        sig = link.conn.mav.signing
+        assert sig.secret_key is not None and sig.goodsig_count > 10   # the mock signs what it sends
+        assert refused_count(link.conn) == 0 and link.telemetry.bad_data == 0
+    finally:
+        link.close()
+    rc, out = mock.stop()
+    assert rc == 0 and "MAVLink 2 signing on" in out
+    assert refused_at_exit(out) == 0
+
+
+def _intruder(kind, port_holder):
+    """A ground station spoofing system 255: unsigned MAVLink 2, unsigned MAVLink 1, or the wrong key."""
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190,
+                                      dialect="ardupilotmega")
+    port_holder.append(conn.port.getsockname()[1])
+    if kind == "wrong-key":
+        enable_signing(conn, passphrase_to_key("not-the-key"))
+    mav = conn.mav
+    if kind == "mavlink1":
+        mav = V1.MAVLink(conn, srcSystem=255, srcComponent=190)
+    return conn, mav
+
+
+@pytest.mark.parametrize("kind", ["unsigned", "mavlink1", "wrong-key"])
+def test_signing_mock_refuses_unsigned_and_wrongly_signed_commands(tmp_path, mocks, kind):
+    key_file = write_key(tmp_path, PASSPHRASE)
+    observer, port = signed_link(key_file)
+    ports = []
+    intruder, mav = _intruder(kind, ports)
+    try:
+        mock = mocks([port, ports[0]], "--signing-key", str(key_file), "--ready-after", "0")
+        observer.wait_heartbeat(timeout_s=15)
+        assert observer.wait_for(lambda: observer.telemetry.mode == HOLD, 5)
+        # a udpin socket answers the address it last heard from: hear the mock first
+        assert intruder.recv_match(blocking=True, timeout=5) is not None
+        seen, sent = [], 0
+        end = time.monotonic() + 2.0                                # 10 s of vehicle time
+        while time.monotonic() < end:
+            mav.heartbeat_send(V2.MAV_TYPE_GCS, V2.MAV_AUTOPILOT_INVALID, 0, 0, V2.MAV_STATE_ACTIVE)
+            mav.command_long_send(1, 1, ARM, 0, 1, FORCE, 0, 0, 0, 0, 0)
+            mav.command_long_send(1, 1, V2.MAV_CMD_DO_SET_MODE, 0, V2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MANUAL,
+                                  0, 0, 0, 0, 0)
+            mav.set_mode_send(1, V2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MANUAL)
+            mav.rc_channels_override_send(1, 1, 1900, 65535, 1900, 65535, 65535, 65535, 65535, 65535)
+            sent += 5
+            for _ in range(50):
+                m = intruder.recv_msg()
+                if m is None:
+                    break
+                seen.append(m.get_type())
+            observer.poll()
+            observer.send_heartbeat()
+            assert observer.telemetry.mode == HOLD and not observer.telemetry.armed
+            time.sleep(0.1)
+        assert observer.wait_for(lambda: False, 0.5) is False           # a last look at the heartbeats
+        assert observer.telemetry.mode == HOLD and not observer.telemetry.armed
+        assert "COMMAND_ACK" not in seen                                # the commands were never even answered
+        if kind != "wrong-key":
+            assert "HEARTBEAT" in seen    # telemetry is signed, not encrypted: a keyless receiver still reads it
+        # the same command, signed, works at once: the refusals above were the signature's doing
+        observer.set_mode(MANUAL, timeout_s=5)
+        observer.arm(timeout_s=5, retry_every_s=0.5)
+    finally:
+        observer.close()
+        intruder.close()
+    rc, out = mock.stop()
+    assert rc == 0 and "refused a packet without a valid signature on udpout:127.0.0.1:" in out
+    assert refused_at_exit(out) >= sent
+
+
+def test_signed_runtime_ignores_an_unsigned_vehicle(tmp_path):
+    link, port = signed_link(write_key(tmp_path, PASSPHRASE))
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "sitl.mock_autopilot", "--out", f"udpout:127.0.0.1:{port}",
+                                 "--speedup", "5"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        try:
+            with pytest.raises(LinkError, match="no vehicle HEARTBEAT"):
+                link.wait_heartbeat(timeout_s=4)
+            assert refused_count(link.conn) > 5 and link.telemetry.bad_data > 5
+            assert link.telemetry.mode is None and link.target_system is None
+            # MAVLink 2 packets arrived, yet the key is still in place (pymavlink's version switch drops it)
+            assert link.conn.mav.signing.secret_key is not None
+        finally:
+            proc.terminate()
+            proc.communicate(timeout=10)
+    finally:
+        link.close()
+
+
+# ====================================================================== the command lines
+def _run(args, timeout=60):
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _free_port(kind=socket.SOCK_DGRAM):
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.mark.parametrize("mock_signs", [True, False])
+def test_usv_runtime_signing_key_reaches_the_link(tmp_path, mocks, mock_signs):
+    """``usv-runtime --signing-key``: a signing vehicle is found (then no radar: exit 3); an unsigned
+    one is never heard, and the refusals are named in the reason."""
+    key_file = write_key(tmp_path, PASSPHRASE)
+    port = _free_port()
+    mocks([port], *(["--signing-key", str(key_file)] if mock_signs else []))
+    r = _run(["runtime.app", "--mission", "examples/buoys.yaml", "--link", f"udpin:127.0.0.1:{port}",
+              "--signing-key", str(key_file), "--zenoh-listen", f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}",
+              "--connect-timeout", "4", "--position-timeout", "10", "--radar-timeout", "1"])
+    assert r.returncode == 3, r.stdout + r.stderr
+    if mock_signs:
+        assert "vehicle system 1 found" in r.stdout and "no radar scan" in r.stdout, r.stdout
+    else:
+        assert "no vehicle HEARTBEAT" in r.stdout and "refused for a missing or wrong signature" in r.stdout, r.stdout
+
+
+@pytest.mark.parametrize("content", [None, "has a space"])
+def test_bad_key_file_exits_2_naming_the_file(tmp_path, content):
+    key = tmp_path / "vehicle.key"
+    if content is not None:
+        key.write_text(content)
+    r = _run(["sitl.mock_autopilot", "--out", "udpout:127.0.0.1:9", "--signing-key", str(key)])
+    assert r.returncode == 2 and "--signing-key" in r.stderr and str(key) in r.stderr, r.stderr
+    r = _run(["runtime.app", "--mission", "examples/buoys.yaml", "--link", "udpin:127.0.0.1:0",
+              "--signing-key", str(key)])
+    assert r.returncode == 2 and "--signing-key" in r.stderr and str(key) in r.stderr, r.stderr
+    assert "nothing sent to the vehicle" in r.stderr
+
+
+def test_runtime_refuses_a_signing_key_for_the_embedded_simulator(tmp_path):
+    r = _run(["runtime.app", "--mission", "examples/buoys.yaml", "--signing-key", str(write_key(tmp_path, "k3y"))])
+    assert r.returncode == 2 and "--link" in r.stderr, r.stderr
