@@ -197,6 +197,12 @@ def training_command(cfg: PPOConfig) -> str:
     radius_range = getattr(cfg, "orbit_radius_range_m", None)
     if radius_range is not None:
         parts += ["--orbit-radius-range", ",".join(f"{float(v):g}" for v in radius_range)]
+    nominal_fraction = getattr(cfg, "orbit_radius_nominal_fraction", 0.0)
+    if nominal_fraction:
+        parts += ["--orbit-radius-nominal-fraction", f"{float(nominal_fraction):g}"]
+    delay = getattr(cfg, "actuation_delay_range_s", None)
+    if delay is not None:
+        parts += ["--actuation-delay-range", ",".join(f"{float(v):g}" for v in delay)]
     if not cfg.randomise_vessel:
         parts.append("--no-randomise")
     if cfg.device != "cpu":
@@ -207,7 +213,8 @@ def training_command(cfg: PPOConfig) -> str:
 
 
 _CLI_FIELDS = {"task", "seed", "total_steps", "image_size_px", "n_envs", "randomise_vessel", "device",
-               "torch_threads", "checkpoint_every", "orbit_radius_range_m"}
+               "torch_threads", "checkpoint_every", "orbit_radius_range_m", "orbit_radius_nominal_fraction",
+               "actuation_delay_range_s", "snapshot_every_steps"}
 
 
 def config_not_in_command(cfg: PPOConfig) -> dict:

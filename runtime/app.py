@@ -135,8 +135,10 @@ class ClockRate:
         self.window_s = window_s
 
     def add(self, wall_s: float, vehicle_s: float) -> None:
-        if self.samples and vehicle_s < self.samples[-1][1]:
+        if self.samples and vehicle_s < self.samples[-1][1] - 1.0:
             self.samples.clear()  # vehicle rebooted
+        elif self.samples and vehicle_s <= self.samples[-1][1]:
+            return                # a late packet: the clock did not go back
         self.samples.append((wall_s, vehicle_s))
         while len(self.samples) > 2 and wall_s - self.samples[0][0] > self.window_s:
             self.samples.popleft()
@@ -223,6 +225,8 @@ class MissionRunner:
         self._last_pose_boot_s: float | None = None
         self._last_scan_wall = -math.inf
         self.scan_age_wall_ms = None
+        self.scan_stamp_s: float | None = None
+        """The LaserScan header stamp of the scan the last tick used."""
         self.resume_state: dict | None = None
         self.mission_sha256: str | None = None
         self.decide: DecideAndEncode | None = None
@@ -265,8 +269,6 @@ class MissionRunner:
         scan, received_wall = latest
         self._last_scan_wall = received_wall
         age_s = (time.monotonic() - received_wall) * self.clock_rate.rate
-        if age_s > RADAR_STALE_S:
-            return None
         stamp = now_vehicle_s - age_s
         # A radar stamped on the vehicle clock (the world simulator; a driver fed SYSTEM_TIME)
         # is timed by its stamp: arrival time is late by the telemetry's own link delay, and
@@ -274,7 +276,10 @@ class MissionRunner:
         # timed by arrival.
         on_vehicle_clock = scan.stamp_s + self.vt_offset_s
         if abs(on_vehicle_clock - stamp) < SCAN_STAMP_TRUST_S:
-            stamp = on_vehicle_clock
+            stamp, age_s = on_vehicle_clock, now_vehicle_s - on_vehicle_clock
+        if age_s > RADAR_STALE_S:
+            return None
+        self.scan_stamp_s = scan.stamp_s
         self.scan_age_wall_ms = (time.monotonic() - received_wall) * 1e3
         return RadarScan(stamp, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(stamp))
 
@@ -371,13 +376,15 @@ class MissionRunner:
                 next_tick, window_open_wall, recover = -math.inf, None, True
                 self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "
                                  f"clock carries on from {last:.1f} s")
-            if tel.boot_s is not None:
-                self.clock_rate.add(now_wall, tel.boot_s)
-                if tel.boot_s != self._last_pose_boot_s:   # the pose history the radar masking looks up
-                    self._last_pose_boot_s = tel.boot_s
-                    pose = self._boat_state(origin)
-                    if pose is not None:
-                        self._poses.append(pose)
+            if tel.boot_s is not None and tel.boot_s != self._last_pose_boot_s:
+                # a new timed message: a clock-rate sample (at its arrival) and a pose for the
+                # history the radar masking looks up. Nothing while the vehicle is silent, so
+                # a frozen autopilot does not read as a stopped clock.
+                self._last_pose_boot_s = tel.boot_s
+                self.clock_rate.add(tel.boot_wall_s, tel.boot_s)
+                pose = self._boat_state(origin)
+                if pose is not None:
+                    self._poses.append(pose)
 
             # link watchdog: stop commanding, keep the mission, wait for the vehicle
             silent_s = link.link_age_s()
@@ -498,7 +505,7 @@ class MissionRunner:
                   "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
                   "obstacle": cmd.obstacle if cmd else None,
                   "min_range": cmd.min_range_m if cmd and math.isfinite(cmd.min_range_m) else None,
-                  "scan_age_ms": self.scan_age_wall_ms,
+                  "scan_age_ms": self.scan_age_wall_ms, "scan_stamp": None if blind else self.scan_stamp_s,
                   "progress": self.decide.progress_state() if self.decide is not None else None,
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}

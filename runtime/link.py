@@ -37,6 +37,11 @@ MODE_NAMES = {v: k for k, v in ARDUROVER_MODES.items()}
 UINT16_IGNORE = 65535
 
 
+def _superseded(previous_s: float | None, boot_s: float) -> bool:
+    """A reading stamped at or before the last one of its kind, by less than a reboot's 1 s."""
+    return previous_s is not None and previous_s - 1.0 <= boot_s <= previous_s
+
+
 def _finite_fields(msg) -> bool:
     """Every numeric field of a message is finite (ATTITUDE carries floats that may be NaN)."""
     return all(math.isfinite(v) for v in msg.to_dict().values() if isinstance(v, float))
@@ -94,6 +99,8 @@ class Telemetry:
     params: dict = field(default_factory=dict)
     ignored_foreign: int = 0
     bad_data: int = 0
+    out_of_order: int = 0
+    """Position/attitude messages older than (or as old as) the last of their kind: ignored."""
     reboots: int = 0
     """Autopilot restarts seen: the vehicle clock (time_boot_ms) went back by more than 1 s."""
 
@@ -157,6 +164,10 @@ class VehicleLink:
         elif kind in ("GLOBAL_POSITION_INT", "ATTITUDE") and not _finite_fields(msg):
             t.bad_data += 1   # a NaN heading or position must never reach the policies
             return 0
+        elif kind in ("GLOBAL_POSITION_INT", "ATTITUDE") and _superseded(
+                t.position_boot_s if kind == "GLOBAL_POSITION_INT" else t.attitude_boot_s, msg.time_boot_ms / 1000.0):
+            t.out_of_order += 1   # a late or duplicated packet: the newer reading stays
+            return 1
         elif kind == "GLOBAL_POSITION_INT":
             self._clock_tick(msg.time_boot_ms / 1000.0, now)
             t.position_boot_s = msg.time_boot_ms / 1000.0
@@ -181,8 +192,9 @@ class VehicleLink:
         if t.boot_s is not None and boot_s < t.boot_s - 1.0:
             t.reboots += 1
             t.statustext.append(f"[runtime] vehicle clock went back from {t.boot_s:.1f} s to {boot_s:.1f} s: reboot?")
-        t.boot_s = boot_s
-        t.boot_wall_s = wall
+        if t.boot_s is None or boot_s > t.boot_s or boot_s < t.boot_s - 1.0:
+            t.boot_s = boot_s
+            t.boot_wall_s = wall
 
     def vehicle_time_s(self, rate: float | None = None, max_extrapolation_s: float = 0.5) -> float | None:
         """The vehicle clock (s since the autopilot booted), None before any reading. With

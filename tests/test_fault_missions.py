@@ -208,8 +208,11 @@ def test_radar_faults_blind_rule_and_no_contact(tmp_path):
     assert_no_contact(figures)
     tk = ticks(log)
     steering = [r for r in tk if r["module"] != "blind"]
-    # the documented blind rule: no steering tick on a scan older than 1 s of vehicle time
-    assert all(r["scan_age_ms"] is not None and r["scan_age_ms"] * SPEEDUP / 1e3 <= 1.0 + 0.05 for r in steering)
+    # the documented blind rule: no steering tick on a scan older than 1 s of vehicle time. The
+    # world simulator stamps scans on the vehicle clock, so the age is the tick's time minus
+    # the scan's own stamp (a tick's time may run up to one period ahead of the last telemetry)
+    ages = [r["t"] - r["scan_stamp"] for r in steering]
+    assert max(ages) <= 1.0 + 0.2, max(ages)
     blind = [r for r in tk if r["module"] == "blind"]
     assert blind, "the fault settings should have produced at least one blind spell"
     assert all(r["throttle_pwm"] == 1500 and r["steering_pwm"] == 1500 for r in blind)

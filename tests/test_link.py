@@ -208,3 +208,26 @@ def test_non_finite_telemetry_from_the_vehicle_is_refused():
         assert link.telemetry.attitude_boot_s == 1.0
     finally:
         link.close()
+
+
+def test_late_and_duplicated_telemetry_does_not_move_the_boat_back():
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+    link = VehicleLink(f"udpin:127.0.0.1:{free_udp_port()}", LinkConfig(target_system=1))
+    sender, reader = mav2.MAVLink(None, srcSystem=1, srcComponent=1), mav2.MAVLink(None)
+
+    def position(t_ms, lat):
+        return reader.decode(bytearray(sender.global_position_int_encode(t_ms, lat, 1135300000, 0, 0, 0, 0, 0, 0)
+                                       .pack(sender)))
+
+    try:
+        link._handle(position(2000, 222500100))
+        link._handle(position(1900, 222500000))     # reordered: older than the one we have
+        link._handle(position(2000, 222500000))     # duplicated stamp
+        assert link.telemetry.lat_deg == pytest.approx(22.25001) and link.telemetry.boot_s == 2.0
+        assert link.telemetry.out_of_order == 2 and link.telemetry.reboots == 0
+        link._handle(position(100, 222500200))      # 1.9 s back: a reboot, taken
+        assert link.telemetry.boot_s == 0.1 and link.telemetry.reboots == 1
+        assert link.telemetry.lat_deg == pytest.approx(22.25002)
+    finally:
+        link.close()

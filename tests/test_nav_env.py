@@ -159,7 +159,26 @@ def test_actuation_delay_holds_the_previous_rudder_for_the_delay():
     env0.step(np.array([0.5]))
     assert env0.state[0, V.PSI] == pytest.approx(wrap(psi0 + k * 0.5 * dt), abs=1e-9)
     with pytest.raises(ValueError, match="actuation_delay"):
-        NavVecEnv("circle", 1, actuation_delay_range_s=(0.0, dt))
+        NavVecEnv("circle", 1, actuation_delay_range_s=(0.0, 2 * dt))
+
+
+def test_an_actuation_delay_longer_than_a_step_acts_with_the_command_before():
+    """d = dt + 0.05: over each step the command of two steps ago acts for 0.05 s, then the previous one."""
+    d, dt = V.CONTROL_PERIOD_S + 0.05, V.CONTROL_PERIOD_S
+    nominal = V.VesselParams(yaw_time_constant_s=0.0, turn_speed_loss=0.0, wind_speed_mps=0.0)
+    env = NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=nominal,
+                    actuation_delay_range_s=(d, d))
+    env.reset()
+    u = float(nominal.hull_speed_mps)
+    env.state[0, V.U] = u
+    k = nominal.rudder_gain_per_m * u
+    psi = [env.state[0, V.PSI]]
+    for cmd in (0.5, -0.3, 0.2):
+        env.step(np.array([cmd]))
+        psi.append(env.state[0, V.PSI])
+    assert psi[1] == pytest.approx(wrap(psi[0]), abs=1e-12)                            # nothing has arrived yet
+    assert psi[2] == pytest.approx(wrap(psi[1] + k * 0.5 * (dt - 0.05)), abs=1e-9)  # 0.5 from 0.05 s in
+    assert psi[3] == pytest.approx(wrap(psi[2] + k * (0.5 * 0.05 - 0.3 * (dt - 0.05))), abs=1e-9)
 
 
 def wrap(a):

@@ -91,14 +91,14 @@ def test_blind_heartbeat_loss_and_sigterm(tmp_path):
         n_ticks = len([r for r in read_log(log) if "module" in r])
         os.kill(mock.pid, signal.SIGSTOP)
         try:
-            assert wait_event(log, "heartbeat lost", 6, publish)
+            assert wait_event(log, "vehicle link lost", 6, publish)
             frozen = len([r for r in read_log(log) if "module" in r])
             time.sleep(1.0)
             assert len([r for r in read_log(log) if "module" in r]) == frozen  # nothing commanded meanwhile
         finally:
             os.kill(mock.pid, signal.SIGCONT)
-        assert wait_event(log, "heartbeat back", 10, publish)
-        assert wait_event(log, "re-confirming MANUAL", 1)
+        assert wait_event(log, "vehicle link back", 10, publish)
+        assert wait_event(log, "MANUAL re-confirmed", 5, publish)
         t0 = time.monotonic()
         while time.monotonic() - t0 < 2.0:
             publish()

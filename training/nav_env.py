@@ -40,6 +40,10 @@ from training import rewards as rw
 TASKS = ("goal", "circle")
 
 
+MAX_DELAY_STEPS = 2
+"""Actuation delays up to (not including) this many control periods."""
+
+
 class NavVecEnv:
     def __init__(self, task: str, n_envs: int = 1, seed: int | None = None,
                  randomisation: V.VesselRandomisation | None = None,
@@ -57,12 +61,15 @@ class NavVecEnv:
             raise ValueError(f"orbit_radius_nominal_fraction must lie in [0, 1], got {orbit_radius_nominal_fraction}")
         self.orbit_radius_nominal_fraction = float(orbit_radius_nominal_fraction)
         self.orbit_radii_m = np.full(n_envs, float(orbit_radius_m))
-        if actuation_delay_range_s is not None and not 0.0 <= actuation_delay_range_s[0] <= actuation_delay_range_s[1] < dt_s:
-            raise ValueError(f"actuation_delay_range_s must satisfy 0 ≤ lo ≤ hi < dt = {dt_s} s, got {actuation_delay_range_s}")
+        if actuation_delay_range_s is not None and not \
+                0.0 <= actuation_delay_range_s[0] <= actuation_delay_range_s[1] < MAX_DELAY_STEPS * dt_s:
+            raise ValueError(f"actuation_delay_range_s must satisfy 0 ≤ lo ≤ hi < {MAX_DELAY_STEPS} × dt = "
+                             f"{MAX_DELAY_STEPS * dt_s:g} s, got {actuation_delay_range_s}")
         self.actuation_delay_range_s = actuation_delay_range_s
         self.actuation_delay_s = np.zeros(n_envs)
-        """Per episode: the previous rudder holds this long into each step (link + loop latency)."""
-        self.last_rudder = np.zeros(n_envs)
+        """Per episode: each command acts this long after it is given (link both ways + loop)."""
+        self.past_rudder = np.zeros((n_envs, MAX_DELAY_STEPS))
+        """Commands of the last steps, newest first (column k: k + 1 steps ago)."""
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
         self.nominal = nominal or V.VesselParams()
         self.obs_dim = 4 if task == "circle" else 3
@@ -104,7 +111,7 @@ class NavVecEnv:
             self.state[i] = (x0, y0, psi0, u0, 0.0, 0.0)
             if self.actuation_delay_range_s is not None:
                 self.actuation_delay_s[i] = rng.uniform(*self.actuation_delay_range_s)
-        self.last_rudder[idx] = 0.0
+        self.past_rudder[idx] = 0.0
         self.steps[idx] = 0
         self.theta_total[idx] = 0.0
         bearing, _ = ob.goal_bearing(self.state[idx, V.X], self.state[idx, V.Y], self.goal_xy[idx, 0], self.goal_xy[idx, 1])
@@ -122,7 +129,7 @@ class NavVecEnv:
         if params is not None:
             V.put_params(self.params, i, params)
         self.steps[i] = 0
-        self.last_rudder[i] = 0.0
+        self.past_rudder[i] = 0.0
         self.theta_total[i] = 0.0
         self.bearing_prev[i] = ob.goal_bearing(self.state[i, V.X], self.state[i, V.Y], *self.goal_xy[i])[0]
         return self.observe()[i]
@@ -149,19 +156,24 @@ class NavVecEnv:
 
     # ----------------------------------------------------------------- step
     def advance(self, rudder_rad) -> np.ndarray:
-        """The next state under ``rudder_rad`` (pure): the previous command holds for the episode's
-        actuation delay, the new one for the rest of the control period."""
+        """The next state under ``rudder_rad`` (pure). With an actuation delay d = k·dt + f
+        (0 ≤ f < dt) the command given k + 1 steps ago acts for the first f seconds of the
+        step and the one given k steps ago (k = 0: this one) for the rest."""
         rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
         if self.actuation_delay_range_s is None:
             return V.step(self.state, self.params, rudder, 1.0, self.dt_s)
-        delay = self.actuation_delay_s
-        mid = V.step(self.state, self.params, self.last_rudder, 1.0, delay, substeps=2)
-        return V.step(mid, self.params, rudder, 1.0, self.dt_s - delay)
+        history = np.concatenate([rudder[:, None], self.past_rudder], axis=1)   # column j: j steps ago
+        k = np.minimum((self.actuation_delay_s // self.dt_s).astype(int), MAX_DELAY_STEPS - 1)
+        frac = self.actuation_delay_s - k * self.dt_s
+        rows = np.arange(self.n_envs)
+        mid = V.step(self.state, self.params, history[rows, k + 1], 1.0, frac, substeps=2)
+        return V.step(mid, self.params, history[rows, k], 1.0, self.dt_s - frac)
 
     def step(self, rudder_rad):
         rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
         self.state = self.advance(rudder)
-        self.last_rudder = np.clip(rudder, -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD).copy()
+        self.past_rudder = np.concatenate([np.clip(rudder, -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD)[:, None],
+                                           self.past_rudder[:, :-1]], axis=1)
         self.steps += 1
         theta_e, d_g, d_e, bearing = self.geometry()
         if self.task == "circle":
