@@ -34,6 +34,10 @@ Decision rules
   (the buoy's θ_total restarts its count if the boat left the orbit band, by eq. 11).
 * An avoidance manoeuvre longer than the training horizon (100 steps) re-locks the
   reference where the boat is, as a new training episode would start.
+* Re-approach: a full lap around the buoy off the orbit band with θ_total stuck at 0 (a
+  policy settled into a circle 1 m inside, after a link cut stopped the boat, say) sends
+  the goal policy to a point 10 m outside the orbit on the boat's side, and the circle
+  policy starts again from there, as from the first approach.
 """
 
 from __future__ import annotations
@@ -132,6 +136,11 @@ class DecideConfig:
     imminent_range_m: float = 3.0
     closing_window_s: float = 1.0
     avoid_horizon_steps: int = 100
+    reapproach_after_rad: float = 2 * math.pi
+    """Circling this far around the buoy outside the orbit band (θ_total stuck at 0) starts a
+    re-approach: a policy that settled into a circle off the band never finishes on its own."""
+    reapproach_distance_m: float = 10.0
+    """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
 
 
 @dataclass
@@ -169,6 +178,11 @@ class DecideAndEncode:
         self.buoy_index = 0
         self.orbit = ob.OrbitProgress()
         self.entering = True
+        self.reapproach_xy: np.ndarray | None = None
+        """Where the goal policy flies before the circle policy tries this buoy again."""
+        self.reapproaches = 0
+        self._off_band_rad = 0.0
+        self._off_band_bearing: float | None = None
         self.mirrored = False
         self.mirror_flips = 0
         self.preferred_sense: str | None = None
@@ -221,6 +235,29 @@ class DecideAndEncode:
         return mask_known_buoy(scan.ranges_m, scan.angles_rad, (x, y), heading,
                                self.target_xy, C.BUOY_RADIUS_M + self.cfg.buoy_mask_margin_m, scan.range_max_m)
 
+    def _watch_off_band(self, boat: BoatState, bearing: float, d: float, events: list[str]) -> None:
+        """Count the angle flown around the buoy while off the orbit band (and near the orbit)
+        with no progress; past :attr:`DecideConfig.reapproach_after_rad` set a re-approach point."""
+        radius = float(self.plan.orbit_radius_m[self.buoy_index])
+        near = abs(d - radius) < radius    # circling the buoy, not still on the way to it
+        if self.entering or self.reapproach_xy is not None or self.avoiding or not near \
+                or self.orbit.theta_total_rad != 0.0:
+            self._off_band_rad, self._off_band_bearing = 0.0, None
+            return
+        if self._off_band_bearing is not None:
+            self._off_band_rad += abs(float(wrap_angle(bearing - self._off_band_bearing)))
+        self._off_band_bearing = bearing
+        if self._off_band_rad >= self.cfg.reapproach_after_rad:
+            centre = self.plan.buoy_xy[self.buoy_index]
+            away = np.array([boat.x_m, boat.y_m]) - centre
+            away = away / max(float(np.hypot(*away)), 1e-6)
+            self.reapproach_xy = centre + (radius + self.cfg.reapproach_distance_m) * away
+            self.reapproaches += 1
+            self._off_band_rad, self._off_band_bearing = 0.0, None
+            events.append(f"a lap around buoy {self.plan.buoy_ids[self.buoy_index]} off the orbit band "
+                          f"(|d_e| {abs(d - radius):.2f} m > {C.ORBIT_TOLERANCE_M} m): re-approaching from "
+                          f"({self.reapproach_xy[0]:.1f}, {self.reapproach_xy[1]:.1f})")
+
     def _approaching(self, t_s: float, min_range: float, range_max: float) -> bool:
         window = self._min_ranges
         window.append((t_s, min_range))
@@ -258,6 +295,7 @@ class DecideAndEncode:
             buoy = self.plan.buoy_xy[self.buoy_index]
             bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, buoy[0], buoy[1])
             self.orbit.update(float(bearing), float(d - self.plan.orbit_radius_m[self.buoy_index]))
+            self._watch_off_band(boat, float(bearing), float(d), events)
             laps = int(self.plan.laps[self.buoy_index])
             wanted = self.plan.direction(self.buoy_index)
             theta = self.orbit.theta_total_rad
@@ -279,6 +317,7 @@ class DecideAndEncode:
                 self.buoy_index += 1
                 self.orbit = ob.OrbitProgress()
                 self.entering = True
+                self.reapproach_xy, self._off_band_rad, self._off_band_bearing = None, 0.0, None
                 self.mirror_flips = 0
                 nxt = self.plan.direction(self.buoy_index) if self.buoy_index < len(self.plan.buoy_ids) else "either"
                 self.mirrored = self.preferred_sense is not None and nxt not in ("either", self.preferred_sense)
@@ -332,6 +371,16 @@ class DecideAndEncode:
 
         course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
         theta_e = ob.heading_error(course, bearing)
+        if self.phase == CIRCLE and self.reapproach_xy is not None:
+            p = self.reapproach_xy
+            if math.hypot(boat.x_m - p[0], boat.y_m - p[1]) < 2.0:
+                self.reapproach_xy = None
+                events.append(f"re-approach point reached: circling buoy {self.plan.buoy_ids[self.buoy_index]} again")
+            else:
+                r_bearing, r_dist = ob.goal_bearing(boat.x_m, boat.y_m, p[0], p[1])
+                obs = ob.goal_observation(ob.heading_error(course, r_bearing), r_dist, boat.yaw_rate_rps)
+                self._switch(boat.t_s, "goal", f"re-approach of buoy {self.plan.buoy_ids[self.buoy_index]}", events)
+                return self._command("goal", {"obs": obs[None]}, obstacle, min_range, events)
         if self.phase == CIRCLE and self.entering:
             wanted = self.plan.direction(self.buoy_index)
             radius = float(self.plan.orbit_radius_m[self.buoy_index])

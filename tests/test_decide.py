@@ -200,3 +200,34 @@ def test_requested_direction_flies_to_the_entry_then_counts_only_that_sense():
             break
     assert u.preferred_sense == "ccw"   # it tried the mirrored world once and learned the preference
     assert any("warning: cw was requested" in e for e in cmd.events)
+
+
+def test_a_lap_off_the_orbit_band_sends_the_boat_out_to_re_approach():
+    """A boat settled on a 4 m circle around a 5 m orbit (|d_e| = 1 m > D_t) never makes progress:
+    after one lap the unit flies the goal policy to a point 10 m outside the orbit, then circles again."""
+    u = unit(buoys=((0.0, 50.0),))
+    omega, t, k = 0.5, 0.0, 0
+    modules = []
+    while t < 2 * math.pi / omega + 1.0:            # a little over one lap at 4 m
+        b = orbit_boat(t, (0.0, 50.0), 4.0, omega)
+        cmd = u.update(b, None)
+        modules.append(cmd.module)
+        t += 0.2
+    assert cmd.theta_total_rad == 0.0
+    assert modules[0] == "circle" and modules[-1] == "goal" and u.reapproaches == 1
+    p = u.reapproach_xy
+    assert math.hypot(p[0] - 0.0, p[1] - 50.0) == pytest.approx(5.0 + 10.0)
+    # on the way out the progress count stays where it was; at the point, circling resumes
+    cmd = u.update(BoatState(t, p[0] + 1.0, p[1], math.pi, 0.0, 0.0, 0.0), None)
+    assert cmd.module == "circle" and u.reapproach_xy is None
+    assert any("re-approach point reached" in e for e in cmd.events)
+
+
+def test_no_re_approach_while_the_orbit_makes_progress():
+    u = unit(buoys=((0.0, 50.0),))
+    omega, t = 0.4, 0.0
+    while t < 0.95 * 2 * math.pi / omega:
+        cmd = u.update(orbit_boat(t, (0.0, 50.0), 5.0, omega), None)
+        assert cmd.module == "circle"
+        t += 0.2
+    assert u.reapproaches == 0

@@ -85,7 +85,7 @@ def test_mission_completes_over_a_lossy_late_link(tmp_path, drop):
 # ----------------------------------------------------------------------------- a 5 s link cut
 def test_link_cut_stops_commanding_and_the_mission_goes_on_from_where_it_was(tmp_path):
     mission = one_buoy_mission(tmp_path)
-    proc, figures, log = fly_embedded(tmp_path, "--link-faults", "cut=45+5", mission=mission)
+    proc, figures, log = fly_embedded(tmp_path, "--link-faults", "cut=30+5", mission=mission)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert_no_contact(figures)
     ev = events(log)
