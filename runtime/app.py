@@ -257,7 +257,12 @@ class MissionRunner:
         if not tel.has_fix or tel.heading_rad is None or tel.boot_s is None:
             return None
         x, y = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
-        return BoatState(tel.boot_s + self.vt_offset_s, float(x), float(y), float(tel.heading_rad), tel.vx_mps, tel.vy_mps,
+        # position and attitude come in separate messages, one of which may have been lost:
+        # each is carried to the newest message's time by its own rates (0.5 s at most)
+        dt_pos = min(max(tel.boot_s - (tel.position_boot_s if tel.position_boot_s is not None else tel.boot_s), 0.0), 0.5)
+        dt_att = min(max(tel.boot_s - (tel.attitude_boot_s if tel.attitude_boot_s is not None else tel.boot_s), 0.0), 0.5)
+        return BoatState(tel.boot_s + self.vt_offset_s, float(x) + tel.vx_mps * dt_pos, float(y) + tel.vy_mps * dt_pos,
+                         float(cv.wrap_angle(tel.heading_rad + tel.yaw_rate_rps * dt_att)), tel.vx_mps, tel.vy_mps,
                          tel.yaw_rate_rps)
 
     def _scan(self, now_vehicle_s: float) -> RadarScan | None:
