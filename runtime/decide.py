@@ -30,10 +30,20 @@ Decision rules
   (x_ref, y_ref, θ_ref) are locked, the radar history is cleared, and the avoidance
   policy gets the §3.4 local-frame motion vector and the radar image drawn with θ_ref
   up — the same frame its training episodes used.
+* A confirmed return on a known buoy (an inspected one: the target is masked) starts
+  avoidance only when the boat's course over ground passes the buoy's centre closer than
+  :attr:`DecideConfig.static_pass_m` within :attr:`DecideConfig.static_horizon_s`: its
+  position is known, so closing speed alone says little (a boat leaving an orbit closes on
+  the buoy it circled), and the avoidance policy, trained on vessels, turns to starboard —
+  into a buoy on the starboard bow (seen in the embedded simulator: over B1 at 0.002 m).
 * Avoidance ends when every masked beam reads R_radar; the interrupted module resumes
   (the buoy's θ_total restarts its count if the boat left the orbit band, by eq. 11).
 * An avoidance manoeuvre longer than the training horizon (100 steps) re-locks the
   reference where the boat is, as a new training episode would start.
+* Departure: when the next target lies beyond the buoy just inspected (the straight line
+  to it passes the buoy closer than :attr:`DecideConfig.static_pass_m`), the circle policy
+  goes on round that buoy's orbit — the buoy still masked — until the line is clear (at
+  most one more lap), so the boat never sets off across the buoy it circled.
 * Re-approach: a full lap around the buoy off the orbit band with θ_total stuck at 0 (a
   policy settled into a circle 1 m inside, after a link cut stopped the boat, say) sends
   the goal policy to a point 10 m outside the orbit on the boat's side, and the circle
@@ -136,6 +146,10 @@ class DecideConfig:
     imminent_range_m: float = 3.0
     closing_window_s: float = 1.0
     avoid_horizon_steps: int = 100
+    static_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
+    """A known buoy is avoided when the course passes its centre closer than this (2.8 m) …"""
+    static_horizon_s: float = 10.0
+    """… within this many seconds."""
     reapproach_after_rad: float = 2 * math.pi
     """Circling this far around the buoy outside the orbit band (θ_total stuck at 0) starts a
     re-approach: a policy that settled into a circle off the band never finishes on its own."""
@@ -181,6 +195,13 @@ class DecideAndEncode:
         self.reapproach_xy: np.ndarray | None = None
         """Where the goal policy flies before the circle policy tries this buoy again."""
         self.reapproaches = 0
+        self.departing: int | None = None
+        """Index of the buoy just inspected while the boat goes on round its orbit, because the
+        next target lies beyond it; None otherwise."""
+        self._departing_sign = 1.0
+        self._departing_rad = 0.0
+        self._last_inspected: int | None = None
+        self._departing_bearing: float | None = None
         self._off_band_rad = 0.0
         self._off_band_bearing: float | None = None
         self.mirrored = False
@@ -229,11 +250,26 @@ class DecideAndEncode:
         return self.plan.buoy_xy[self.buoy_index] if self.phase == CIRCLE else self.plan.home_xy
 
     def _masked(self, boat: BoatState, scan: RadarScan) -> np.ndarray:
-        if self.phase != CIRCLE:
-            return sanitize_ranges(scan.ranges_m, scan.range_max_m)
         x, y, heading = scan.pose if scan.pose is not None else (boat.x_m, boat.y_m, boat.heading_rad)
-        return mask_known_buoy(scan.ranges_m, scan.angles_rad, (x, y), heading,
-                               self.target_xy, C.BUOY_RADIUS_M + self.cfg.buoy_mask_margin_m, scan.range_max_m)
+        r = sanitize_ranges(scan.ranges_m, scan.range_max_m)
+        masked = ([self.target_xy] if self.phase == CIRCLE else []) + \
+                 ([self.plan.buoy_xy[self.departing]] if self.departing is not None else [])
+        for centre in masked:
+            r = mask_known_buoy(r, scan.angles_rad, (x, y), heading, centre,
+                                C.BUOY_RADIUS_M + self.cfg.buoy_mask_margin_m, scan.range_max_m)
+        return r
+
+    def _lies_beyond(self, boat: BoatState, k: int, target_xy) -> bool:
+        """Does the straight line from the boat to ``target_xy`` pass buoy ``k`` closer than
+        :attr:`DecideConfig.static_pass_m` (the buoy between the boat and its next target)?"""
+        p, c, t = np.array([boat.x_m, boat.y_m]), self.plan.buoy_xy[k], np.asarray(target_xy, float)
+        span = float(np.hypot(*(t - p)))
+        if span < 1e-6:
+            return False
+        u = (t - p) / span
+        rel = c - p
+        ahead = float(rel @ u)
+        return 0.0 < ahead < span and abs(float(rel[0] * u[1] - rel[1] * u[0])) < self.cfg.static_pass_m
 
     def _watch_off_band(self, boat: BoatState, bearing: float, d: float, events: list[str]) -> None:
         """Count the angle flown around the buoy while off the orbit band (and near the orbit)
@@ -257,6 +293,37 @@ class DecideAndEncode:
             events.append(f"a lap around buoy {self.plan.buoy_ids[self.buoy_index]} off the orbit band "
                           f"(|d_e| {abs(d - radius):.2f} m > {C.ORBIT_TOLERANCE_M} m): re-approaching from "
                           f"({self.reapproach_xy[0]:.1f}, {self.reapproach_xy[1]:.1f})")
+
+    def _known_buoy_hit(self, boat: BoatState, scan: RadarScan, ranges: np.ndarray, min_range: float):
+        """The centre of the known buoy the nearest return lies on, or None (a vessel, unknown)."""
+        if not np.isfinite(min_range) or min_range >= scan.range_max_m or not len(self.plan.buoy_ids):
+            return None
+        x, y, heading = scan.pose if scan.pose is not None else (boat.x_m, boat.y_m, boat.heading_rad)
+        a = float(np.asarray(scan.angles_rad)[int(np.argmin(ranges))]) + heading
+        end = np.array([x + min_range * math.cos(a), y + min_range * math.sin(a)])
+        dist = np.hypot(*(self.plan.buoy_xy - end).T)
+        k = int(np.argmin(dist))
+        return self.plan.buoy_xy[k] if dist[k] <= C.BUOY_RADIUS_M + self.cfg.buoy_mask_margin_m else None
+
+    def _should_avoid(self, boat: BoatState, scan: RadarScan, ranges: np.ndarray, min_range: float) -> bool:
+        """Start avoidance? A return on a known (already inspected) buoy is a static obstacle whose
+        position is known: it counts only when the boat's course would pass it closer than
+        :attr:`DecideConfig.static_pass_m` within :attr:`DecideConfig.static_horizon_s` — a boat
+        leaving an orbit closes on the buoy it circled without being on a course into it, and
+        the avoidance policy's trained starboard turn would take it *into* a buoy on its
+        starboard bow. Anything else: :meth:`_approaching`."""
+        centre = self._known_buoy_hit(boat, scan, ranges, min_range)
+        if centre is None:
+            return self._approaching(boat.t_s, min_range, scan.range_max_m)
+        confirmed = self._approaching(boat.t_s, min_range, scan.range_max_m)   # keeps the window in step
+        speed = math.hypot(boat.vx_mps, boat.vy_mps)
+        if not confirmed or speed < 0.2:
+            return False
+        u = np.array([boat.vx_mps, boat.vy_mps]) / speed
+        rel = centre - np.array([boat.x_m, boat.y_m])
+        ahead = float(rel @ u)
+        passing = abs(float(rel[0] * u[1] - rel[1] * u[0]))
+        return ahead > 0 and ahead / speed < self.cfg.static_horizon_s and passing < self.cfg.static_pass_m
 
     def _approaching(self, t_s: float, min_range: float, range_max: float) -> bool:
         window = self._min_ranges
@@ -319,6 +386,7 @@ class DecideAndEncode:
                 self.entering = True
                 self.reapproach_xy, self._off_band_rad, self._off_band_bearing = None, 0.0, None
                 self.mirror_flips = 0
+                flown_mirrored = self.mirrored
                 nxt = self.plan.direction(self.buoy_index) if self.buoy_index < len(self.plan.buoy_ids) else "either"
                 self.mirrored = self.preferred_sense is not None and nxt not in ("either", self.preferred_sense)
                 # the inspected buoy turns from masked target into an obstacle: its sudden
@@ -326,12 +394,38 @@ class DecideAndEncode:
                 self._min_ranges.clear()
                 if self.buoy_index >= len(self.plan.buoy_ids):
                     self.phase = HOME
+                done_k = self.buoy_index - 1
+                self._last_inspected, self._departing_rad = done_k, 0.0
+                if self._lies_beyond(boat, done_k, self.target_xy):
+                    self.departing, self._departing_rad, self._departing_bearing = done_k, 0.0, None
+                    self._departing_sign = -1.0 if flown_mirrored else 1.0
+                    events.append(f"leaving buoy {self.plan.buoy_ids[done_k]} round its orbit: the next target lies "
+                                  "beyond it")
         if self.phase == HOME and math.hypot(boat.x_m - self.plan.home_xy[0], boat.y_m - self.plan.home_xy[1]) < C.GOAL_TOLERANCE_M:
             self.phase = DONE
             events.append("home reached")
             self._switch(boat.t_s, "stop", "mission complete", events)
         if self.phase == DONE:
             return self._command("stop", {}, False, math.inf, events)
+        if self.departing is None and self._last_inspected is not None:
+            k = self._last_inspected
+            d_k = math.hypot(boat.x_m - self.plan.buoy_xy[k][0], boat.y_m - self.plan.buoy_xy[k][1])
+            if d_k > float(self.plan.orbit_radius_m[k]) + 3.0:
+                self._last_inspected = None            # away from it: an ordinary obstacle from now on
+            elif self._departing_rad < 2 * math.pi and self._lies_beyond(boat, k, self.target_xy):
+                self.departing, self._departing_bearing = k, None   # drifted back in front of the next leg
+                events.append(f"buoy {self.plan.buoy_ids[k]} lies between the boat and its next target again: "
+                              "going on round it")
+        if self.departing is not None:
+            k = self.departing
+            b_k, _ = ob.goal_bearing(boat.x_m, boat.y_m, *self.plan.buoy_xy[k])
+            if self._departing_bearing is not None:
+                self._departing_rad += abs(float(wrap_angle(float(b_k) - self._departing_bearing)))
+            self._departing_bearing = float(b_k)
+            if not self._lies_beyond(boat, k, self.target_xy) or self._departing_rad >= 2 * math.pi:
+                events.append(f"clear of buoy {self.plan.buoy_ids[k]}: on to "
+                              + (f"buoy {self.plan.buoy_ids[self.buoy_index]}" if self.phase == CIRCLE else "home"))
+                self.departing = None
 
         target = self.target_xy
         bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, target[0], target[1])
@@ -342,7 +436,7 @@ class DecideAndEncode:
             ranges = self._masked(boat, scan)
             min_range = float(ranges.min()) if ranges.size else math.inf
             obstacle = min_range < scan.range_max_m
-            if not self.avoiding and self._approaching(boat.t_s, min_range, scan.range_max_m):
+            if not self.avoiding and self._should_avoid(boat, scan, ranges, min_range):
                 self.avoiding = True
                 self._lock(boat)
                 events.append(f"obstacle at {min_range:.1f} m: reference locked at "
@@ -371,6 +465,16 @@ class DecideAndEncode:
 
         course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
         theta_e = ob.heading_error(course, bearing)
+        if self.departing is not None:
+            k = self.departing
+            b_k, d_k = ob.goal_bearing(boat.x_m, boat.y_m, *self.plan.buoy_xy[k])
+            sign = self._departing_sign
+            obs = ob.circle_observation(sign * ob.heading_error(course, b_k), d_k - float(self.plan.orbit_radius_m[k]),
+                                        sign * boat.yaw_rate_rps, 0.0)
+            self._switch(boat.t_s, "circle", f"round buoy {self.plan.buoy_ids[k]} towards the next target", events)
+            cmd = self._command("circle", {"obs": obs[None]}, obstacle, min_range, events)
+            cmd.rudder_sign = sign
+            return cmd
         if self.phase == CIRCLE and self.reapproach_xy is not None:
             p = self.reapproach_xy
             if math.hypot(boat.x_m - p[0], boat.y_m - p[1]) < 2.0:

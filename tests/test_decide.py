@@ -231,3 +231,54 @@ def test_no_re_approach_while_the_orbit_makes_progress():
         assert cmd.module == "circle"
         t += 0.2
     assert u.reapproaches == 0
+
+
+def test_a_known_buoy_beside_the_course_is_passed_one_ahead_is_avoided():
+    """B1 inspected (so a known obstacle), the boat heading for B2: by hand, a buoy 3.9 m away
+    70° to starboard of the course passes 3.66 m abeam (> 2.8 m): no avoidance; one 6 m dead
+    ahead passes 0 m abeam in 3 s: avoidance."""
+    def run(buoy_rel_deg, dist):
+        u = unit(buoys=((0.0, 60.0), (50.0, 90.0)))
+        u.buoy_index = 1                           # B1 done; B2 the (masked) target
+        heading = math.pi / 2
+        a = heading + math.radians(buoy_rel_deg)
+        b1 = (0.0, 60.0)
+        boat_xy = (b1[0] - dist * math.cos(a), b1[1] - dist * math.sin(a))
+        modules = []
+        for k in range(3):
+            t = 0.2 * k
+            xy = (boat_xy[0], boat_xy[1] + 2.0 * t)
+            boat = BoatState(t, *xy, heading, 0.0, 2.0, 0.0)
+            modules.append(u.update(boat, scan_at(t, xy, heading, [(*b1, 0.8)])).module)
+        return modules
+    assert run(-70.0, 3.9 + 0.8) == ["circle"] * 3
+    assert run(0.0, 6.0 + 0.8)[-1] == "avoid"
+
+
+def test_the_boat_goes_on_round_the_buoy_when_the_next_target_lies_beyond_it():
+    """B2 due east of B1: finishing B1's ccw orbit at its west point, the line to B2 crosses B1;
+    the unit keeps circling B1 (masked) until the line clears it — by hand, on a 5 m orbit,
+    the line to a far target clears a 2.8 m pass at about ±34° of B1's far side."""
+    u = unit(buoys=((0.0, 50.0), (200.0, 50.0)))
+    omega, t = 0.4, 0.0
+    # fly one ccw lap from the west point (phase π) so that it completes near the west point again
+    cmd = None
+    while True:
+        b = orbit_boat(t, (0.0, 50.0), 5.0, omega, phase0=math.pi)
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(0.0, 50.0, 0.8)]))
+        t += 0.2
+        if u.buoy_index == 1:
+            break
+    assert u.departing == 0 and any("leaving buoy B1" in e for e in cmd.events)
+    assert cmd.module == "circle" and not cmd.obstacle    # B1 still masked while circled
+    # going on round: the unit lets go once the line to B2 clears B1
+    while u.departing is not None:
+        b = orbit_boat(t, (0.0, 50.0), 5.0, omega, phase0=math.pi)
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(0.0, 50.0, 0.8)]))
+        t += 0.2
+        assert t < 40.0
+    phase = (math.pi + omega * (t - 0.2)) % (2 * math.pi)
+    # released where 5·|sin φ| first reaches 2.8 m past the west point: φ = π + asin(2.8 / 5)
+    # (to within one 0.2 s step of 0.4 rad/s)
+    assert phase == pytest.approx(math.pi + math.asin(2.8 / 5.0), abs=0.09)
+    assert any("clear of buoy B1" in e for e in cmd.events)

@@ -39,6 +39,9 @@ def test_embedded_multi_buoy_mission_completes(tmp_path):
     figures = json.loads((tmp_path / "mission-figures.json").read_text())
     assert figures["exit_code"] == 0 and set(figures["closest_approach_m"]) == {"O1", "O2"}
     assert all(v is not None for v in figures["closest_approach_m"].values()), "an encounter never spawned"
+    # no contact with any vessel or buoy: surface outside R_usv of the own ship (true tracks)
+    assert figures["contacts"] == [], (figures["closest_approach_m"], figures["closest_buoy_m"])
+    assert min(figures["closest_buoy_m"].values()) >= 1.0
     assert (tmp_path / "mission.png").read_bytes()[:4] == b"\x89PNG"
 
 
