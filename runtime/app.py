@@ -61,8 +61,11 @@ LINK_LOST_MIN_WALL_S = 0.5
 """… and never less than this many wall seconds (a simulator at --speedup 5 must not call a
 0.4 s hiccup of a loaded computer a lost link)."""
 RADAR_STALE_S = 1.0
-SCAN_STAMP_TRUST_S = 1.0
-"""A scan stamp within this of the arrival-based estimate is taken to be on the vehicle clock."""
+SCAN_STAMP_WINDOW_S = 30.0
+SCAN_STAMP_AHEAD_S = 1.0
+"""A scan stamped between 30 s before and 1 s after the vehicle clock's now is taken to be on
+the vehicle clock, and its age is measured from its stamp (a ROS/Unix-time stamp is ~1.7e9 s:
+never in that window; such scans are aged by arrival × the measured clock rate)."""
 
 
 class ResumeError(ValueError):
@@ -280,7 +283,7 @@ class MissionRunner:
         # the pose looked up for masking would lag the scan. Any other clock (ROS/Unix time):
         # timed by arrival.
         on_vehicle_clock = scan.stamp_s + self.vt_offset_s
-        if abs(on_vehicle_clock - stamp) < SCAN_STAMP_TRUST_S:
+        if -SCAN_STAMP_AHEAD_S < now_vehicle_s - on_vehicle_clock < SCAN_STAMP_WINDOW_S:
             stamp, age_s = on_vehicle_clock, now_vehicle_s - on_vehicle_clock
         if age_s > RADAR_STALE_S:
             return None
@@ -409,6 +412,7 @@ class MissionRunner:
             if recover:
                 if not self._recover_vehicle():
                     continue
+                decide.forget_motion()
                 recover, next_tick, window_open_wall = False, -math.inf, None
 
             # pacing: one tick per control period of the vehicle clock (extrapolated between

@@ -224,6 +224,13 @@ class DecideAndEncode:
                 "entering": self.entering, "mirrored": self.mirrored, "mirror_flips": self.mirror_flips,
                 "preferred_sense": self.preferred_sense}
 
+    def forget_motion(self) -> None:
+        """After a gap in what the runtime saw (lost link, autopilot restart): the arc flown
+        meanwhile is not counted towards θ_total (nobody checked it was flown on the band),
+        and the closing-speed history restarts."""
+        self.orbit.forget_bearing()
+        self._min_ranges.clear()
+
     def restore(self, state: dict) -> None:
         """Continue from :meth:`progress_state` of an earlier run of the same plan. θ_total is kept;
         the orbit's bearing history is not, so the arc flown while no runtime watched (or the

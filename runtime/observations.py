@@ -75,6 +75,10 @@ class OrbitProgress:
         self.theta_total_rad = 0.0
         self._bearing_prev_rad: float | None = None
 
+    def forget_bearing(self) -> None:
+        """Start the next Δψ_goal afresh (after a gap in observation): θ_total is kept."""
+        self._bearing_prev_rad = None
+
     def update(self, bearing_rad: float, d_e_m: float) -> float:
         if self._bearing_prev_rad is None:
             self._bearing_prev_rad = bearing_rad

@@ -64,8 +64,8 @@ def test_blind_heartbeat_loss_and_sigterm(tmp_path):
     pub = session.declare_publisher("usv/radar/scan")
     stamp = [0.0]
 
-    def publish():
-        stamp[0] += 0.1
+    def publish():   # stamped with Unix time, as a ROS radar driver does (not the vehicle clock)
+        stamp[0] = max(time.time(), stamp[0] + 1e-3)
         pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, stamp[0]))
 
     rt = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--link",
