@@ -174,6 +174,14 @@ class Command:
     """Multiply the policy's rudder by this (−1 while the circle policy flies a mirrored world)."""
 
 
+def pass_geometry(from_xy, direction_xy, point_xy) -> tuple[float, float]:
+    """(distance ahead, distance abeam) of ``point_xy`` along the ray from ``from_xy`` in
+    ``direction_xy`` (any length, not zero): where a straight course passes the point."""
+    u = np.asarray(direction_xy, float) / float(np.hypot(*direction_xy))
+    rel = np.asarray(point_xy, float) - np.asarray(from_xy, float)
+    return float(rel @ u), abs(float(rel[0] * u[1] - rel[1] * u[0]))
+
+
 def mask_known_buoy(ranges_m, angles_rad, boat_xy, heading_rad, buoy_xy, mask_radius_m, range_max_m):
     """Remove returns that land within ``mask_radius_m`` of a known target buoy (no return instead)."""
     r = sanitize_ranges(ranges_m, range_max_m)
@@ -269,14 +277,13 @@ class DecideAndEncode:
     def _lies_beyond(self, boat: BoatState, k: int, target_xy) -> bool:
         """Does the straight line from the boat to ``target_xy`` pass buoy ``k`` closer than
         :attr:`DecideConfig.static_pass_m` (the buoy between the boat and its next target)?"""
-        p, c, t = np.array([boat.x_m, boat.y_m]), self.plan.buoy_xy[k], np.asarray(target_xy, float)
-        span = float(np.hypot(*(t - p)))
+        p = np.array([boat.x_m, boat.y_m])
+        towards = np.asarray(target_xy, float) - p
+        span = float(np.hypot(*towards))
         if span < 1e-6:
             return False
-        u = (t - p) / span
-        rel = c - p
-        ahead = float(rel @ u)
-        return 0.0 < ahead < span and abs(float(rel[0] * u[1] - rel[1] * u[0])) < self.cfg.static_pass_m
+        ahead, passing = pass_geometry(p, towards, self.plan.buoy_xy[k])
+        return 0.0 < ahead < span and passing < self.cfg.static_pass_m
 
     def _watch_off_band(self, boat: BoatState, bearing: float, d: float, events: list[str]) -> None:
         """Count the angle flown around the buoy while off the orbit band (and near the orbit)
@@ -326,10 +333,7 @@ class DecideAndEncode:
         speed = math.hypot(boat.vx_mps, boat.vy_mps)
         if not confirmed or speed < 0.2:
             return False
-        u = np.array([boat.vx_mps, boat.vy_mps]) / speed
-        rel = centre - np.array([boat.x_m, boat.y_m])
-        ahead = float(rel @ u)
-        passing = abs(float(rel[0] * u[1] - rel[1] * u[0]))
+        ahead, passing = pass_geometry((boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps), centre)
         return ahead > 0 and ahead / speed < self.cfg.static_horizon_s and passing < self.cfg.static_pass_m
 
     def _approaching(self, t_s: float, min_range: float, range_max: float) -> bool:

@@ -153,7 +153,9 @@ def main(argv=None) -> int:
     import sys
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    spec = argv[1] if argv[:1] == ["--check"] and len(argv) > 1 else (argv[0] if argv and argv[0] != "--check" else "")
+    if argv[:1] == ["--check"]:
+        argv = argv[1:]
+    spec = argv[0] if argv else ""
     try:
         print(RadarFaults.parse(spec).describe())
         return 0

@@ -523,16 +523,15 @@ class WorldSim:
         for event in world.advance(t_world, pose):
             self.say(event.t_s, event.message)
         rc = self.scenario.radar
+
+        def encode(ranges, stamp):
+            return encode_laserscan(ranges, 0.0, 2 * math.pi / len(ranges), 0.0, rc.range_m, stamp, rc.frame_id)
+
         if self.radar_faults is None:
-            ranges = world.scan(pose)
-            self.publisher.put(encode_laserscan(ranges, 0.0, rc.angle_increment_rad, 0.0, rc.range_m, t_vehicle,
-                                                rc.frame_id))
-            self.published += 1
-            return
-        n = self.radar_faults.beam_count(t_world - world.start_time_s, rc.beams)
-        payload = self.radar_faults.apply(
-            t_vehicle, world.scan(pose, n),
-            lambda r, stamp: encode_laserscan(r, 0.0, 2 * math.pi / len(r), 0.0, rc.range_m, stamp, rc.frame_id))
+            payload = encode(world.scan(pose), t_vehicle)
+        else:
+            n = self.radar_faults.beam_count(t_world - world.start_time_s, rc.beams)
+            payload = self.radar_faults.apply(t_vehicle, world.scan(pose, n), encode)
         if payload is not None:
             self.publisher.put(payload)
             self.published += 1

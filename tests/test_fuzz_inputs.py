@@ -89,6 +89,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as apm
 from rosbags.typesys import Stores, get_typestore
 
+from runtime.embedded import free_port as free_udp_port
 from runtime import mission as ms
 from runtime import policy as P
 from runtime.laserscan import CDR_LE_HEADER, MalformedScan, Scan, decode_laserscan
@@ -369,12 +370,6 @@ def test_mission_values_pyyaml_cannot_convert_are_refused_with_the_line(mission_
         with pytest.raises(ms.MissionError) as e:
             ms.load_mission(path)
         assert str(e.value).startswith(f"{path}:{line}:") and "invalid YAML: cannot read" in str(e.value)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.parametrize("content", [

@@ -1,7 +1,6 @@
 """The runtime's MAVLink link against a scripted vehicle over a real UDP socket."""
 
 import math
-import socket
 import signal
 import threading
 import time
@@ -9,17 +8,10 @@ import time
 import pytest
 from pymavlink import mavutil
 
+from runtime.embedded import free_port as free_udp_port
 from runtime.link import LinkConfig, LinkError, VehicleLink
 
 MAV = mavutil.mavlink
-
-
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class ScriptedBoat(threading.Thread):

@@ -17,16 +17,9 @@ import time
 import numpy as np
 import pytest
 
+from runtime.embedded import free_port
 from runtime.laserscan import encode_laserscan
 from runtime.radar_input import open_session
-
-
-def free_port(kind=socket.SOCK_DGRAM):
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def read_log(path):

@@ -21,6 +21,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v10 import ardupilotmega as V1
 from pymavlink.dialects.v20 import ardupilotmega as V2
 
+from runtime.embedded import free_port as _free_port
 from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
 from runtime.signing import (ACCEPT_UNSIGNED, SigningKeyError, enable_signing, harden, load_signing_key,
                              parse_key_text, passphrase_to_key, refused_count)
@@ -284,15 +285,6 @@ def test_signed_runtime_ignores_an_unsigned_vehicle(tmp_path):
 # ====================================================================== the command lines
 def _run(args, timeout=60):
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
-
-
-def _free_port(kind=socket.SOCK_DGRAM):
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
 
 @pytest.mark.parametrize("mock_signs", [True, False])
 def test_usv_runtime_signing_key_reaches_the_link(tmp_path, mocks, mock_signs):
