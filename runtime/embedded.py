@@ -39,6 +39,23 @@ def check_fault_spec(module: str, spec: str) -> str | None:
     return None if proc.returncode == 0 else (proc.stderr.strip() or f"{module} refused {spec!r}")
 
 
+def _die_with_parent_hook():
+    """A ``preexec_fn`` that has the kernel SIGTERM the child when the process that started it
+    dies — even by SIGKILL — so no mock autopilot, world or proxy outlives a crashed runtime
+    (Linux ``PR_SET_PDEATHSIG``; elsewhere None). The libc function is looked up here, in the
+    parent: the child only calls it."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    pr_set_pdeathsig = 1
+    return lambda: prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+
+
 def free_port(kind=socket.SOCK_DGRAM) -> int:
     s = socket.socket(socket.AF_INET, kind)
     s.bind(("127.0.0.1", 0))
@@ -135,7 +152,8 @@ class EmbeddedWorld:
         self.mock_starts = 0
 
     def _spawn(self, cmd, name):
-        return subprocess.Popen(cmd, stdout=open(self.work / f"{name}.log", "a"), stderr=subprocess.STDOUT, env=self.env)
+        return subprocess.Popen(cmd, stdout=open(self.work / f"{name}.log", "a"), stderr=subprocess.STDOUT, env=self.env,
+                                preexec_fn=_die_with_parent_hook())
 
     def start_mock(self) -> None:
         wind_speed, wind_towards = scenario_wind(self.scenario)

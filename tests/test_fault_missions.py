@@ -218,3 +218,24 @@ def test_radar_faults_blind_rule_and_no_contact(tmp_path):
     assert all(r["throttle_pwm"] == 1500 and r["steering_pwm"] == 1500 for r in blind)
     summary = log[-1]
     assert summary["radar"]["malformed"] > 0          # the all-NaN scans were refused, not read as a clear sea
+
+
+def test_a_killed_embedded_runtime_takes_its_simulators_with_it(tmp_path):
+    """SIGKILL leaves no shutdown code to run: the children must still go (no orphan autopilot)."""
+    out = tmp_path / "out"
+    rt = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(MISSION), "--out-dir", str(out),
+                           "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert wait_for_event(out / "mission-log.jsonl", "armed", 60, rt)
+        children = subprocess.run(["pgrep", "-P", str(rt.pid)], capture_output=True, text=True).stdout.split()
+        assert len(children) >= 2                       # the mock autopilot and the world simulator
+    finally:
+        rt.kill()
+        rt.wait()
+    deadline = time.monotonic() + 10
+    alive = children
+    while alive and time.monotonic() < deadline:
+        alive = [p for p in alive if Path(f"/proc/{p}").exists()
+                 and "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2]]
+        time.sleep(0.2)
+    assert alive == [], f"simulator processes outlived the runtime: {alive}"
