@@ -52,6 +52,25 @@ def test_colregs_compliance_table():
     assert A.colregs_compliant(enc, dev, lat).tolist() == [True, False, True, False, True, False, True]
 
 
+@pytest.mark.parametrize("rudder_sign", [-1.0, 1.0])
+def test_heading_change_counts_whole_turns_and_r9_keeps_their_side(rudder_sign):
+    """A hard turn held for 15 s loops past 180°: the accumulated deviation must agree with the
+    final heading modulo 2π, exceed π in size, and keep r9's verdict on the side turned to."""
+    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.place(0, A.HEAD_ON, (0.0, 6.0), -math.pi / 2, 0.0, 0.75, own_speed_mps=2.0)  # moored 6 m ahead: in view, never hit
+    compliant = []
+    for _ in range(75):
+        _, _, te, tr, info = env.step([rudder_sign * V.RUDDER_LIMIT_RAD])
+        assert not (te[0] or tr[0])
+        compliant.append(bool(info["compliant"][0]))
+    change = info["heading_change_rad"][0]
+    assert abs(change) > math.pi and math.copysign(1.0, change) == rudder_sign       # + rudder turns to port
+    assert abs(wrap_angle(change - (env.state[0, V.PSI] - A.REFERENCE_HEADING_RAD))) < 1e-9
+    # head-on give-way duty: a starboard loop is compliant throughout, a port loop never after the first degrees
+    assert all(compliant) if rudder_sign < 0 else not any(compliant[5:])
+
+
 def test_holding_course_collides_in_most_encounters():
     env = A.AvoidVecEnv(64, seed=3)
     env.reset()

@@ -181,6 +181,36 @@ def test_harness_end_to_end_on_untrained_checkpoints(checkpoints, tmp_path, caps
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_success_by_hull_by_hand():
+    eps = [{"success": k >= 0.5, "hull": {"hull_speed_mps": 2.0, "yaw_time_constant_s": 0.5, "rudder_gain_per_m": k,
+                                          "wind_speed_mps": w}} for k, w in zip((0.2, 0.3, 0.5, 0.6, 0.7, 0.8),
+                                                                               (0, 1, 0, 1, 0, 1))]
+    out = E.success_by_hull(eps, n_bins=3)
+    assert "hull_speed_mps" not in out                     # not varied: no bins
+    assert [b["success_rate"] for b in out["rudder_gain_per_m"]] == [0.0, 1.0, 1.0]
+    assert [b["episodes"] for b in out["rudder_gain_per_m"]] == [2, 2, 2]
+    assert out["rudder_gain_per_m"][0]["lo"] == 0.2 and out["rudder_gain_per_m"][-1]["hi"] == 0.8
+    assert sum(b["episodes"] for b in out["wind_speed_mps"]) == 6
+
+
+def test_random_batch_records_each_episodes_own_hull(checkpoints, tmp_path):
+    """Finished slots draw a new hull while the batch plays on; the record must keep the one
+    each episode started with, i.e. what a fresh reset under the same seed draws."""
+    run_cli(checkpoints, tmp_path, "--no-figures", "--random-only")
+    res = json.loads((tmp_path / "results.json").read_text())["results"]
+    for module in ("goal", "circle", "avoid"):
+        eps = next(r for r in res if r["module"] == module and r["controller"] == "ppo")["episodes"]
+        if module == "avoid":
+            from training.avoid_env import AvoidVecEnv
+            env = AvoidVecEnv(3, seed=5)
+            env.reset()
+        else:
+            env = E.random_env(module, 3, 5, True, {}, 60)
+        for i, e in enumerate(eps):
+            assert e["hull"]["rudder_gain_per_m"] == round(float(env.params.rudder_gain_per_m[i]), 4)
+            assert e["hull"]["wind_speed_mps"] == round(float(env.params.wind_speed_mps[i]), 4)
+
+
 def test_same_seed_same_figures(checkpoints, tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()

@@ -34,6 +34,16 @@ def test_compliance_rules_by_hand():
     assert record("head_on", [0, -20])["min_clearance_m"] == 2.0
 
 
+def test_round_turns_keep_their_side():
+    """Samples given wrapped to [-180°, 180°): a starboard round turn past 180° is still a
+    starboard manoeuvre, a port loop through 180° still a port turn."""
+    r = record("head_on", [0, -60, -120, -175, 175, 120, 60])      # 300° to starboard
+    assert r["starboard_manoeuvre"] and r["round_turn"] and abs(r["max_starboard_deg"] - 300) < 1e-9
+    r = record("head_on", [0, 60, 120, 175, -175, -120, -60])      # 300° to port
+    assert not r["starboard_manoeuvre"] and r["round_turn"] and abs(r["max_port_deg"] - 300) < 1e-9
+    assert not record("head_on", [0, -60, -120])["round_turn"]
+
+
 def test_summary_rates():
     recs = [record("head_on", [0, -20]), record("head_on", [0, 20], collision=True), record("overtaking", [0])]
     s = EA.summarise(recs)

@@ -282,9 +282,9 @@ def test_training_command_reconstruction():
     cfg = X.PPOConfig.for_task("avoid", seed=3, total_steps=200_000, image_size_px=128, n_envs=32,
                                randomise_vessel=False)
     assert X.training_command(cfg) == "usv-train avoid --seed 3 --steps 200000 --image-size 128 --n-envs 32 --no-randomise"
-    cfg = X.PPOConfig.for_task("goal", seed=1, learning_rate=1e-3)
-    assert X.training_command(cfg) == "usv-train goal --seed 1 --steps 1000000"
-    assert X.config_not_in_command(cfg) == {"learning_rate": 1e-3}
+    cfg = X.PPOConfig.for_task("goal", seed=1, learning_rate=1e-3, ent_coef=0.01)
+    assert X.training_command(cfg) == "usv-train goal --seed 1 --steps 1000000 --learning-rate 0.001"
+    assert X.config_not_in_command(cfg) == {"ent_coef": 0.01}
     cfg = X.PPOConfig.for_task("circle", seed=1, total_steps=26_000_000, orbit_radius_range_m=(3.0, 12.0),
                                orbit_radius_nominal_fraction=0.5, actuation_delay_range_s=(0.0, 0.15))
     assert X.training_command(cfg) == ("usv-train circle --seed 1 --steps 26000000 --orbit-radius-range 3,12 "

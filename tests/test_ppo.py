@@ -84,6 +84,20 @@ def test_resume_keeps_the_checkpoints_settings(tmp_path):
     assert tuple(cfg.orbit_radius_range_m) == (3.0, 12.0) and ckpt["global_step"] == 1024
 
 
+def test_learning_rate_flag_sets_and_resume_may_change_it(tmp_path, capsys):
+    out = tmp_path / "avoid"
+    base = ["avoid", "--n-envs", "2", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1",
+            "--checkpoint-every", "1"]
+    assert train_main([*base, "--steps", "128", "--learning-rate", "3e-4"]) == 0
+    assert load_policy(out / "checkpoint.pt")[1].learning_rate == 3e-4
+    assert train_main([*base, "--steps", "256", "--resume", "--learning-rate", "5e-5"]) == 0
+    _, cfg, ckpt = load_policy(out / "checkpoint.pt")
+    assert cfg.learning_rate == 5e-5 and ckpt["global_step"] == 256
+    with pytest.raises(SystemExit):
+        train_main([*base, "--steps", "256", "--resume", "--learning-rate", "-1"])
+    assert "--learning-rate must be positive" in capsys.readouterr().err
+
+
 def test_snapshots_and_nominal_fraction_are_kept_and_resumable(tmp_path):
     out = tmp_path / "circle"
     base = ["circle", "--n-envs", "4", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1"]

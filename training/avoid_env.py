@@ -33,6 +33,9 @@ left-crossing   east ± 30° (from port)        0.5–2.0 m/s     stand on: cour
 
 "Not turned to port" means heading deviation ψ − θ_ref ≤ 5° and no lateral offset
 to port beyond 0.5 m (COLREGs rules 14–17 read for a single obstacle that holds its course).
+The deviation is the heading change accumulated over the episode, not wrapped: a round turn
+to starboard stays a starboard manoeuvre past 180°, and a loop to port never reads as one
+(the first version wrapped it, so a 280° port loop counted as compliant).
 """
 
 from __future__ import annotations
@@ -112,6 +115,8 @@ class AvoidVecEnv:
         self.obstacle_r = np.ones(n_envs)
         self.encounter = np.zeros(n_envs, dtype=int)
         self.best_advance = np.zeros(n_envs)
+        self.heading_change = np.zeros(n_envs)
+        """ψ − θ_ref accumulated step by step (unwrapped; + to port), for r9."""
         self.steps = np.zeros(n_envs, dtype=int)
         self.ranges = np.full((n_envs, n_beams), C.RADAR_RANGE_M)
         self._last_images = np.zeros((n_envs, image_size_px, image_size_px), np.uint8)
@@ -141,6 +146,7 @@ class AvoidVecEnv:
         self.obstacle_r[i] = radius_m
         self.encounter[i] = encounter
         self.best_advance[i] = 0.0
+        self.heading_change[i] = 0.0
         self.steps[i] = 0
         self.encoder.history[i] = 0.0
 
@@ -178,15 +184,16 @@ class AvoidVecEnv:
 
     def step(self, rudder_rad):
         rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
+        heading_before = self.state[:, V.PSI].copy()
         self.state = V.step(self.state, self.params, rudder, 1.0, self.dt_s)
+        self.heading_change += wrap_angle(self.state[:, V.PSI] - heading_before)
         self.obstacle_xy = self.obstacle_xy + self.obstacle_v * self.dt_s
         self.steps += 1
         everyone = np.arange(self.n_envs)
         images = self._encode(everyone)
         motion = self.motion()
         x_l, y_l = motion[:, 0].astype(float), motion[:, 1].astype(float)
-        heading_dev = motion[:, 2].astype(float) - REFERENCE_HEADING_RAD
-        compliant = colregs_compliant(self.encounter, heading_dev, x_l)
+        compliant = colregs_compliant(self.encounter, self.heading_change, x_l)
         reward = rw.avoid_reward(y_l, self.best_advance, x_l, motion[:, 2], REFERENCE_HEADING_RAD, compliant)
         self.best_advance = np.maximum(self.best_advance, y_l)
         collision = self.ranges.min(axis=1) < C.SAFETY_RADIUS_M
@@ -198,6 +205,7 @@ class AvoidVecEnv:
         self._last_images = images
         info = {"success": clear, "collision": collision, "compliant": compliant,
                 "encounter": self.encounter.copy(), "episode_steps": self.steps.copy(),
+                "heading_change_rad": self.heading_change.copy(),
                 "clearance_m": np.linalg.norm(self.obstacle_xy - self.state[:, :2], axis=1) - self.obstacle_r}
         if done.any():
             info["final_obs"] = {"radar_image": images[:, None].copy(), "motion": motion.copy()}

@@ -397,9 +397,37 @@ def summarise(episodes: list[dict], task: str) -> dict:
             out[key] = _stats([e[key] for e in steady])
         dirs = [e["direction"] for e in ok]
         out["ccw_fraction_of_successes"] = float(np.mean([d == "ccw" for d in dirs])) if dirs else math.nan
+    if episodes and "hull" in episodes[0]:
+        out["success_by_hull"] = success_by_hull(episodes)
     return out
 
 
+HULL_FIELDS = ("hull_speed_mps", "yaw_time_constant_s", "rudder_gain_per_m", "wind_speed_mps")
+"""The randomised vessel figures recorded per episode of a randomised batch."""
+
+
+def hull_record(params: V.VesselParams, i: int) -> dict:
+    """Episode ``i``'s vessel: the :data:`HULL_FIELDS` of a batched parameter set (rounded)."""
+    one = V.take_params(params, i)
+    return {k: round(float(getattr(one, k)), 4) for k in HULL_FIELDS}
+
+
+def success_by_hull(episodes: list[dict], n_bins: int = 3) -> dict:
+    """Success rate per tercile of each :data:`HULL_FIELDS` entry: where in the randomisation
+    ranges a policy fails (e.g. the weak-rudder corner). ``{field: [{lo, hi, episodes,
+    success_rate}, ...]}``; the bin edges are the batch's quantiles, so bins hold equal counts."""
+    out = {}
+    for key in HULL_FIELDS:
+        values = np.array([e["hull"][key] for e in episodes], float)
+        ok = np.array([e["success"] for e in episodes], bool)
+        if np.ptp(values) == 0:
+            continue
+        edges = np.quantile(values, np.linspace(0, 1, n_bins + 1))
+        which = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, n_bins - 1)
+        out[key] = [{"lo": float(edges[b]), "hi": float(edges[b + 1]), "episodes": int((which == b).sum()),
+                     "success_rate": float(ok[which == b].mean()) if (which == b).any() else math.nan}
+                    for b in range(n_bins)]
+    return out
 
 
 # =========================================================================== scenarios
@@ -526,8 +554,9 @@ def _random_records(ctx: EvalContext, controllers: list[Controller]) -> list[dic
     for ctrl in controllers:
         env = random_env(ctx.module, ctx.episodes, ctx.seed, ctx.randomise, ctx.overrides, ctx.max_steps,
                          ctx.actuation_delay_s)
+        hulls = [hull_record(env.params, i) for i in range(env.n_envs)]  # finished slots redraw theirs
         ro = run_episodes(env, ctrl, label=f"{ctx.module} random {ctrl.name}", progress=ctx.progress)
-        eps = [episode_metrics(ro, i) for i in range(ro.n)]
+        eps = [dict(episode_metrics(ro, i), hull=hulls[i]) for i in range(ro.n)]
         records.append({"module": ctx.module, "kind": "random", "scenario": "random", "controller": ctrl.name,
                         "seed": ctx.seed, "randomise": ctx.randomise, "max_steps": ctx.max_steps,
                         "actuation_delay_s": ctx.actuation_delay_s,

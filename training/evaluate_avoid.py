@@ -3,7 +3,8 @@ COLREGs scenarios, registered in :data:`training.evaluate.EVALUATORS` as ``avoid
 
 Per episode: outcome (clear / collision / truncated), steps, closest approach (obstacle
 surface to own-ship centre), the heading deviation from the locked reference
-(ψ − θ_ref: negative = turned to starboard) and the lateral offset, and COLREGs
+(ψ − θ_ref accumulated over the episode, unwrapped: negative = turned to starboard, a
+round turn to starboard reads below −180°) and the lateral offset, and COLREGs
 compliance by the encounter's duty:
 
 ==============  ===================================================================
@@ -72,7 +73,7 @@ def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None 
         for i in np.flatnonzero(alive):
             m = final["motion"][i]
             rec = out[i]
-            rec["heading_dev"].append(float(m[2]) - A.REFERENCE_HEADING_RAD)
+            rec["heading_dev"].append(float(info["heading_change_rad"][i]))
             rec["lateral"].append(float(m[0]))
             rec["clearance"].append(float(info["clearance_m"][i]))
             # the env has reset finished slots already: rebuild the final positions from the motion vector
@@ -90,14 +91,16 @@ def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None 
 
 
 def finish_record(r: dict) -> dict:
-    dev = np.array(r["heading_dev"]) if r["heading_dev"] else np.zeros(1)
-    dev = np.remainder(dev + math.pi, 2 * math.pi) - math.pi
+    # unwrap, so that a round turn past 180° keeps its side (a wrapped series had read 25 %
+    # of the head-on manoeuvres, starboard loops, as port turns)
+    dev = np.unwrap(np.array(r["heading_dev"], float)) if r["heading_dev"] else np.zeros(1)
     starboard = bool(dev.min() <= -STARBOARD_TURN_RAD and dev.max() <= PORT_LIMIT_RAD)
     stood_on = bool(np.abs(dev).max() <= STAND_ON_RAD)
     duty = {"head_on": starboard, "right_crossing": starboard, "overtaking": not r["collision"],
             "left_crossing": stood_on}[r["encounter"]]
     r.update(min_clearance_m=float(np.min(r["clearance"])) if r["clearance"] else math.inf,
              max_starboard_deg=float(-math.degrees(dev.min())), max_port_deg=float(math.degrees(dev.max())),
+             round_turn=bool(np.abs(dev).max() > math.pi),
              starboard_manoeuvre=starboard, stood_on=stood_on, colregs_compliant=bool(duty),
              time_s=r["steps"] * V.CONTROL_PERIOD_S)
     r["track"] = np.array(r["track"]).round(3).tolist()
@@ -114,6 +117,10 @@ def summarise(records: list[dict]) -> dict:
            "min_clearance_m": {"p5": float(np.percentile([x["min_clearance_m"] for x in records], 5)),
                                "median": float(np.median([x["min_clearance_m"] for x in records]))},
            "per_encounter": {}}
+    if records and "hull" in records[0]:
+        from training.evaluate import success_by_hull  # evaluate imports this module
+
+        out["success_by_hull"] = success_by_hull(records)
     for enc in A.ENCOUNTERS:
         rs = [x for x in records if x["encounter"] == enc]
         out["per_encounter"][enc] = {"episodes": len(rs), "collision_rate": rate("collision", rs),
@@ -198,7 +205,12 @@ def evaluate_avoid(ctx) -> list[dict]:
         if ctx.overrides:
             for k, v in ctx.overrides.items():
                 getattr(env.params, k)[:] = v
+        from training.evaluate import hull_record  # evaluate imports this module
+
+        hulls = [hull_record(env.params, i) for i in range(env.n_envs)]  # finished slots redraw theirs
         eps = run_encounters(env, policy, obs)
+        for e, hull in zip(eps, hulls):
+            e["hull"] = hull
         records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": "ppo",
                         "seed": ctx.seed, "metrics": summarise(eps),
                         "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",

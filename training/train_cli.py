@@ -96,6 +96,8 @@ def main(argv=None) -> int:
                     metavar="LO,HI", help="goal/circle: per-episode actuation delay U(LO, HI) seconds (default none)")
     ap.add_argument("--snapshot-every", type=int, metavar="STEPS",
                     help="also keep checkpoint_<steps>.pt about every STEPS steps (default: latest only)")
+    ap.add_argument("--learning-rate", type=float, metavar="LR",
+                    help="Adam step size before annealing (default 2e-4, Table 2); may change on --resume")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
     ap.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints (default 10)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -127,6 +129,10 @@ def main(argv=None) -> int:
         overrides["total_steps"] = args.steps
     if args.n_envs:
         overrides["n_envs"] = args.n_envs
+    if args.learning_rate is not None:
+        if not args.learning_rate > 0:
+            ap.error(f"--learning-rate must be positive, got {args.learning_rate}")
+        overrides["learning_rate"] = args.learning_rate
     if args.orbit_radius_range:
         overrides["orbit_radius_range_m"] = args.orbit_radius_range
     cfg = PPOConfig.for_task(args.task, **overrides)
@@ -136,7 +142,8 @@ def main(argv=None) -> int:
         saved = dict(torch.load(ckpt, map_location="cpu", weights_only=False)["config"])
         saved.update({k: v for k, v in overrides.items()
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
-                               "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s")})
+                               "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
+                               "learning_rate")})
         cfg = PPOConfig(**saved)
 
     log_fn, writer = _tensorboard_logger(out)
