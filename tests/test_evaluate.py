@@ -176,6 +176,7 @@ def test_harness_end_to_end_on_untrained_checkpoints(checkpoints, tmp_path, caps
     scen = next(r for r in res["results"] if r["scenario"] == "circle_inside_2m" and r["controller"] == "los")
     assert len(scen["trajectory"]["x"]) == scen["metrics"]["steps"] + 1
     names = {"fig17_goal.png", "fig18_circle.png", "fig20_avoid.png"} | {f"fig19_{s.name}.png" for s in E.SCENARIOS["circle"]}
+    names |= {f"hull_{m}.png" for m in ("goal", "circle", "avoid")}
     assert {p.name for p in tmp_path.glob("*.png")} == names
     for name in names:
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -430,6 +430,36 @@ def success_by_hull(episodes: list[dict], n_bins: int = 3) -> dict:
     return out
 
 
+HULL_LABELS = {"hull_speed_mps": "hull speed (m/s)", "yaw_time_constant_s": "Nomoto T (s)",
+               "rudder_gain_per_m": "rudder gain K (1/(m·rad))", "wind_speed_mps": "wind (m/s)"}
+
+
+def plot_success_by_hull(episodes: list[dict], ctx, path: Path, n_bins: int = 5) -> str:
+    """Success rate of a randomised batch per quintile of each randomised vessel figure:
+    which boats (and winds) a policy is reliable on."""
+    plt = _plt()
+    bins = success_by_hull(episodes, n_bins)
+    fig, axes = plt.subplots(1, len(HULL_FIELDS), figsize=(3.4 * len(HULL_FIELDS), 3.2), sharey=True)
+    for ax, key in zip(axes, HULL_FIELDS):
+        for b in bins.get(key, []):
+            rate = b["success_rate"]
+            ax.bar((b["lo"] + b["hi"]) / 2, rate, width=(b["hi"] - b["lo"]) * 0.9,
+                   color="tab:green" if rate >= 0.98 else ("tab:orange" if rate >= 0.9 else "tab:red"))
+            ax.text((b["lo"] + b["hi"]) / 2, min(rate, 1.0) + 0.01, f"{rate:.0%}\nn={b['episodes']}",
+                    ha="center", va="bottom", fontsize=7)
+        ax.set_xlabel(HULL_LABELS[key])
+        ax.set_ylim(0, 1.15)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("success rate")
+    fig.suptitle(f"{ctx.module}: success by randomised vessel ({len(episodes)} episodes, seed {ctx.seed}; "
+                 f"bins of equal count)", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)
+
+
 # =========================================================================== scenarios
 @dataclass(frozen=True)
 class Scenario:
@@ -557,6 +587,8 @@ def _random_records(ctx: EvalContext, controllers: list[Controller]) -> list[dic
         hulls = [hull_record(env.params, i) for i in range(env.n_envs)]  # finished slots redraw theirs
         ro = run_episodes(env, ctrl, label=f"{ctx.module} random {ctrl.name}", progress=ctx.progress)
         eps = [dict(episode_metrics(ro, i), hull=hulls[i]) for i in range(ro.n)]
+        if ctx.figures and ctx.randomise and ctrl is controllers[0]:
+            ctx.figure_paths.append(plot_success_by_hull(eps, ctx, Path(ctx.out_dir) / f"hull_{ctx.module}.png"))
         records.append({"module": ctx.module, "kind": "random", "scenario": "random", "controller": ctrl.name,
                         "seed": ctx.seed, "randomise": ctx.randomise, "max_steps": ctx.max_steps,
                         "actuation_delay_s": ctx.actuation_delay_s,

@@ -211,6 +211,10 @@ def evaluate_avoid(ctx) -> list[dict]:
         eps = run_encounters(env, policy, obs)
         for e, hull in zip(eps, hulls):
             e["hull"] = hull
+        if ctx.figures and ctx.randomise:
+            from training.evaluate import plot_success_by_hull
+
+            ctx.figure_paths.append(plot_success_by_hull(eps, ctx, Path(ctx.out_dir) / "hull_avoid.png"))
         records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": "ppo",
                         "seed": ctx.seed, "metrics": summarise(eps),
                         "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
