@@ -84,7 +84,7 @@ def test_resume_keeps_the_checkpoints_settings(tmp_path):
     assert tuple(cfg.orbit_radius_range_m) == (3.0, 12.0) and ckpt["global_step"] == 1024
 
 
-def test_learning_rate_flag_sets_and_resume_may_change_it(tmp_path, capsys):
+def test_learning_rate_and_seed_flags_and_resume_may_change_them(tmp_path, capsys):
     out = tmp_path / "avoid"
     base = ["avoid", "--n-envs", "2", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1",
             "--checkpoint-every", "1"]
@@ -92,7 +92,11 @@ def test_learning_rate_flag_sets_and_resume_may_change_it(tmp_path, capsys):
     assert load_policy(out / "checkpoint.pt")[1].learning_rate == 3e-4
     assert train_main([*base, "--steps", "256", "--resume", "--learning-rate", "5e-5"]) == 0
     _, cfg, ckpt = load_policy(out / "checkpoint.pt")
-    assert cfg.learning_rate == 5e-5 and ckpt["global_step"] == 256
+    assert cfg.learning_rate == 5e-5 and ckpt["global_step"] == 256 and cfg.seed == 1
+    assert train_main([*base, "--steps", "384", "--resume", "--seed", "7"]) == 0
+    assert load_policy(out / "checkpoint.pt")[1].seed == 7
+    assert train_main([*base, "--steps", "512", "--resume"]) == 0      # a resume without --seed keeps 7
+    assert load_policy(out / "checkpoint.pt")[1].seed == 7
     with pytest.raises(SystemExit):
         train_main([*base, "--steps", "256", "--resume", "--learning-rate", "-1"])
     assert "--learning-rate must be positive" in capsys.readouterr().err

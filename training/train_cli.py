@@ -79,7 +79,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="usv-train", description="Train a goal, circle or avoidance policy with PPO.")
     ap.add_argument("task", choices=("goal", "circle", "avoid"))
     ap.add_argument("--steps", type=int, help="total environment steps (default: per task)")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, help="default 1; on --resume the run's own seed unless given "
+                    "(a new seed gives the resumed run other episodes and action noise)")
     ap.add_argument("--out", type=Path, help="run folder (default runs/<task>)")
     group = ap.add_mutually_exclusive_group()
     group.add_argument("--resume", action="store_true", help="continue from the folder's checkpoint")
@@ -117,7 +118,7 @@ def main(argv=None) -> int:
             print("usv-train: --device cuda asked for, but torch sees no CUDA device", file=sys.stderr)
             return 2
 
-    overrides = dict(seed=args.seed, device=args.device, torch_threads=args.threads, image_size_px=args.image_size,
+    overrides = dict(seed=1 if args.seed is None else args.seed, device=args.device, torch_threads=args.threads, image_size_px=args.image_size,
                      randomise_vessel=not args.no_randomise, checkpoint_every=args.checkpoint_every)
     if args.snapshot_every is not None:
         overrides["snapshot_every_steps"] = args.snapshot_every
@@ -144,6 +145,8 @@ def main(argv=None) -> int:
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
                                "learning_rate")})
+        if args.seed is not None:
+            saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
 
     log_fn, writer = _tensorboard_logger(out)
