@@ -203,6 +203,9 @@ def training_command(cfg: PPOConfig) -> str:
     delay = getattr(cfg, "actuation_delay_range_s", None)
     if delay is not None:
         parts += ["--actuation-delay-range", ",".join(f"{float(v):g}" for v in delay)]
+    weights = getattr(cfg, "encounter_weights", None)
+    if weights is not None:
+        parts += ["--encounter-weights", ",".join(f"{float(v):g}" for v in weights)]
     if cfg.learning_rate != default.learning_rate:
         parts += ["--learning-rate", f"{float(cfg.learning_rate):g}"]
     if not cfg.randomise_vessel:
@@ -216,7 +219,8 @@ def training_command(cfg: PPOConfig) -> str:
 
 _CLI_FIELDS = {"task", "seed", "total_steps", "image_size_px", "n_envs", "randomise_vessel", "device",
                "torch_threads", "checkpoint_every", "orbit_radius_range_m", "orbit_radius_nominal_fraction",
-               "actuation_delay_range_s", "snapshot_every_steps", "learning_rate"}
+               "actuation_delay_range_s", "snapshot_every_steps", "learning_rate",
+               "encounter_weights"}
 
 
 def config_not_in_command(cfg: PPOConfig) -> dict:

@@ -285,6 +285,9 @@ def test_training_command_reconstruction():
     cfg = X.PPOConfig.for_task("goal", seed=1, learning_rate=1e-3, ent_coef=0.01)
     assert X.training_command(cfg) == "usv-train goal --seed 1 --steps 1000000 --learning-rate 0.001"
     assert X.config_not_in_command(cfg) == {"ent_coef": 0.01}
+    cfg = X.PPOConfig.for_task("avoid", seed=1, total_steps=1_000, encounter_weights=(1, 2, 1, 1))
+    assert X.training_command(cfg) == "usv-train avoid --seed 1 --steps 1000 --image-size 64 --encounter-weights 1,2,1,1"
+    assert X.config_not_in_command(cfg) == {}
     cfg = X.PPOConfig.for_task("circle", seed=1, total_steps=26_000_000, orbit_radius_range_m=(3.0, 12.0),
                                orbit_radius_nominal_fraction=0.5, actuation_delay_range_s=(0.0, 0.15))
     assert X.training_command(cfg) == ("usv-train circle --seed 1 --steps 26000000 --orbit-radius-range 3,12 "

@@ -102,6 +102,24 @@ def test_learning_rate_and_seed_flags_and_resume_may_change_them(tmp_path, capsy
     assert "--learning-rate must be positive" in capsys.readouterr().err
 
 
+def test_encounter_weights_reach_the_avoidance_env(tmp_path, capsys):
+    from training.avoid_env import HEAD_ON, LEFT_CROSSING
+
+    from training.ppo import make_env
+
+    cfg = PPOConfig.for_task("avoid", n_envs=64, image_size_px=16, encounter_weights=(0, 1, 0, 1))
+    env = make_env(cfg)
+    env.reset(seed=0)
+    assert set(env.encounter.tolist()) == {HEAD_ON, LEFT_CROSSING}
+    out = tmp_path / "avoid"
+    base = ["avoid", "--n-envs", "2", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1"]
+    assert train_main([*base, "--steps", "128", "--encounter-weights", "1,2,1,1"]) == 0
+    assert tuple(load_policy(out / "checkpoint.pt")[1].encounter_weights) == (1, 2, 1, 1)
+    with pytest.raises(SystemExit):
+        train_main([*base, "--steps", "256", "--resume", "--encounter-weights", "1,2,1"])
+    assert "four non-negative numbers" in capsys.readouterr().err
+
+
 def test_snapshots_and_nominal_fraction_are_kept_and_resumable(tmp_path):
     out = tmp_path / "circle"
     base = ["circle", "--n-envs", "4", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1"]

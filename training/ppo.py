@@ -60,6 +60,10 @@ class PPOConfig:
     learns to fly with the link and loop latency of a real boat (None: no delay, as the paper)."""
     image_size_px: int = 64
     """Avoidance only: side of the radar image the network sees."""
+    encounter_weights: tuple[float, float, float, float] | None = None
+    """Avoidance only: relative draw frequency of overtaking, head-on, right-crossing and
+    left-crossing encounters (None: equally often). A training curriculum; ``usv-eval``
+    always draws them equally."""
     device: str = "cpu"
     torch_threads: int = 2
     checkpoint_every: int = 20
@@ -133,6 +137,8 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
     if cfg.task == "circle" and cfg.orbit_radius_range_m is not None:
         extra["orbit_radius_range_m"] = tuple(cfg.orbit_radius_range_m)
         extra["orbit_radius_nominal_fraction"] = cfg.orbit_radius_nominal_fraction
+    if cfg.task == "avoid" and cfg.encounter_weights is not None:
+        extra["encounter_weights"] = tuple(cfg.encounter_weights)
     if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:
         extra["actuation_delay_range_s"] = tuple(cfg.actuation_delay_range_s)
     return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,

@@ -97,6 +97,10 @@ def main(argv=None) -> int:
                     metavar="LO,HI", help="goal/circle: per-episode actuation delay U(LO, HI) seconds (default none)")
     ap.add_argument("--snapshot-every", type=int, metavar="STEPS",
                     help="also keep checkpoint_<steps>.pt about every STEPS steps (default: latest only)")
+    ap.add_argument("--encounter-weights", type=lambda t: tuple(float(v) for v in t.split(",")),
+                    metavar="OT,HO,RC,LC",
+                    help="avoid: relative frequency of overtaking, head-on, right- and left-crossing "
+                    "encounters in training (default equal); may change on --resume")
     ap.add_argument("--learning-rate", type=float, metavar="LR",
                     help="Adam step size before annealing (default 2e-4, Table 2); may change on --resume")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
@@ -130,6 +134,11 @@ def main(argv=None) -> int:
         overrides["total_steps"] = args.steps
     if args.n_envs:
         overrides["n_envs"] = args.n_envs
+    if args.encounter_weights is not None:
+        w = args.encounter_weights
+        if len(w) != 4 or min(w) < 0 or not sum(w) > 0:
+            ap.error(f"--encounter-weights needs four non-negative numbers, not all zero; got {w}")
+        overrides["encounter_weights"] = w
     if args.learning_rate is not None:
         if not args.learning_rate > 0:
             ap.error(f"--learning-rate must be positive, got {args.learning_rate}")
@@ -144,7 +153,7 @@ def main(argv=None) -> int:
         saved.update({k: v for k, v in overrides.items()
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
-                               "learning_rate")})
+                               "learning_rate", "encounter_weights")})
         if args.seed is not None:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
