@@ -68,3 +68,28 @@ def test_cli_avoid_end_to_end(tmp_path):
     kinds = sorted({r["scenario"] for r in recs})
     assert kinds == ["head_on", "left_crossing", "overtaking", "random", "right_crossing"]
     assert (out / "fig20_avoid.png").stat().st_size > 10_000
+    rand = [r for r in recs if r["scenario"] == "random"]
+    assert [r["controller"] for r in rand] == ["ppo", "scripted"]
+    # the baseline plays the same encounters on the same hulls
+    assert [e["hull"] for e in rand[0]["episodes"]] == [e["hull"] for e in rand[1]["episodes"]]
+    assert [e["encounter"] for e in rand[0]["episodes"]] == [e["encounter"] for e in rand[1]["episodes"]]
+
+
+def test_scripted_turn_goes_hard_to_starboard_then_holds_90_degrees():
+    from sitl import vessel as V
+    from training import avoid_env as A
+
+    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.place(0, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 0.0, 0.75)   # moored ahead: the turn clears it
+    baseline = EA.ScriptedStarboardTurn(env)
+    obs = env.observe_after_place([0])
+    first = baseline.act(obs)
+    assert first[0] == -V.RUDDER_LIMIT_RAD                            # full starboard (− is starboard)
+    for _ in range(60):
+        obs, _, te, tr, info = env.step(baseline.act(obs))
+        if te[0] or tr[0]:
+            break
+        change = info["heading_change_rad"][0]
+    assert info["success"][0] or abs(math.degrees(change) + 90) < 5   # cleared, or holding 90° to starboard
+    assert math.degrees(change) < -60

@@ -58,6 +58,42 @@ class AvoidPolicy:
                                                    self._torch.as_tensor(obs["motion"]))[:, 0].numpy()
 
 
+class ScriptedStarboardTurn:
+    """Baseline for the randomised batch: hard starboard rudder from the first frame until the
+    heading is ``turn_deg`` to starboard of the reference, then hold it (P on the heading
+    error). It reads the true heading change from the environment instead of perceiving
+    anything, and turns whatever the encounter (so it never stands on): a yardstick for how
+    many of the encounters a prompt, full-authority starboard turn clears on each hull."""
+
+    name = "scripted"
+
+    def __init__(self, env: A.AvoidVecEnv, turn_deg: float = 90.0, gain_per_rad: float = 3.0):
+        self.env, self.turn_rad, self.gain = env, math.radians(turn_deg), gain_per_rad
+
+    def act(self, obs: dict) -> np.ndarray:
+        dev = self.env.heading_change            # + to port
+        hold = np.clip(self.gain * (-self.turn_rad - dev), -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD)
+        return np.where(dev > -self.turn_rad + 0.2, -V.RUDDER_LIMIT_RAD, hold)
+
+
+def random_batch(ctx, image_size_px: int):
+    """The randomised encounters of ``ctx`` (the same under the same seed for every controller):
+    env, first observation, and each episode's hull record."""
+    from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
+    from training.evaluate import hull_record  # evaluate imports this module
+
+    rand = VesselRandomisation() if ctx.randomise else NO_RANDOMISATION
+    env = A.AvoidVecEnv(ctx.episodes, seed=ctx.seed, randomisation=rand, image_size_px=image_size_px,
+                        nominal=V.VesselParams(**ctx.overrides))
+    obs, _ = env.reset()
+    for k, v in ctx.overrides.items():
+        getattr(env.params, k)[:] = v
+        if k == "hull_speed_mps":       # the encounters were placed for the drawn speed; sail at the new one
+            env.state[:, V.U] = v
+            obs["motion"] = env.motion()
+    return env, obs, [hull_record(env.params, i) for i in range(env.n_envs)]  # finished slots redraw theirs
+
+
 def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None = None) -> list[dict]:
     """Play every slot of ``env`` from ``obs`` to its first end; per-episode records with tracks."""
     n = env.n_envs
@@ -191,34 +227,26 @@ def plot_encounters(records: list[dict], path: Path) -> str:
 
 def evaluate_avoid(ctx) -> list[dict]:
     """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
-    from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
-
     policy = AvoidPolicy(ctx.checkpoint)
     ctx.checkpoint_info = {"path": str(ctx.checkpoint), "global_step": policy.global_step,
                            "image_size_px": policy.image_size_px}
     records = []
     if ctx.random:
-        rand = VesselRandomisation() if ctx.randomise else NO_RANDOMISATION
-        env = A.AvoidVecEnv(ctx.episodes, seed=ctx.seed, randomisation=rand, image_size_px=policy.image_size_px,
-                            nominal=V.VesselParams(**ctx.overrides))
-        obs, _ = env.reset()
-        if ctx.overrides:
-            for k, v in ctx.overrides.items():
-                getattr(env.params, k)[:] = v
-        from training.evaluate import hull_record  # evaluate imports this module
+        for make_controller in (lambda env: policy, ScriptedStarboardTurn):
+            env, obs, hulls = random_batch(ctx, policy.image_size_px)
+            controller = make_controller(env)
+            eps = run_encounters(env, controller, obs)
+            for e, hull in zip(eps, hulls):
+                e["hull"] = hull
+            if ctx.figures and ctx.randomise and controller is policy:
+                from training.evaluate import plot_success_by_hull
 
-        hulls = [hull_record(env.params, i) for i in range(env.n_envs)]  # finished slots redraw theirs
-        eps = run_encounters(env, policy, obs)
-        for e, hull in zip(eps, hulls):
-            e["hull"] = hull
-        if ctx.figures and ctx.randomise:
-            from training.evaluate import plot_success_by_hull
-
-            ctx.figure_paths.append(plot_success_by_hull(eps, ctx, Path(ctx.out_dir) / "hull_avoid.png"))
-        records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": "ppo",
-                        "seed": ctx.seed, "metrics": summarise(eps),
-                        "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
-                                                                               "lateral", "clearance")} for e in eps]})
+                ctx.figure_paths.append(plot_success_by_hull(eps, ctx, Path(ctx.out_dir) / "hull_avoid.png"))
+            records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": controller.name,
+                            "seed": ctx.seed, "metrics": summarise(eps),
+                            "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
+                                                                                   "lateral", "clearance")}
+                                         for e in eps]})
     if ctx.scenarios:
         env, obs = scenario_env(policy.image_size_px, ctx.overrides)
         eps = run_encounters(env, policy, obs)
@@ -235,7 +263,8 @@ def format_avoid(records: list[dict]) -> str:
     for r in records:
         m = r["metrics"]
         if r["kind"] == "random":
-            lines.append(f"{'':<7}{'random':<16}{m['episodes']:>6}{m['collision_rate']:>7.3f}{m['success_rate']:>7.3f}"
+            label = "random" if r["controller"] == "ppo" else f"random {r['controller']}"
+            lines.append(f"{'':<7}{label:<16}{m['episodes']:>6}{m['collision_rate']:>7.3f}{m['success_rate']:>7.3f}"
                          f"{m['truncation_rate']:>7.3f}{'':>9}{'':>7}{m['min_clearance_m']['p5']:>9.2f}")
             for enc, pe in m["per_encounter"].items():
                 lines.append(f"{'':<7}{'  ' + enc:<16}{pe['episodes']:>6}{pe['collision_rate']:>7.3f}"
