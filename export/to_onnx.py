@@ -368,6 +368,8 @@ def _evaluation_for(eval_data: dict, module: str, checkpoint_sha: str | None) ->
         return None
     ck = (eval_data.get("checkpoints") or {}).get(module) or {}
     eval_sha = ck.get("sha256")
+    # batch figures only: per-episode rows and trajectories stay in the results file
+    results = [{k: v for k, v in r.items() if k not in ("episodes", "trajectory")} for r in results]
     return {"results": results, "checkpoint_sha256": eval_sha,
             "checkpoint_matches": (eval_sha == checkpoint_sha) if eval_sha and checkpoint_sha else None}
 
@@ -378,8 +380,9 @@ def write_manifest(out_dir, records, *, eval_json=None, merge: bool = True) -> P
     ``eval_json``: a ``usv-eval --json`` results file whose figures are copied: its
     per-module result rows into each module's ``evaluation`` (with whether the evaluated
     checkpoint is the exported one), its command, episodes and seed into the top-level
-    ``evaluation``. ``merge``: keep the entries of modules not in ``records`` from an existing
-    manifest when their file is still there with the listed sha256 (others are dropped).
+    ``evaluation`` (batch figures only, no per-episode rows). ``merge``: keep the entries of
+    modules not in ``records`` from an existing manifest when their file is still there with
+    the listed sha256 (others are dropped), and each re-exported module's ``history`` list.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -387,12 +390,14 @@ def write_manifest(out_dir, records, *, eval_json=None, merge: bool = True) -> P
     if isinstance(records, dict):
         records = list(records.values())
     modules: dict[str, dict] = {}
-    old_eval = None
+    old_eval, old_history = None, {}
     if merge and path.exists():
         try:
             old = json.loads(path.read_text())
             old_eval = old.get("evaluation")
             for m, entry in (old.get("modules") or {}).items():
+                if isinstance(entry.get("history"), list):
+                    old_history[m] = entry["history"]
                 f = out_dir / str(entry.get("file", f"{m}.onnx"))
                 if f.is_file() and file_sha256(f) == entry.get("sha256"):
                     modules[m] = entry
@@ -414,6 +419,8 @@ def write_manifest(out_dir, records, *, eval_json=None, merge: bool = True) -> P
 
     for rec in records:
         entry = {k: v for k, v in rec.items() if k != "path"}
+        if rec["module"] in old_history:       # the hand-written provenance of the runs behind a file
+            entry["history"] = old_history[rec["module"]]
         if eval_data is not None:
             ev = _evaluation_for(eval_data, rec["module"], rec.get("checkpoint", {}).get("sha256"))
             if ev is not None:

@@ -254,12 +254,25 @@ def test_cli_subset_keeps_the_other_manifest_entries(checkpoints, tmp_path):
     assert "goal" not in json.loads((out / "manifest.json").read_text())["modules"]
 
 
+def test_reexport_keeps_a_modules_history(checkpoints, tmp_path):
+    out, ck = tmp_path / "models", str(_ckpt_dir(checkpoints))
+    assert X.main(["--checkpoints", ck, "--out", str(out), "--parity-samples", "0"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["modules"]["avoid"]["history"] = ["usv-train avoid ...  (first run)", "resumed to 1M"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert X.main(["--checkpoints", ck, "--out", str(out), "--parity-samples", "0"]) == 0
+    again = json.loads((out / "manifest.json").read_text())["modules"]
+    assert again["avoid"]["history"] == ["usv-train avoid ...  (first run)", "resumed to 1M"]
+    assert "history" not in again["goal"]
+
+
 def test_cli_copies_evaluation_figures(checkpoints, tmp_path):
     sha = {m: hashlib.sha256(checkpoints["spread", m].read_bytes()).hexdigest() for m in X.MODULES}
     results = {
         "command": "usv-eval all --episodes 500", "episodes": 500, "seed": 0,
         "checkpoints": {"goal": {"sha256": sha["goal"]}, "circle": {"sha256": "0" * 64}},
-        "results": [{"module": "goal", "controller": "ppo", "kind": "random", "success_rate": 0.98},
+        "results": [{"module": "goal", "controller": "ppo", "kind": "random", "success_rate": 0.98,
+                     "episodes": [{"success": True}] * 3},
                     {"module": "circle", "controller": "ppo", "kind": "random", "success_rate": 0.91},
                     {"module": "circle", "controller": "los", "kind": "random", "success_rate": 0.85}],
     }
@@ -272,6 +285,7 @@ def test_cli_copies_evaluation_figures(checkpoints, tmp_path):
     assert manifest["evaluation"]["command"] == "usv-eval all --episodes 500"
     goal, circle = manifest["modules"]["goal"]["evaluation"], manifest["modules"]["circle"]["evaluation"]
     assert goal["results"][0]["success_rate"] == 0.98 and goal["checkpoint_matches"] is True
+    assert "episodes" not in goal["results"][0]          # per-episode rows stay in the results file
     assert len(circle["results"]) == 2 and circle["checkpoint_matches"] is False  # evaluated another checkpoint
     assert "evaluation" not in manifest["modules"]["avoid"]
     assert X.main(["--checkpoints", str(_ckpt_dir(checkpoints)), "--out", str(out),
