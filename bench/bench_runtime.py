@@ -72,12 +72,14 @@ def tick_latency(avoid_policy, ticks: int) -> list[float]:
         scan = decode_laserscan(payload)
         boat = BoatState(0.2 * k, 0.0, 0.4 * k, math.pi / 2, 0.0, 2.0, 0.0)
         cmd = unit.update(boat, RadarScan(boat.t_s, scan.ranges_m, scan.angles_rad, scan.range_max_m))
+        if cmd.module != "avoid":   # an obstacle is confirmed on its second scan (docs/runtime.md)
+            assert k < 50, f"tick {k}: module {cmd.module}, expected avoid"
+            continue
         rudder = float(avoid_policy.run(cmd.inputs).reshape(-1)[0])
         steer = cv.normalised_to_pwm(cv.rudder_to_steering(rudder), 1000, 1500, 2000)
         out.mav.rc_channels_override_send(1, 1, steer, 65535, 1550, 65535, 65535, 65535, 65535, 65535)
         if k >= 50:  # warm-up excluded
             times.append((time.perf_counter() - t0) * 1e3)
-        assert cmd.module == "avoid"
     out.close()
     return times
 

@@ -412,14 +412,15 @@ def hull_record(params: V.VesselParams, i: int) -> dict:
     return {k: round(float(getattr(one, k)), 4) for k in HULL_FIELDS}
 
 
-def success_by_hull(episodes: list[dict], n_bins: int = 3) -> dict:
+def success_by_hull(episodes: list[dict], n_bins: int = 3, outcome: str = "success") -> dict:
     """Success rate per tercile of each :data:`HULL_FIELDS` entry: where in the randomisation
     ranges a policy fails (e.g. the weak-rudder corner). ``{field: [{lo, hi, episodes,
-    success_rate}, ...]}``; the bin edges are the batch's quantiles, so bins hold equal counts."""
+    success_rate}, ...]}`` (the rate of episodes whose ``outcome`` is true); the bin edges are the
+    batch's quantiles, so bins hold equal counts."""
     out = {}
     for key in HULL_FIELDS:
         values = np.array([e["hull"][key] for e in episodes], float)
-        ok = np.array([e["success"] for e in episodes], bool)
+        ok = np.array([e[outcome] for e in episodes], bool)
         if np.ptp(values) == 0:
             continue
         edges = np.quantile(values, np.linspace(0, 1, n_bins + 1))
@@ -434,11 +435,12 @@ HULL_LABELS = {"hull_speed_mps": "hull speed (m/s)", "yaw_time_constant_s": "Nom
                "rudder_gain_per_m": "rudder gain K (1/(m·rad))", "wind_speed_mps": "wind (m/s)"}
 
 
-def plot_success_by_hull(episodes: list[dict], ctx, path: Path, n_bins: int = 5) -> str:
-    """Success rate of a randomised batch per quintile of each randomised vessel figure:
-    which boats (and winds) a policy is reliable on."""
+def plot_success_by_hull(episodes: list[dict], ctx, path: Path, n_bins: int = 5, outcome: str = "success",
+                         label: str = "success rate") -> str:
+    """The rate of ``outcome`` (success, or for avoidance no collision) over a randomised batch per
+    quintile of each randomised vessel figure: which boats (and winds) a policy is reliable on."""
     plt = _plt()
-    bins = success_by_hull(episodes, n_bins)
+    bins = success_by_hull(episodes, n_bins, outcome)
     fig, axes = plt.subplots(1, len(HULL_FIELDS), figsize=(3.4 * len(HULL_FIELDS), 3.2), sharey=True)
     for ax, key in zip(axes, HULL_FIELDS):
         for b in bins.get(key, []):
@@ -450,8 +452,8 @@ def plot_success_by_hull(episodes: list[dict], ctx, path: Path, n_bins: int = 5)
         ax.set_xlabel(HULL_LABELS[key])
         ax.set_ylim(0, 1.15)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylabel("success rate")
-    fig.suptitle(f"{ctx.module}: success by randomised vessel ({len(episodes)} episodes, seed {ctx.seed}; "
+    axes[0].set_ylabel(label)
+    fig.suptitle(f"{ctx.module}: {label} by randomised vessel ({len(episodes)} episodes, seed {ctx.seed}; "
                  f"bins of equal count)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -241,7 +241,9 @@ def evaluate_avoid(ctx) -> list[dict]:
             if ctx.figures and ctx.randomise and controller is policy:
                 from training.evaluate import plot_success_by_hull
 
-                ctx.figure_paths.append(plot_success_by_hull(eps, ctx, Path(ctx.out_dir) / "hull_avoid.png"))
+                no_contact = [dict(e, no_collision=not e["collision"]) for e in eps]
+                ctx.figure_paths.append(plot_success_by_hull(no_contact, ctx, Path(ctx.out_dir) / "hull_avoid.png",
+                                                             outcome="no_collision", label="collision-free rate"))
             records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": controller.name,
                             "seed": ctx.seed, "metrics": summarise(eps),
                             "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
