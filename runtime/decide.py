@@ -41,9 +41,11 @@ Decision rules
 * An avoidance manoeuvre longer than the training horizon (100 steps) re-locks the
   reference where the boat is, as a new training episode would start.
 * Departure: when the next target lies beyond the buoy just inspected (the straight line
-  to it passes the buoy closer than :attr:`DecideConfig.static_pass_m`), the circle policy
-  goes on round that buoy's orbit — the buoy still masked — until the line is clear (at
-  most one more lap), so the boat never sets off across the buoy it circled.
+  to it passes the buoy closer than :attr:`DecideConfig.static_pass_m`, or reaching it
+  needs a turn of more than :attr:`DecideConfig.departure_turn_rad` towards the buoy's
+  side), the circle policy goes on round that buoy's orbit — the buoy still masked — in
+  the sense just flown, until both are clear (at most one more lap), so the boat never
+  sets off across the buoy it circled.
 * Re-approach: a full lap around the buoy off the orbit band with θ_total stuck at 0 (a
   policy settled into a circle 1 m inside, after a link cut stopped the boat, say) sends
   the goal policy to a point 10 m outside the orbit on the boat's side, and the circle
@@ -150,6 +152,9 @@ class DecideConfig:
     """A known buoy is avoided when the course passes its centre closer than this (2.8 m) …"""
     static_horizon_s: float = 10.0
     """… within this many seconds."""
+    departure_turn_rad: float = math.radians(45.0)
+    """Leaving an inspected buoy: the largest turn towards the buoy's side of the course the
+    boat may start for its next target (beyond it, the boat goes on round the orbit)."""
     reapproach_after_rad: float = 2 * math.pi
     """Circling this far around the buoy outside the orbit band (θ_total stuck at 0) starts a
     re-approach: a policy that settled into a circle off the band never finishes on its own."""
@@ -275,15 +280,26 @@ class DecideAndEncode:
         return r
 
     def _lies_beyond(self, boat: BoatState, k: int, target_xy) -> bool:
-        """Does the straight line from the boat to ``target_xy`` pass buoy ``k`` closer than
-        :attr:`DecideConfig.static_pass_m` (the buoy between the boat and its next target)?"""
+        """Would setting off for ``target_xy`` now take the boat across buoy ``k``? Yes when the
+        straight line to it passes the buoy closer than :attr:`DecideConfig.static_pass_m`, or
+        when reaching it takes a turn of more than :attr:`DecideConfig.departure_turn_rad`
+        towards the buoy's side of the course (a boat leaving an orbit turns on a radius of a
+        metre or two: a large turn towards the buoy swings it across the orbit's inside even
+        where the straight line is clear)."""
         p = np.array([boat.x_m, boat.y_m])
         towards = np.asarray(target_xy, float) - p
         span = float(np.hypot(*towards))
         if span < 1e-6:
             return False
         ahead, passing = pass_geometry(p, towards, self.plan.buoy_xy[k])
-        return 0.0 < ahead < span and passing < self.cfg.static_pass_m
+        if 0.0 < ahead < span and passing < self.cfg.static_pass_m:
+            return True
+        course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
+        along = np.array([math.cos(course), math.sin(course)])
+        to_buoy = np.asarray(self.plan.buoy_xy[k], float) - p
+        side = lambda v: float(along[0] * v[1] - along[1] * v[0])  # noqa: E731  (+: to port of the course)
+        turn = float(wrap_angle(math.atan2(towards[1], towards[0]) - course))
+        return side(to_buoy) * side(towards) > 0.0 and abs(turn) > self.cfg.departure_turn_rad
 
     def _watch_off_band(self, boat: BoatState, bearing: float, d: float, events: list[str]) -> None:
         """Count the angle flown around the buoy while off the orbit band (and near the orbit)
@@ -407,9 +423,9 @@ class DecideAndEncode:
                     self.phase = HOME
                 done_k = self.buoy_index - 1
                 self._last_inspected, self._departing_rad = done_k, 0.0
+                self._departing_sign = -1.0 if flown_mirrored else 1.0   # the sense just flown round it
                 if self._lies_beyond(boat, done_k, self.target_xy):
                     self.departing, self._departing_rad, self._departing_bearing = done_k, 0.0, None
-                    self._departing_sign = -1.0 if flown_mirrored else 1.0
                     events.append(f"leaving buoy {self.plan.buoy_ids[done_k]} round its orbit: the next target lies "
                                   "beyond it")
         if self.phase == HOME and math.hypot(boat.x_m - self.plan.home_xy[0], boat.y_m - self.plan.home_xy[1]) < C.GOAL_TOLERANCE_M:

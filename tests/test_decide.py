@@ -278,7 +278,36 @@ def test_the_boat_goes_on_round_the_buoy_when_the_next_target_lies_beyond_it():
         t += 0.2
         assert t < 40.0
     phase = (math.pi + omega * (t - 0.2)) % (2 * math.pi)
-    # released where 5·|sin φ| first reaches 2.8 m past the west point: φ = π + asin(2.8 / 5)
-    # (to within one 0.2 s step of 0.4 rad/s)
-    assert phase == pytest.approx(math.pi + math.asin(2.8 / 5.0), abs=0.09)
+    # released once (a) the line to B2 clears B1 by 2.8 m, where 5·|sin φ| first reaches 2.8 m
+    # past the west point, φ = π + asin(2.8 / 5), and (b) the turn towards B2 (to port, B1's
+    # side on a ccw orbit) is at most 45°: course φ + 90° against the bearing to B2
+    def turn_deg(phi):
+        x, y = 5.0 * math.cos(phi), 50.0 + 5.0 * math.sin(phi)
+        d = math.atan2(50.0 - y, 200.0 - x) - (phi + math.pi / 2)
+        return math.degrees(math.atan2(math.sin(d), math.cos(d)))
+    line_clear = math.pi + math.asin(2.8 / 5.0)
+    phis = np.arange(line_clear, 2 * math.pi, 1e-4)
+    expected = next(p for p in phis if abs(turn_deg(p)) <= 45.0)
+    assert expected > line_clear + 0.15                   # here the turn, not the line, decides
+    assert phase == pytest.approx(expected, abs=0.09)     # to within one 0.2 s step of 0.4 rad/s
     assert any("clear of buoy B1" in e for e in cmd.events)
+
+
+def test_departure_keeps_circling_while_the_next_target_needs_a_turn_across_the_buoy():
+    """Boat at the buoy's west point on a cw orbit (heading north, buoy 5 m to starboard).
+    Targets 30 m away at bearing β from the boat: the straight line passes the buoy at
+    5·sin β (clear of 2.8 m for β > 34°), and the turn to them is β − 90°."""
+    def departing(bearing_deg, **cfg):
+        b = math.radians(bearing_deg)
+        target = (-5.0 + 30.0 * math.cos(b), 50.0 + 30.0 * math.sin(b))
+        u = unit(buoys=((0.0, 50.0), target), **cfg)
+        boat = BoatState(0.0, -5.0, 50.0, math.pi / 2, 0.0, 2.0, -0.4)
+        u.buoy_index = 1                                  # B1 just inspected, the target is B2
+        u._last_inspected, u._departing_sign = 0, 1.0
+        u.update(boat, scan_at(0.0, (-5.0, 50.0), math.pi / 2, [(0.0, 50.0, 0.8)]))
+        return u.departing
+    assert departing(40.0) == 0        # line clear (3.2 m) but a 50° turn towards the buoy: go on round
+    assert departing(50.0) is None     # line clear (3.8 m), a 40° turn: leave
+    assert departing(140.0) is None    # a 50° turn to port, away from the buoy: leave
+    assert departing(20.0) == 0        # the line itself passes 1.7 m from the buoy
+    assert departing(40.0, departure_turn_rad=math.pi) is None   # the line test alone would let it go
