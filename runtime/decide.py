@@ -295,11 +295,12 @@ class DecideAndEncode:
         if 0.0 < ahead < span and passing < self.cfg.static_pass_m:
             return True
         course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
-        along = np.array([math.cos(course), math.sin(course)])
+        ux, uy = math.cos(course), math.sin(course)
         to_buoy = np.asarray(self.plan.buoy_xy[k], float) - p
-        side = lambda v: float(along[0] * v[1] - along[1] * v[0])  # noqa: E731  (+: to port of the course)
+        # course × offset is + for a point to port: the same sign puts buoy and target on one side
+        same_side = (ux * to_buoy[1] - uy * to_buoy[0]) * (ux * towards[1] - uy * towards[0]) > 0.0
         turn = float(wrap_angle(math.atan2(towards[1], towards[0]) - course))
-        return side(to_buoy) * side(towards) > 0.0 and abs(turn) > self.cfg.departure_turn_rad
+        return same_side and abs(turn) > self.cfg.departure_turn_rad
 
     def _watch_off_band(self, boat: BoatState, bearing: float, d: float, events: list[str]) -> None:
         """Count the angle flown around the buoy while off the orbit band (and near the orbit)

@@ -127,8 +127,8 @@ def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None 
 
 
 def finish_record(r: dict) -> dict:
-    # unwrap, so that a round turn past 180° keeps its side (a wrapped series had read 25 %
-    # of the head-on manoeuvres, starboard loops, as port turns)
+    # unwrap, so that a round turn past 180° keeps its side (a wrapped series had read the
+    # head-on starboard loops, about one manoeuvre in five, as port turns)
     dev = np.unwrap(np.array(r["heading_dev"], float)) if r["heading_dev"] else np.zeros(1)
     starboard = bool(dev.min() <= -STARBOARD_TURN_RAD and dev.max() <= PORT_LIMIT_RAD)
     stood_on = bool(np.abs(dev).max() <= STAND_ON_RAD)
