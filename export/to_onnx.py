@@ -200,6 +200,9 @@ def training_command(cfg: PPOConfig) -> str:
     nominal_fraction = getattr(cfg, "orbit_radius_nominal_fraction", 0.0)
     if nominal_fraction:
         parts += ["--orbit-radius-nominal-fraction", f"{float(nominal_fraction):g}"]
+    rudder_limit = getattr(cfg, "orbit_rudder_limit_fraction", None)
+    if cfg.task == "circle" and rudder_limit != default.orbit_rudder_limit_fraction:
+        parts += ["--orbit-rudder-limit", "none" if rudder_limit is None else f"{float(rudder_limit):g}"]
     delay = getattr(cfg, "actuation_delay_range_s", None)
     if delay is not None:
         parts += ["--actuation-delay-range", ",".join(f"{float(v):g}" for v in delay)]
@@ -220,7 +223,7 @@ def training_command(cfg: PPOConfig) -> str:
 _CLI_FIELDS = {"task", "seed", "total_steps", "image_size_px", "n_envs", "randomise_vessel", "device",
                "torch_threads", "checkpoint_every", "orbit_radius_range_m", "orbit_radius_nominal_fraction",
                "actuation_delay_range_s", "snapshot_every_steps", "learning_rate",
-               "encounter_weights"}
+               "encounter_weights", "orbit_rudder_limit_fraction"}
 
 
 def config_not_in_command(cfg: PPOConfig) -> dict:

@@ -96,6 +96,18 @@ class VesselParams:
         frac = np.clip(rudder_rad, -RUDDER_LIMIT_RAD, RUDDER_LIMIT_RAD) / RUDDER_LIMIT_RAD
         return np.clip(throttle, 0.0, 1.0) * self.hull_speed_mps * (1.0 - self.turn_speed_loss * frac**2)
 
+    def orbit_hold_rudder_rad(self, radius_m):
+        """Steady rudder that holds a circle of ``radius_m`` fixed over ground at full throttle, in the wind drift.
+
+        With drift w and water speed U the hull crabs into the drift; its heading turns fastest
+        on the leg where the drift runs along the track: there the ground speed is U + w and
+        the crab angle adds w/U to the heading's rate of change per radian of orbit, so
+        r = (1 + w/U)·(U + w)/R and, with r = K·U·δ (Nomoto steady state),
+        δ = (1 + w/U)²/(K·R). Lag, sway and the speed lost in the turn all ask for more.
+        """
+        drift = np.asarray(self.wind_speed_mps, dtype=float) * self.leeway
+        return (1.0 + drift / self.hull_speed_mps) ** 2 / (self.rudder_gain_per_m * np.asarray(radius_m, dtype=float))
+
     def min_turn_radius_m(self):
         """Turning radius at full rudder (through the water)."""
         return 1.0 / (self.rudder_gain_per_m * RUDDER_LIMIT_RAD)

@@ -4,6 +4,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from training import evaluate as E
@@ -93,3 +94,31 @@ def test_scripted_turn_goes_hard_to_starboard_then_holds_90_degrees():
         change = info["heading_change_rad"][0]
     assert info["success"][0] or abs(math.degrees(change) + 90) < 5   # cleared, or holding 90° to starboard
     assert math.degrees(change) < -60
+
+
+def test_policy_action_mode_is_the_beta_mode(tmp_path):
+    """``--policy-action mode`` reaches the avoidance policy: its rudder is (α−1)/(α+β−2) mapped
+    to ±π/2, computed here from the network's raw outputs; the mean is α/(α+β)."""
+    cfg = ppo.PPOConfig.for_task("avoid", total_steps=0, image_size_px=32)
+    torch.manual_seed(3)
+    model = ppo.make_model(cfg, {"motion": np.zeros((1, 6), np.float32)})
+    with torch.no_grad():
+        model.actor.out.bias.copy_(torch.tensor([2.0, 0.3]))     # α ≈ 3.1, β ≈ 1.9: mode and mean apart
+    path = tmp_path / "avoid.pt"
+    ppo.save_checkpoint(path, cfg, model, torch.optim.Adam(model.parameters()), ppo.RunningMeanStd((6,)),
+                        ppo.RunningMeanStd(), 99, 1)
+    rng = np.random.default_rng(0)
+    obs = {"radar_image": rng.integers(0, 255, (4, 1, 32, 32), dtype=np.uint8),
+           "motion": rng.normal(size=(4, 6)).astype(np.float32)}
+    mode = EA.AvoidPolicy(path, "mode").act(obs)
+    mean = EA.AvoidPolicy(path, "mean").act(obs)
+    loaded = EA.AvoidPolicy(path).model
+    with torch.no_grad():
+        f, m = loaded._features(torch.as_tensor(obs["radar_image"]), torch.as_tensor(obs["motion"]))
+        raw = loaded.actor(f, m).numpy().astype(float)
+    a, b = 1.001 + np.log1p(np.exp(raw[:, 0])), 1.001 + np.log1p(np.exp(raw[:, 1]))
+    np.testing.assert_allclose(mode, ((a - 1) / (a + b - 2) * 2 - 1) * math.pi / 2, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(mean, (a / (a + b) * 2 - 1) * math.pi / 2, rtol=1e-5, atol=1e-6)
+    assert np.all(np.abs(mode - mean) > 0.05)
+    with pytest.raises(ValueError, match="mode' or 'mean"):
+        EA.AvoidPolicy(path, "median")

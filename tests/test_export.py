@@ -7,6 +7,7 @@ with the shipped checkpoints only where both exist.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -307,6 +308,11 @@ def test_training_command_reconstruction():
     assert X.training_command(cfg) == ("usv-train circle --seed 1 --steps 26000000 --orbit-radius-range 3,12 "
                                        "--orbit-radius-nominal-fraction 0.5 --actuation-delay-range 0,0.15")
     assert X.config_not_in_command(cfg) == {}
+    # a run from before the orbit rudder limit (its config has None) says so
+    cfg = X.PPOConfig(**{**dataclasses.asdict(X.PPOConfig.for_task("circle", seed=2)), "orbit_rudder_limit_fraction": None})
+    assert X.training_command(cfg) == "usv-train circle --seed 2 --steps 2000000 --orbit-rudder-limit none"
+    cfg = X.PPOConfig.for_task("circle", seed=2, orbit_rudder_limit_fraction=0.6)
+    assert X.training_command(cfg).endswith("--orbit-rudder-limit 0.6")
 
 
 def test_script_runs_from_the_repo_root(checkpoints, tmp_path):

@@ -183,3 +183,50 @@ def test_an_actuation_delay_longer_than_a_step_acts_with_the_command_before():
 
 def wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_circle_hulls_are_redrawn_until_the_orbit_is_holdable():
+    limit = 0.75 * V.RUDDER_LIMIT_RAD
+    kept = NavVecEnv("circle", 3000, seed=4, orbit_radius_range_m=(3.0, 12.0))
+    kept.reset()
+    need = kept.params.orbit_hold_rudder_rad(kept.orbit_radii_m)
+    assert need.max() <= limit
+    every = NavVecEnv("circle", 3000, seed=4, orbit_radius_range_m=(3.0, 12.0), orbit_rudder_limit_fraction=None)
+    every.reset()
+    over = every.params.orbit_hold_rudder_rad(every.orbit_radii_m) > limit
+    assert 0.02 < over.mean() < 0.3                 # the full ranges do draw such hulls
+    # episodes whose first draw was holdable are the same episodes with or without the rule
+    same = ~over
+    np.testing.assert_array_equal(kept.state[same], every.state[same])
+    np.testing.assert_array_equal(kept.params.rudder_gain_per_m[same], every.params.rudder_gain_per_m[same])
+    # the goal task has no orbit and keeps every draw
+    goal = NavVecEnv("goal", 3000, seed=4)
+    goal.reset()
+    assert goal.params.orbit_hold_rudder_rad(C.ORBIT_RADIUS_M).max() > limit
+
+
+def test_a_hull_that_cannot_hold_the_orbit_is_refused_clearly():
+    weak = V.VesselParams(rudder_gain_per_m=0.1)       # needs 1/(0.1·5) = 2 rad at R = 5 m
+    with pytest.raises(ValueError, match="no hull of the randomisation ranges holds a 5 m orbit"):
+        NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=weak).reset()
+    NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=weak,
+              orbit_rudder_limit_fraction=None).reset()
+    with pytest.raises(ValueError, match="orbit_rudder_limit_fraction"):
+        NavVecEnv("circle", 1, orbit_rudder_limit_fraction=0.0)
+
+
+@pytest.mark.parametrize("text, value", [("none", None), ("None", None), ("0.75", 0.75), ("1", 1.0)])
+def test_orbit_rudder_limit_flag_values(text, value):
+    from training.nav_env import parse_orbit_rudder_limit
+
+    assert parse_orbit_rudder_limit(text) == value
+
+
+@pytest.mark.parametrize("text", ["0", "1.2", "-0.5", "most"])
+def test_orbit_rudder_limit_flag_refuses_bad_values(text):
+    import argparse
+
+    from training.nav_env import parse_orbit_rudder_limit
+
+    with pytest.raises(argparse.ArgumentTypeError):
+        parse_orbit_rudder_limit(text)

@@ -131,3 +131,19 @@ def test_snapshots_and_nominal_fraction_are_kept_and_resumable(tmp_path):
     _, cfg, ckpt = load_policy(out / "checkpoint.pt")
     assert cfg.orbit_radius_nominal_fraction == 0.5 and tuple(cfg.orbit_radius_range_m) == (3.0, 12.0)
     assert load_policy(out / "checkpoint_1024.pt")[2]["global_step"] == 1024
+
+
+def test_orbit_rudder_limit_reaches_the_circle_env_and_may_change_on_resume(tmp_path):
+    from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION
+    from training.ppo import make_env
+
+    assert make_env(PPOConfig.for_task("circle", n_envs=2)).orbit_rudder_limit_fraction == ORBIT_RUDDER_LIMIT_FRACTION
+    assert make_env(PPOConfig.for_task("goal", n_envs=2)).orbit_rudder_limit_fraction is None
+    out = tmp_path / "circle"
+    base = ["circle", "--n-envs", "2", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1"]
+    assert train_main([*base, "--steps", "256", "--orbit-rudder-limit", "none"]) == 0
+    assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction is None
+    assert train_main([*base, "--steps", "512", "--resume"]) == 0                 # kept without the flag
+    assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction is None
+    assert train_main([*base, "--steps", "768", "--resume", "--orbit-rudder-limit", "0.6"]) == 0
+    assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction == 0.6

@@ -111,3 +111,33 @@ def test_randomised_sample_within_ranges_and_seeded():
     np.testing.assert_array_equal(a.rudder_gain_per_m, b.rudder_gain_per_m)
     assert a.hull_speed_mps.min() >= 1.5 and a.hull_speed_mps.max() <= 3.0
     assert np.all(a.leeway == V.VesselParams().leeway)
+
+
+def _orbit_rudder_numeric(speed_mps, gain, drift_mps, radius_m, n=4000):
+    """Second implementation: walk a ground circle in the drift, crab so that the ground track
+    stays tangent, differentiate the heading numerically, take the worst yaw rate."""
+    phi = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    tangent = np.stack([-np.sin(phi), np.cos(phi)], 1)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1)
+    w = np.array([drift_mps, 0.0])
+    crab = np.arcsin(-(normal @ w) / speed_mps)
+    ground_speed = speed_mps * np.cos(crab) + tangent @ w
+    heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]) + crab)
+    yaw_rate = np.gradient(heading, phi) * ground_speed / radius_m
+    return np.max(np.abs(yaw_rate)) / (gain * speed_mps)
+
+
+@pytest.mark.parametrize("speed, gain, wind, radius", [(2.0, 0.35, 0.0, 5.0), (1.5, 0.2, 2.0, 5.0),
+                                                       (3.0, 0.7, 1.0, 10.0), (1.7, 0.45, 1.3, 3.0)])
+def test_orbit_hold_rudder_matches_a_numeric_crab_walk(speed, gain, wind, radius):
+    p = V.VesselParams(hull_speed_mps=speed, rudder_gain_per_m=gain, wind_speed_mps=wind)
+    expected = _orbit_rudder_numeric(speed, gain, wind * p.leeway, radius)
+    assert float(p.orbit_hold_rudder_rad(radius)) == pytest.approx(expected, rel=1e-4)
+
+
+def test_orbit_hold_rudder_by_hand():
+    # no drift: the steady turn of radius R needs δ = 1/(K·R) (radius 1/(K·δ), module docstring)
+    assert float(V.VesselParams(rudder_gain_per_m=0.35).orbit_hold_rudder_rad(5.0)) == pytest.approx(1 / 1.75)
+    # 2 m/s wind × leeway 0.3 = 0.6 m/s drift on a 1.5 m/s hull: (1 + 0.4)² / (0.2 · 5) = 1.96 rad, past the stop
+    p = V.VesselParams(hull_speed_mps=1.5, rudder_gain_per_m=0.2, wind_speed_mps=2.0, leeway=0.3)
+    assert float(p.orbit_hold_rudder_rad(5.0)) == pytest.approx(1.96)

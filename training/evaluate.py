@@ -104,7 +104,7 @@ from runtime import constants as C
 from runtime.conventions import clip_rudder
 from sitl import vessel as V
 from training.los import LOSCircleController, LOSParams
-from training.nav_env import NavVecEnv
+from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, NavVecEnv, parse_orbit_rudder_limit
 from training.evaluate_avoid import evaluate_avoid, format_avoid
 
 SCENARIO_MAX_STEPS = 1000
@@ -515,10 +515,12 @@ def scenario_env(sc: Scenario, overrides: dict[str, float], max_steps: int = SCE
 
 # =========================================================================== randomised batches
 def random_env(task: str, n: int, seed: int, randomise: bool, overrides: dict[str, float],
-               max_steps: int = 500, actuation_delay_s: float = 0.0) -> NavVecEnv:
+               max_steps: int = 500, actuation_delay_s: float = 0.0,
+               orbit_rudder_limit_fraction: float | None = ORBIT_RUDDER_LIMIT_FRACTION) -> NavVecEnv:
     """N episodes of the training distribution, reset under ``seed``, overrides applied after the draw."""
     env = NavVecEnv(task, n, seed=seed, randomisation=None if randomise else V.NO_RANDOMISATION, max_steps=max_steps,
-                    actuation_delay_range_s=_delay(actuation_delay_s))
+                    actuation_delay_range_s=_delay(actuation_delay_s),
+                    orbit_rudder_limit_fraction=orbit_rudder_limit_fraction)
     env.reset()
     apply_overrides(env, overrides)
     return env
@@ -568,6 +570,8 @@ class EvalContext:
     rudder_filter_s: float = 0.0
     actuation_delay_s: float = 0.0
     """Navigation: the previous rudder holds this long into every step (link latency)."""
+    orbit_rudder_limit_fraction: float | None = ORBIT_RUDDER_LIMIT_FRACTION
+    """Circle: hulls whose orbit takes more than this share of full rudder are redrawn (None: kept)."""
     out_dir: Path = Path("out/eval")
     figures: bool = True
     progress: bool = True
@@ -585,7 +589,7 @@ def _random_records(ctx: EvalContext, controllers: list[Controller]) -> list[dic
     records = []
     for ctrl in controllers:
         env = random_env(ctx.module, ctx.episodes, ctx.seed, ctx.randomise, ctx.overrides, ctx.max_steps,
-                         ctx.actuation_delay_s)
+                         ctx.actuation_delay_s, ctx.orbit_rudder_limit_fraction)
         hulls = [hull_record(env.params, i) for i in range(env.n_envs)]  # finished slots redraw theirs
         ro = run_episodes(env, ctrl, label=f"{ctx.module} random {ctrl.name}", progress=ctx.progress)
         eps = [dict(episode_metrics(ro, i), hull=hulls[i]) for i in range(ro.n)]
@@ -594,6 +598,8 @@ def _random_records(ctx: EvalContext, controllers: list[Controller]) -> list[dic
         records.append({"module": ctx.module, "kind": "random", "scenario": "random", "controller": ctrl.name,
                         "seed": ctx.seed, "randomise": ctx.randomise, "max_steps": ctx.max_steps,
                         "actuation_delay_s": ctx.actuation_delay_s,
+                        **({"orbit_rudder_limit_fraction": ctx.orbit_rudder_limit_fraction}
+                           if ctx.module == "circle" else {}),
                         "metrics": summarise(eps, ctx.module), "episodes": eps})
     return records
 
@@ -841,6 +847,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first-order rudder filter of the PPO policy (runtime.actuation; default 0: none)")
     p.add_argument("--actuation-delay", type=float, default=0.0, metavar="S",
                    help="navigation: hold the previous rudder S seconds into every step (latency; default 0)")
+    p.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, default=ORBIT_RUDDER_LIMIT_FRACTION,
+                   metavar="FRACTION|none",
+                   help="circle batches: redraw hulls whose orbit takes more than FRACTION of full rudder in "
+                   f"steady state (default {ORBIT_RUDDER_LIMIT_FRACTION:g}, as training; none keeps every draw)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -891,7 +901,8 @@ def main(argv: list[str] | None = None) -> int:
                           scenarios=not args.random_only, max_steps=args.max_steps,
                           scenario_max_steps=args.scenario_steps, los_direction=args.los_direction,
                           policy_action=args.policy_action, rudder_filter_s=args.rudder_filter,
-                          actuation_delay_s=args.actuation_delay, out_dir=args.out, figures=not args.no_figures,
+                          actuation_delay_s=args.actuation_delay,
+                          orbit_rudder_limit_fraction=args.orbit_rudder_limit, out_dir=args.out, figures=not args.no_figures,
                           progress=not args.quiet)
         if not args.quiet:
             print(f"usv-eval: {module} ← {ctx.checkpoint}", file=sys.stderr, flush=True)
@@ -909,7 +920,7 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoints": ckpt_info, "episodes": args.episodes, "seed": args.seed,
         "randomise": not args.no_randomise, "vessel_overrides": overrides,
         "max_steps": args.max_steps, "scenario_max_steps": args.scenario_steps,
-        "policy_action": args.policy_action,
+        "policy_action": args.policy_action, "orbit_rudder_limit_fraction": args.orbit_rudder_limit,
         "los": {"params": dataclasses.asdict(LOSParams()), "direction": args.los_direction},
         "metric_definitions": {
             "steady_window": "from the first step within D_t=0.5 m of the orbit with |theta_total| >= pi/2 "

@@ -36,16 +36,19 @@ STAND_ON_RAD = math.radians(10.0)
 
 
 class AvoidPolicy:
-    """Deterministic rudder (Beta mean) of an avoidance checkpoint."""
+    """Deterministic rudder of an avoidance checkpoint: the Beta mean (``action="mean"``, what
+    the exported graph computes) or its mode."""
 
     name = "ppo"
 
-    def __init__(self, checkpoint: Path):
+    def __init__(self, checkpoint: Path, action: str = "mean"):
         import torch
 
         from training.ppo import load_policy
 
-        self._torch = torch
+        if action not in ("mode", "mean"):
+            raise ValueError(f"action must be 'mode' or 'mean', got {action!r}")
+        self._torch, self.action = torch, action
         self.model, self.cfg, ckpt = load_policy(checkpoint)
         if self.cfg.task != "avoid":
             raise ValueError(f"{checkpoint} holds a {self.cfg.task!r} policy, not 'avoid'")
@@ -53,9 +56,14 @@ class AvoidPolicy:
         self.global_step = int(ckpt.get("global_step", 0))
 
     def act(self, obs: dict) -> np.ndarray:
+        image, motion = self._torch.as_tensor(obs["radar_image"]), self._torch.as_tensor(obs["motion"])
         with self._torch.no_grad():
-            return self.model.deterministic_rudder(self._torch.as_tensor(obs["radar_image"]),
-                                                   self._torch.as_tensor(obs["motion"]))[:, 0].numpy()
+            if self.action == "mean":
+                return self.model.deterministic_rudder(image, motion)[:, 0].numpy()
+            from training import networks as N
+
+            dist = self.model.distribution({"radar_image": image, "motion": motion})
+            return N.unit_to_rudder(N.beta_mode(dist.concentration1, dist.concentration0)).numpy()
 
 
 class ScriptedStarboardTurn:
@@ -227,7 +235,7 @@ def plot_encounters(records: list[dict], path: Path) -> str:
 
 def evaluate_avoid(ctx) -> list[dict]:
     """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
-    policy = AvoidPolicy(ctx.checkpoint)
+    policy = AvoidPolicy(ctx.checkpoint, ctx.policy_action)
     ctx.checkpoint_info = {"path": str(ctx.checkpoint), "global_step": policy.global_step,
                            "image_size_px": policy.image_size_px}
     records = []

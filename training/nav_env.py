@@ -15,6 +15,8 @@ Orbit radius       R_r = 5 m (§3.2.1), or per episode U(lo, hi) with ``orbit_ra
 Start state        (x0, y0) ~ U(−12, 12)², ψ0 ~ U(0, 2π), r_g0 ~ U(50, 70), ψ_g0 ~ U(0, 2π),
                    goal = (x0, y0) + r_g0·(cos ψ_g0, sin ψ_g0) (§3.2.1); surge speed
                    U(0.5, 1)·hull speed; hull and wind drawn from the randomisation ranges
+                   (circle: redrawn while the orbit would take more than 75 % of full
+                   rudder, :data:`ORBIT_RUDDER_LIMIT_FRACTION`)
 Episode end        terminated: goal d_g < E_g = 0.5 m; circle |θ_total| ≥ 2π − E_c, or
                    d_g < R_buoy = 0.8 m (collision); truncated after 500 steps (PPO bootstraps)
 Control period     0.2 s (:data:`sitl.vessel.CONTROL_PERIOD_S`)
@@ -43,6 +45,32 @@ TASKS = ("goal", "circle")
 MAX_DELAY_STEPS = 2
 """Actuation delays up to (not including) this many control periods."""
 
+ORBIT_RUDDER_LIMIT_FRACTION = 0.75
+"""Circle: a drawn hull (with its wind) is redrawn while holding the episode's orbit would take
+more than this share of full rudder in steady state (:meth:`VesselParams.orbit_hold_rudder_rad`).
+A boat that needs more has too little rudder left to correct the lag and the drift: with
+R_r = 5 m a slow-turning hull (K = 0.2) in a 0.6 m/s drift needs 1.96 rad, more than the stop.
+About 4 % of the full ranges' draws at R_r = 5 m are redrawn. The share was chosen after
+measuring where the first circle policy failed (success fell from 97 % to 50 % past 1.2 rad);
+``None`` keeps every draw."""
+
+MAX_HULL_DRAWS = 100
+
+
+def parse_orbit_rudder_limit(text: str) -> float | None:
+    """Command-line value of an orbit rudder limit: a fraction in (0, 1], or ``none``."""
+    import argparse
+
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1] or 'none', got {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in (0, 1] or be 'none', got {text}")
+    return value
+
 
 class NavVecEnv:
     def __init__(self, task: str, n_envs: int = 1, seed: int | None = None,
@@ -51,7 +79,8 @@ class NavVecEnv:
                  dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
                  orbit_radius_range_m: tuple[float, float] | None = None,
                  orbit_radius_nominal_fraction: float = 0.0,
-                 actuation_delay_range_s: tuple[float, float] | None = None):
+                 actuation_delay_range_s: tuple[float, float] | None = None,
+                 orbit_rudder_limit_fraction: float | None = ORBIT_RUDDER_LIMIT_FRACTION):
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         self.task, self.n_envs, self.max_steps, self.dt_s = task, n_envs, max_steps, dt_s
@@ -66,6 +95,9 @@ class NavVecEnv:
             raise ValueError(f"actuation_delay_range_s must satisfy 0 ≤ lo ≤ hi < {MAX_DELAY_STEPS} × dt = "
                              f"{MAX_DELAY_STEPS * dt_s:g} s, got {actuation_delay_range_s}")
         self.actuation_delay_range_s = actuation_delay_range_s
+        if orbit_rudder_limit_fraction is not None and not 0.0 < orbit_rudder_limit_fraction <= 1.0:
+            raise ValueError(f"orbit_rudder_limit_fraction must lie in (0, 1] or be None, got {orbit_rudder_limit_fraction}")
+        self.orbit_rudder_limit_fraction = orbit_rudder_limit_fraction if task == "circle" else None
         self.actuation_delay_s = np.zeros(n_envs)
         """Per episode: each command acts this long after it is given (link both ways + loop)."""
         self.past_rudder = np.zeros((n_envs, MAX_DELAY_STEPS))
@@ -107,6 +139,9 @@ class NavVecEnv:
             if self.orbit_radius_range_m is not None:
                 nominal = self.orbit_radius_nominal_fraction > 0 and rng.uniform() < self.orbit_radius_nominal_fraction
                 self.orbit_radii_m[i] = self.orbit_radius_m if nominal else rng.uniform(*self.orbit_radius_range_m)
+            if self.orbit_rudder_limit_fraction is not None:
+                p, u0 = self._holdable_hull(rng, p, u0, self.orbit_radii_m[i])
+                V.put_params(self.params, i, p)
             self.goal_xy[i] = (x0 + r_g0 * math.cos(psi_g0), y0 + r_g0 * math.sin(psi_g0))
             self.state[i] = (x0, y0, psi0, u0, 0.0, 0.0)
             if self.actuation_delay_range_s is not None:
@@ -116,6 +151,19 @@ class NavVecEnv:
         self.theta_total[idx] = 0.0
         bearing, _ = ob.goal_bearing(self.state[idx, V.X], self.state[idx, V.Y], self.goal_xy[idx, 0], self.goal_xy[idx, 1])
         self.bearing_prev[idx] = bearing
+
+    def _holdable_hull(self, rng, p: V.VesselParams, u0: float, radius_m: float):
+        """Redraw hull and start speed until the orbit takes at most the limit's share of full rudder."""
+        limit_rad = self.orbit_rudder_limit_fraction * V.RUDDER_LIMIT_RAD
+        for _ in range(MAX_HULL_DRAWS):
+            if float(p.orbit_hold_rudder_rad(radius_m)[0]) <= limit_rad:
+                return p, u0
+            p = self.randomisation.sample(rng, 1, self.nominal)
+            u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
+        raise ValueError(f"no hull of the randomisation ranges holds a {radius_m:g} m orbit with at most "
+                         f"{self.orbit_rudder_limit_fraction:.0%} of full rudder in {MAX_HULL_DRAWS} draws "
+                         f"(needs {float(p.orbit_hold_rudder_rad(radius_m)[0]):.2f} rad); widen the ranges, "
+                         "choose a larger orbit or pass orbit_rudder_limit_fraction=None")
 
     def reset_envs(self, idx) -> np.ndarray:
         """Start new episodes in slots ``idx``; returns every slot's observation."""

@@ -55,6 +55,10 @@ class PPOConfig:
     """Circle only: draw each episode's orbit radius from this range (None: R_r = 5 m)."""
     orbit_radius_nominal_fraction: float = 0.0
     """Circle only, with a range: the share of episodes that use R_r = 5 m instead of the range."""
+    orbit_rudder_limit_fraction: float | None = None
+    """Circle only: redraw hulls whose orbit takes more than this share of full rudder
+    (:data:`training.nav_env.ORBIT_RUDDER_LIMIT_FRACTION`; ``for_task("circle")`` sets it,
+    None keeps every draw, as runs before it did)."""
     actuation_delay_range_s: tuple[float, float] | None = None
     """Navigation: per episode the previous rudder holds U(lo, hi) s into each step, so the policy
     learns to fly with the link and loop latency of a real boat (None: no delay, as the paper)."""
@@ -79,6 +83,10 @@ class PPOConfig:
             base.update(clip_coef=0.1, n_envs=16, num_steps=64, total_steps=800_000, minibatch_size=128)
         if task == "goal":
             base.update(total_steps=1_000_000)
+        if task == "circle":
+            from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION
+
+            base.update(orbit_rudder_limit_fraction=ORBIT_RUDDER_LIMIT_FRACTION)
         base.update(overrides)
         return cls(**base)
 
@@ -137,6 +145,8 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
     if cfg.task == "circle" and cfg.orbit_radius_range_m is not None:
         extra["orbit_radius_range_m"] = tuple(cfg.orbit_radius_range_m)
         extra["orbit_radius_nominal_fraction"] = cfg.orbit_radius_nominal_fraction
+    if cfg.task == "circle":
+        extra["orbit_rudder_limit_fraction"] = cfg.orbit_rudder_limit_fraction
     if cfg.task == "avoid" and cfg.encounter_weights is not None:
         extra["encounter_weights"] = tuple(cfg.encounter_weights)
     if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:

@@ -15,6 +15,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from training.nav_env import parse_orbit_rudder_limit
 from training.ppo import PPOConfig, train
 
 
@@ -93,6 +94,9 @@ def main(argv=None) -> int:
                     help="circle: draw each episode's orbit radius from LO,HI metres (default: 5 m as the paper)")
     ap.add_argument("--orbit-radius-nominal-fraction", type=float,
                     help="circle, with --orbit-radius-range: share of episodes at R_r = 5 m (default 0)")
+    ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, metavar="FRACTION|none",
+                    help="circle: redraw hulls whose orbit takes more than FRACTION of full rudder "
+                    "(default 0.75; none keeps every draw); may change on --resume")
     ap.add_argument("--actuation-delay-range", type=lambda t: tuple(float(v) for v in t.split(",")),
                     metavar="LO,HI", help="goal/circle: per-episode actuation delay U(LO, HI) seconds (default none)")
     ap.add_argument("--snapshot-every", type=int, metavar="STEPS",
@@ -145,6 +149,10 @@ def main(argv=None) -> int:
         overrides["learning_rate"] = args.learning_rate
     if args.orbit_radius_range:
         overrides["orbit_radius_range_m"] = args.orbit_radius_range
+    rudder_limit_given = any(a == "--orbit-rudder-limit" or a.startswith("--orbit-rudder-limit=")
+                             for a in (sys.argv[1:] if argv is None else argv))
+    if rudder_limit_given:
+        overrides["orbit_rudder_limit_fraction"] = args.orbit_rudder_limit
     cfg = PPOConfig.for_task(args.task, **overrides)
     if args.resume:  # the checkpoint's own hyperparameters win over defaults; the step budget may grow
         import torch
@@ -153,7 +161,7 @@ def main(argv=None) -> int:
         saved.update({k: v for k, v in overrides.items()
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
-                               "learning_rate", "encounter_weights")})
+                               "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction")})
         if args.seed is not None:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
