@@ -209,6 +209,9 @@ def training_command(cfg: PPOConfig) -> str:
     weights = getattr(cfg, "encounter_weights", None)
     if weights is not None:
         parts += ["--encounter-weights", ",".join(f"{float(v):g}" for v in weights)]
+    slow = getattr(cfg, "slow_hull_fraction", 0.0)
+    if slow:
+        parts += ["--slow-hull-fraction", f"{float(slow):g}"]
     if cfg.learning_rate != default.learning_rate:
         parts += ["--learning-rate", f"{float(cfg.learning_rate):g}"]
     if not cfg.randomise_vessel:
@@ -223,7 +226,7 @@ def training_command(cfg: PPOConfig) -> str:
 _CLI_FIELDS = {"task", "seed", "total_steps", "image_size_px", "n_envs", "randomise_vessel", "device",
                "torch_threads", "checkpoint_every", "orbit_radius_range_m", "orbit_radius_nominal_fraction",
                "actuation_delay_range_s", "snapshot_every_steps", "learning_rate",
-               "encounter_weights", "orbit_rudder_limit_fraction"}
+               "encounter_weights", "orbit_rudder_limit_fraction", "slow_hull_fraction"}
 
 
 def config_not_in_command(cfg: PPOConfig) -> dict:

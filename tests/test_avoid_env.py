@@ -148,3 +148,25 @@ def test_every_encounter_is_on_the_radar_at_the_first_frame():
     edge = np.linalg.norm(env.obstacle_xy - env.state[:, :2], axis=1) - env.obstacle_r
     assert np.all(edge < C.RADAR_RANGE_M)
     assert np.all(env.ranges.min(axis=1) < C.RADAR_RANGE_M)    # and the radar returns it
+
+
+def test_slow_hull_fraction_draws_that_share_from_the_slow_corner():
+    from training.avoid_env import SLOW_HULL_RANGES
+
+    n = 4000
+    plain = A.AvoidVecEnv(n, seed=2, image_size_px=16)
+    plain.reset()
+    mixed = A.AvoidVecEnv(n, seed=2, image_size_px=16, slow_hull_fraction=0.5)
+    mixed.reset()
+    (k_lo, k_hi), (t_lo, t_hi) = SLOW_HULL_RANGES["rudder_gain_per_m"], SLOW_HULL_RANGES["yaw_time_constant_s"]
+
+    def corner(env):
+        k, t = env.params.rudder_gain_per_m, env.params.yaw_time_constant_s
+        return (k >= k_lo) & (k <= k_hi) & (t >= t_lo) & (t <= t_hi)
+
+    # uniform ranges K 0.2-0.8, T 0-1.5: the corner is a third × a half of the draws
+    assert abs(corner(plain).mean() - 1 / 6) < 0.02
+    assert abs(corner(mixed).mean() - (0.5 + 0.5 / 6)) < 0.03
+    assert mixed.params.hull_speed_mps.min() >= 1.5 and mixed.params.hull_speed_mps.max() <= 3.0
+    with pytest.raises(ValueError, match="slow_hull_fraction"):
+        A.AvoidVecEnv(1, slow_hull_fraction=1.5)

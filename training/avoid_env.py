@@ -15,7 +15,9 @@ Start state        own ship at (0, 0) heading north at its hull speed; reference
                    dead-on if the own ship held its course), its near edge 8–10 m away: just
                    inside the radar, as the runtime first sees an obstacle coming over the
                    radar horizon (paper §4.3: obstacles appear just outside the detection
-                   range). Hull and wind drawn from the randomisation ranges.
+                   range). Hull and wind drawn from the randomisation ranges (a training
+                   curriculum may draw a share of them from the slow-turning corner,
+                   ``slow_hull_fraction``).
 Episode end        terminated: any beam < R_usv = 1 m (collision) or every beam reads
                    R_radar = 10 m (clear); truncated after 100 steps
 =================  =======================================================================
@@ -40,6 +42,7 @@ to starboard stays a starboard manoeuvre past 180°, and a loop to port never re
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -96,14 +99,26 @@ def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: flo
     return start, float(wrap_angle(course)), speed, radius
 
 
+SLOW_HULL_RANGES = {"rudder_gain_per_m": (0.2, 0.4), "yaw_time_constant_s": (0.75, 1.5)}
+"""The slow-turning corner of the hull ranges (weak rudder, long yaw lag): 18 % of the draws,
+17 of the shipped policy's 29 collisions in 1,000 encounters (9.7 % of them against 1.5 % on the
+other hulls; the scripted hard starboard turn: 2.8 % and 0.5 %)."""
+
+
 class AvoidVecEnv:
     def __init__(self, n_envs: int = 1, seed=None, randomisation: V.VesselRandomisation | None = None,
                  image_size_px: int = 64, max_steps: int = 100, n_beams: int = C.RADAR_BEAMS,
                  dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
-                 encounter_weights=None):
+                 encounter_weights=None, slow_hull_fraction: float = 0.0):
         self.n_envs, self.max_steps, self.dt_s = n_envs, max_steps, dt_s
         self.image_size_px = image_size_px
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
+        if not 0.0 <= slow_hull_fraction <= 1.0:
+            raise ValueError(f"slow_hull_fraction must lie in [0, 1], got {slow_hull_fraction}")
+        self.slow_hull_fraction = float(slow_hull_fraction)
+        """Training curriculum: this share of the encounters draws its hull from
+        :data:`SLOW_HULL_RANGES` (other parameters from ``randomisation``); 0 as in evaluation."""
+        self.slow_randomisation = dataclasses.replace(self.randomisation, **SLOW_HULL_RANGES)
         self.nominal = nominal or V.VesselParams()
         self.encounter_p = None if encounter_weights is None else np.asarray(encounter_weights) / np.sum(encounter_weights)
         self.beam_angles = beam_angles(n_beams)
@@ -129,7 +144,8 @@ class AvoidVecEnv:
     def _reset_envs(self, idx) -> None:
         for i in idx:
             rng = self.rngs[i]
-            p = self.randomisation.sample(rng, 1, self.nominal)
+            slow = self.slow_hull_fraction > 0 and rng.uniform() < self.slow_hull_fraction
+            p = (self.slow_randomisation if slow else self.randomisation).sample(rng, 1, self.nominal)
             V.put_params(self.params, i, p)
             v0 = float(p.hull_speed_mps[0])
             enc = int(rng.choice(4, p=self.encounter_p))

@@ -68,6 +68,9 @@ class PPOConfig:
     """Avoidance only: relative draw frequency of overtaking, head-on, right-crossing and
     left-crossing encounters (None: equally often). A training curriculum; ``usv-eval``
     always draws them equally."""
+    slow_hull_fraction: float = 0.0
+    """Avoidance only: share of training encounters drawn on slow-turning hulls
+    (:data:`training.avoid_env.SLOW_HULL_RANGES`). A curriculum; ``usv-eval`` draws the full ranges."""
     device: str = "cpu"
     torch_threads: int = 2
     checkpoint_every: int = 20
@@ -149,6 +152,8 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
         extra["orbit_rudder_limit_fraction"] = cfg.orbit_rudder_limit_fraction
     if cfg.task == "avoid" and cfg.encounter_weights is not None:
         extra["encounter_weights"] = tuple(cfg.encounter_weights)
+    if cfg.task == "avoid" and cfg.slow_hull_fraction:
+        extra["slow_hull_fraction"] = cfg.slow_hull_fraction
     if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:
         extra["actuation_delay_range_s"] = tuple(cfg.actuation_delay_range_s)
     return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,

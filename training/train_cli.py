@@ -105,6 +105,9 @@ def main(argv=None) -> int:
                     metavar="OT,HO,RC,LC",
                     help="avoid: relative frequency of overtaking, head-on, right- and left-crossing "
                     "encounters in training (default equal); may change on --resume")
+    ap.add_argument("--slow-hull-fraction", type=float, metavar="F",
+                    help="avoid: share of training encounters on slow-turning hulls (K 0.2-0.4, T 0.75-1.5 s; "
+                    "default 0); may change on --resume")
     ap.add_argument("--learning-rate", type=float, metavar="LR",
                     help="Adam step size before annealing (default 2e-4, Table 2); may change on --resume")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
@@ -143,6 +146,10 @@ def main(argv=None) -> int:
         if len(w) != 4 or min(w) < 0 or not sum(w) > 0:
             ap.error(f"--encounter-weights needs four non-negative numbers, not all zero; got {w}")
         overrides["encounter_weights"] = w
+    if args.slow_hull_fraction is not None:
+        if not 0.0 <= args.slow_hull_fraction <= 1.0:
+            ap.error(f"--slow-hull-fraction must lie in [0, 1], got {args.slow_hull_fraction}")
+        overrides["slow_hull_fraction"] = args.slow_hull_fraction
     if args.learning_rate is not None:
         if not args.learning_rate > 0:
             ap.error(f"--learning-rate must be positive, got {args.learning_rate}")
@@ -161,7 +168,8 @@ def main(argv=None) -> int:
         saved.update({k: v for k, v in overrides.items()
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
-                               "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction")})
+                               "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction",
+                               "slow_hull_fraction")})
         if args.seed is not None:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
