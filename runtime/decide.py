@@ -43,7 +43,7 @@ Decision rules
 * Departure: when the next target lies beyond the buoy just inspected (the straight line
   to it passes the buoy closer than :attr:`DecideConfig.static_pass_m`, or reaching it
   needs a turn of more than :attr:`DecideConfig.departure_turn_rad` towards the buoy's
-  side), the circle policy goes on round that buoy's orbit — the buoy still masked — in
+  side while the buoy is not well astern), the circle policy goes on round that buoy's orbit — the buoy still masked — in
   the sense just flown, until both are clear (at most one more lap), so the boat never
   sets off across the buoy it circled.
 * Re-approach: a full lap around the buoy off the orbit band with θ_total stuck at 0 (a
@@ -155,6 +155,11 @@ class DecideConfig:
     departure_turn_rad: float = math.radians(45.0)
     """Leaving an inspected buoy: the largest turn towards the buoy's side of the course the
     boat may start for its next target (beyond it, the boat goes on round the orbit)."""
+    departure_abaft_rad: float = math.radians(120.0)
+    """… counted only while the buoy bears no further aft than this from the course: a turn
+    swings the hull round a circle abeam of it, which a buoy well astern is not on (without
+    this, a boat turning away from the buoy it just left saw the buoy come round to the
+    target's side astern and went back to circling it for one step, in the embedded mission)."""
     reapproach_after_rad: float = 2 * math.pi
     """Circling this far around the buoy outside the orbit band (θ_total stuck at 0) starts a
     re-approach: a policy that settled into a circle off the band never finishes on its own."""
@@ -300,7 +305,8 @@ class DecideAndEncode:
         # course × offset is + for a point to port: the same sign puts buoy and target on one side
         same_side = (ux * to_buoy[1] - uy * to_buoy[0]) * (ux * towards[1] - uy * towards[0]) > 0.0
         turn = float(wrap_angle(math.atan2(towards[1], towards[0]) - course))
-        return same_side and abs(turn) > self.cfg.departure_turn_rad
+        buoy_off_bow = abs(float(wrap_angle(math.atan2(to_buoy[1], to_buoy[0]) - course)))
+        return same_side and abs(turn) > self.cfg.departure_turn_rad and buoy_off_bow <= self.cfg.departure_abaft_rad
 
     def _watch_off_band(self, boat: BoatState, bearing: float, d: float, events: list[str]) -> None:
         """Count the angle flown around the buoy while off the orbit band (and near the orbit)

@@ -311,3 +311,24 @@ def test_departure_keeps_circling_while_the_next_target_needs_a_turn_across_the_
     assert departing(140.0) is None    # a 50° turn to port, away from the buoy: leave
     assert departing(20.0) == 0        # the line itself passes 1.7 m from the buoy
     assert departing(40.0, departure_turn_rad=math.pi) is None   # the line test alone would let it go
+
+
+def test_a_buoy_well_astern_does_not_hold_the_boat_back():
+    """Boat 7 m from B1, heading west-south-west away from it (B1 on the port quarter, 150° off
+    the bow); the next target lies 50° to port. Same side and a turn over 45°, but turning to
+    port swings the hull round a circle on its port beam, which a buoy 150° aft is not on."""
+    def departing(buoy_off_bow_deg, **cfg):
+        heading = math.radians(200.0)
+        off = heading + math.radians(buoy_off_bow_deg)
+        boat_xy = (0.0 - 7.0 * math.cos(off), 50.0 - 7.0 * math.sin(off))
+        tgt = heading + math.radians(50.0)
+        target = (boat_xy[0] + 40.0 * math.cos(tgt), boat_xy[1] + 40.0 * math.sin(tgt))
+        u = unit(buoys=((0.0, 50.0), target), **cfg)
+        boat = BoatState(0.0, *boat_xy, heading, 2.0 * math.cos(heading), 2.0 * math.sin(heading), 0.0)
+        u.buoy_index = 1
+        u._last_inspected, u._departing_sign = 0, 1.0
+        u.update(boat, scan_at(0.0, boat_xy, heading, [(0.0, 50.0, 0.8)]))
+        return u.departing
+    assert departing(150.0) is None                        # astern: leave
+    assert departing(150.0, departure_abaft_rad=math.pi) == 0   # without the rule it would go back round
+    assert departing(100.0) == 0                           # just abaft the beam: still in the turn's way
