@@ -122,3 +122,14 @@ def test_policy_action_mode_is_the_beta_mode(tmp_path):
     assert np.all(np.abs(mode - mean) > 0.05)
     with pytest.raises(ValueError, match="mode' or 'mean"):
         EA.AvoidPolicy(path, "median")
+
+
+def test_collision_rudder_figure_pairs_each_collision_with_the_scripted_turn(tmp_path):
+    def ep(collision, rudder_deg):
+        return {"collision": collision, "success": not collision, "encounter": "head_on",
+                "rudder": [math.radians(d) for d in rudder_deg],
+                "hull": {"rudder_gain_per_m": 0.3, "yaw_time_constant_s": 1.2}}
+    policy = [ep(False, [-80] * 20), ep(True, [-80] * 10 + [40] * 3), ep(True, [-70] * 8)]
+    scripted = [ep(False, [-90] * 20), ep(False, [-90] * 15), ep(True, [-90] * 8)]
+    path = EA.plot_collision_rudders(policy, scripted, tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 10_000 and path.endswith("c.png")

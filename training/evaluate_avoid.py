@@ -108,7 +108,8 @@ def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None 
     max_steps = max_steps or env.max_steps
     alive = np.ones(n, bool)
     out = [dict(encounter=A.ENCOUNTERS[env.encounter[i]], track=[env.state[i, :2].copy()],
-                obstacle=[env.obstacle_xy[i].copy()], heading_dev=[], lateral=[], clearance=[]) for i in range(n)]
+                obstacle=[env.obstacle_xy[i].copy()], heading_dev=[], lateral=[], clearance=[], rudder=[])
+           for i in range(n)]
     for _ in range(max_steps):
         rudder = policy.act(obs)
         before_xy, before_v = env.obstacle_xy.copy(), env.obstacle_v.copy()
@@ -118,6 +119,7 @@ def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None 
             m = final["motion"][i]
             rec = out[i]
             rec["heading_dev"].append(float(info["heading_change_rad"][i]))
+            rec["rudder"].append(float(np.clip(rudder[i], -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD)))
             rec["lateral"].append(float(m[0]))
             rec["clearance"].append(float(info["clearance_m"][i]))
             # the env has reset finished slots already: rebuild the final positions from the motion vector
@@ -233,12 +235,54 @@ def plot_encounters(records: list[dict], path: Path) -> str:
     return str(path)
 
 
+def plot_collision_rudders(policy_eps: list[dict], scripted_eps: list[dict], path: Path, most: int = 12) -> str:
+    """Rudder against time in the policy's collisions (up to ``most``), each beside the scripted
+    turn on the same encounter and hull: where the two part is where the policy lost the boat."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hits = [i for i, e in enumerate(policy_eps) if e["collision"]][:most]
+    cols = min(4, len(hits))
+    rows = math.ceil(len(hits) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), sharey=True, squeeze=False)
+    for ax, i in zip(axes.flat, hits):
+        for eps, colour, name in ((policy_eps, "C3", "policy"), (scripted_eps, "C0", "scripted turn")):
+            e = eps[i]
+            t = np.arange(1, len(e["rudder"]) + 1) * V.CONTROL_PERIOD_S
+            end = "collision" if e["collision"] else ("clear" if e["success"] else "truncated")
+            ax.plot(t, np.degrees(e["rudder"]), color=colour, lw=1.4, label=f"{name}: {end}")
+            if e["collision"]:
+                ax.plot(t[-1], math.degrees(e["rudder"][-1]), "x", color=colour, ms=8)
+        h = policy_eps[i].get("hull", {})
+        ax.set_title(f"#{i} {policy_eps[i]['encounter'].replace('_', '-')}\n"
+                     f"K {h.get('rudder_gain_per_m', float('nan')):.2f}, T {h.get('yaw_time_constant_s', float('nan')):.2f} s",
+                     fontsize=8)
+        ax.axhline(0.0, color="0.7", lw=0.6)
+        ax.set_xlim(0, 10)
+        ax.legend(fontsize=6, loc="upper right")
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(hits):]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("rudder (deg, + port)")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle("Avoidance collisions: the policy's rudder against a hard starboard turn on the same encounter", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
 def evaluate_avoid(ctx) -> list[dict]:
     """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
     policy = AvoidPolicy(ctx.checkpoint, ctx.policy_action)
     ctx.checkpoint_info = {"path": str(ctx.checkpoint), "global_step": policy.global_step,
                            "image_size_px": policy.image_size_px}
-    records = []
+    records, batches = [], {}
     if ctx.random:
         for make_controller in (lambda env: policy, ScriptedStarboardTurn):
             env, obs, hulls = random_batch(ctx, policy.image_size_px)
@@ -252,17 +296,21 @@ def evaluate_avoid(ctx) -> list[dict]:
                 no_contact = [dict(e, no_collision=not e["collision"]) for e in eps]
                 ctx.figure_paths.append(plot_success_by_hull(no_contact, ctx, Path(ctx.out_dir) / "hull_avoid.png",
                                                              outcome="no_collision", label="collision-free rate"))
+            batches[controller.name] = eps
             records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": controller.name,
                             "seed": ctx.seed, "metrics": summarise(eps),
                             "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
-                                                                                   "lateral", "clearance")}
+                                                                                   "lateral", "clearance", "rudder")}
                                          for e in eps]})
+        if ctx.figures and any(e["collision"] for e in batches["ppo"]):
+            ctx.figure_paths.append(plot_collision_rudders(batches["ppo"], batches["scripted"],
+                                                           Path(ctx.out_dir) / "avoid_collisions.png"))
     if ctx.scenarios:
         env, obs = scenario_env(policy.image_size_px, ctx.overrides)
         eps = run_encounters(env, policy, obs)
         for sc, e in zip(SCENARIOS, eps):
             records.append({"module": "avoid", "kind": "scenario", "scenario": sc.name, "controller": "ppo",
-                            "metrics": {k: v for k, v in e.items() if k not in ("heading_dev", "lateral", "clearance")}})
+                            "metrics": {k: v for k, v in e.items() if k not in ("heading_dev", "lateral", "clearance", "rudder")}})
         if ctx.figures:
             ctx.figure_paths.append(plot_encounters(eps, Path(ctx.out_dir) / "fig20_avoid.png"))
     return records
