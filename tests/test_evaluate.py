@@ -177,7 +177,12 @@ def test_harness_end_to_end_on_untrained_checkpoints(checkpoints, tmp_path, caps
     assert len(scen["trajectory"]["x"]) == scen["metrics"]["steps"] + 1
     names = {"fig17_goal.png", "fig18_circle.png", "fig20_avoid.png"} | {f"fig19_{s.name}.png" for s in E.SCENARIOS["circle"]}
     names |= {f"hull_{m}.png" for m in ("goal", "circle", "avoid")}
+    avoid_random = next(r for r in res["results"] if r["module"] == "avoid" and r["controller"] == "ppo"
+                        and r["kind"] == "random")
+    if any(e["collision"] for e in avoid_random["episodes"]):   # drawn only when the policy collided
+        names.add("avoid_collisions.png")
     assert {p.name for p in tmp_path.glob("*.png")} == names
+    assert set(res["figures"]) == {str(tmp_path / n) for n in names}
     for name in names:
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
