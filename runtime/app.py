@@ -353,6 +353,7 @@ class MissionRunner:
         if a.pwm is None:
             for note in link.read_rc_ranges():
                 self.event(link.telemetry.boot_s, note)
+        self.event(link.telemetry.boot_s, link.check_override_timeout())
         link.set_mode(ARDUROVER_MODES["MANUAL"])
         self.event(link.telemetry.boot_s, "MANUAL confirmed")
         if a.arm:

@@ -110,6 +110,32 @@ class Telemetry:
         return self.lat_deg is not None and not (self.lat_deg == 0.0 and self.lon_deg == 0.0)
 
 
+OVERRIDE_TIMEOUT_PARAM = "RC_OVERRIDE_TIME"
+OVERRIDE_TIMEOUT_ADVISED_S = 1.0
+
+
+def override_timeout_note(value_s: float | None) -> str:
+    """What the vehicle's RC_OVERRIDE_TIME means for a link cut (ArduPilot ``RC_Channels``:
+    an override lasts this many seconds after its last message; 0 disables overrides, a
+    negative value never times out). Raises :class:`LinkError` for 0: the runtime steers by
+    overrides alone, so it could not steer at all."""
+    if value_s is None:
+        return (f"{OVERRIDE_TIMEOUT_PARAM} not reported: after a link cut the vehicle holds the last rudder for its "
+                "override timeout (ArduRover's default is 3 s)")
+    if value_s == 0:
+        raise LinkError(f"{OVERRIDE_TIMEOUT_PARAM} is 0 on the vehicle: it ignores RC overrides, so the runtime "
+                        f"cannot steer it; set {OVERRIDE_TIMEOUT_PARAM} to a positive number of seconds "
+                        f"({OVERRIDE_TIMEOUT_ADVISED_S:g} s bounds how long a link cut carries the last command)")
+    if value_s < 0:
+        return (f"warning: {OVERRIDE_TIMEOUT_PARAM} is {value_s:g} (never times out): after a link cut the vehicle "
+                f"holds the last rudder until the link returns; {OVERRIDE_TIMEOUT_ADVISED_S:g} s is safer")
+    if value_s > OVERRIDE_TIMEOUT_ADVISED_S:
+        return (f"warning: {OVERRIDE_TIMEOUT_PARAM} is {value_s:g} s: after a link cut the vehicle holds the last "
+                f"rudder that long (in a bench mission a cut just after a hard turn carried the boat to 1.5 m of a "
+                f"buoy with 3 s); {OVERRIDE_TIMEOUT_ADVISED_S:g} s or less bounds it")
+    return f"{OVERRIDE_TIMEOUT_PARAM} {value_s:g} s: a link cut releases the last rudder after that long"
+
+
 class VehicleLink:
     def __init__(self, connection: str, config: LinkConfig | None = None, clock=time.monotonic, conn=None):
         self.cfg = config or LinkConfig()
@@ -303,6 +329,10 @@ class VehicleLink:
             else:
                 notes.append(f"RC{ch} range {getattr(self.cfg, attr)} µs (vehicle did not report {', '.join(names)})")
         return notes
+
+    def check_override_timeout(self, timeout_s: float = 3.0) -> str:
+        """Read RC_OVERRIDE_TIME; a line for the log, or :class:`LinkError` where overrides are off."""
+        return override_timeout_note(self.read_params([OVERRIDE_TIMEOUT_PARAM], timeout_s).get(OVERRIDE_TIMEOUT_PARAM))
 
     def set_mode(self, mode: int, timeout_s: float = 10.0) -> None:
         """Request an ArduRover mode and wait until the HEARTBEAT reports it."""

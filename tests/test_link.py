@@ -17,7 +17,8 @@ MAV = mavutil.mavlink
 class ScriptedBoat(threading.Thread):
     """A minimal ArduRover-like peer: heartbeats, modes, arming after refusals, RC capture, RC params."""
 
-    PARAMS = {"RC1_MIN": 1100, "RC1_TRIM": 1500, "RC1_MAX": 1900, "RC3_MIN": 1000, "RC3_TRIM": 1500, "RC3_MAX": 2000}
+    PARAMS = {"RC1_MIN": 1100, "RC1_TRIM": 1500, "RC1_MAX": 1900, "RC3_MIN": 1000, "RC3_TRIM": 1500, "RC3_MAX": 2000,
+              "RC_OVERRIDE_TIME": 3.0}
 
     def __init__(self, port, refuse_arms=2, sysid=1):
         super().__init__(daemon=True)
@@ -101,6 +102,9 @@ def test_heartbeat_mode_arm_and_overrides(boat_and_link):
     notes = link.read_rc_ranges(timeout_s=3)
     assert link.cfg.steering_pwm_us == (1100, 1500, 1900) and link.cfg.throttle_pwm_us == (1000, 1500, 2000)
     assert all("from the vehicle" in n for n in notes)
+    # ArduRover's default 3 s override timeout: the last rudder outlives a link cut that long
+    note = link.check_override_timeout(timeout_s=3)
+    assert note.startswith("warning: RC_OVERRIDE_TIME is 3 s")
     # rudder to port (+δ) is ArduRover steering −1: PWM below trim; cruise 0.1 of 500 µs above trim
     steer, thr = link.send_rc(-1.0, 0.1)
     assert (steer, thr) == (1100, 1550)
@@ -222,4 +226,33 @@ def test_late_and_duplicated_telemetry_does_not_move_the_boat_back():
         assert link.telemetry.boot_s == 0.1 and link.telemetry.reboots == 1
         assert link.telemetry.lat_deg == pytest.approx(22.25002)
     finally:
+        link.close()
+
+
+def test_override_timeout_notes_by_value():
+    from runtime.link import override_timeout_note
+
+    assert override_timeout_note(0.5) == "RC_OVERRIDE_TIME 0.5 s: a link cut releases the last rudder after that long"
+    assert override_timeout_note(1.0).startswith("RC_OVERRIDE_TIME 1 s")          # the advised bound itself is fine
+    assert override_timeout_note(3.0).startswith("warning: RC_OVERRIDE_TIME is 3 s")
+    assert "never times out" in override_timeout_note(-1.0)
+    assert "not reported" in override_timeout_note(None)
+    with pytest.raises(LinkError, match="ignores RC overrides, so the runtime cannot steer it"):
+        override_timeout_note(0.0)
+
+
+def test_a_vehicle_that_ignores_overrides_is_refused():
+    """RC_OVERRIDE_TIME 0 read over the socket: the link refuses, saying why."""
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", LinkConfig())
+    boat = ScriptedBoat(port)
+    boat.PARAMS = {**ScriptedBoat.PARAMS, "RC_OVERRIDE_TIME": 0.0}
+    boat.start()
+    try:
+        link.wait_heartbeat(timeout_s=5)
+        with pytest.raises(LinkError, match="RC_OVERRIDE_TIME is 0 on the vehicle"):
+            link.check_override_timeout(timeout_s=3)
+    finally:
+        boat.stop.set()
+        boat.join(2)
         link.close()
