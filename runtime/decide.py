@@ -290,7 +290,8 @@ class DecideAndEncode:
         when reaching it takes a turn of more than :attr:`DecideConfig.departure_turn_rad`
         towards the buoy's side of the course (a boat leaving an orbit turns on a radius of a
         metre or two: a large turn towards the buoy swings it across the orbit's inside even
-        where the straight line is clear)."""
+        where the straight line is clear), unless the buoy bears more than
+        :attr:`DecideConfig.departure_abaft_rad` from the course (well astern, off the turn's circle)."""
         p = np.array([boat.x_m, boat.y_m])
         towards = np.asarray(target_xy, float) - p
         span = float(np.hypot(*towards))

@@ -120,7 +120,7 @@ def override_timeout_note(value_s: float | None) -> str:
     negative value never times out). Raises :class:`LinkError` for 0: the runtime steers by
     overrides alone, so it could not steer at all."""
     if value_s is None:
-        return (f"{OVERRIDE_TIMEOUT_PARAM} not reported: after a link cut the vehicle holds the last rudder for its "
+        return (f"warning: {OVERRIDE_TIMEOUT_PARAM} not reported: after a link cut the vehicle holds the last rudder for its "
                 "override timeout (ArduRover's default is 3 s)")
     if value_s == 0:
         raise LinkError(f"{OVERRIDE_TIMEOUT_PARAM} is 0 on the vehicle: it ignores RC overrides, so the runtime "

@@ -243,3 +243,22 @@ def test_bad_override_is_a_usage_error(checkpoints):
     with pytest.raises(SystemExit) as e:
         E.main(["goal", "--checkpoints", str(checkpoints), "--vessel-override", "warp=9"])
     assert e.value.code == 2
+
+
+def test_orbit_rudder_limit_is_off_where_an_override_replaces_what_it_judges():
+    from sitl import vessel as V
+
+    limit = 0.75 * V.RUDDER_LIMIT_RAD
+    plain = E.random_env("circle", 2000, seed=3, randomise=True, overrides={})
+    assert plain.orbit_rudder_limit_fraction == 0.75
+    assert plain.params.orbit_hold_rudder_rad(5.0).max() <= limit
+    # T is not in the formula: the limit stays, and the overridden batch keeps the same draws
+    slow = E.random_env("circle", 2000, seed=3, randomise=True, overrides={"yaw_time_constant_s": 1.95})
+    assert slow.orbit_rudder_limit_fraction == 0.75
+    np.testing.assert_array_equal(slow.params.rudder_gain_per_m, plain.params.rudder_gain_per_m)
+    # K is: the draws are not filtered on a gain that the override then replaces
+    strong = E.random_env("circle", 2000, seed=3, randomise=True, overrides={"rudder_gain_per_m": 0.71})
+    every = E.random_env("circle", 2000, seed=3, randomise=True, overrides={}, orbit_rudder_limit_fraction=None)
+    assert strong.orbit_rudder_limit_fraction is None
+    np.testing.assert_array_equal(strong.params.wind_speed_mps, every.params.wind_speed_mps)
+    assert np.all(strong.params.rudder_gain_per_m == 0.71)

@@ -207,7 +207,7 @@ def test_circle_hulls_are_redrawn_until_the_orbit_is_holdable():
 
 def test_a_hull_that_cannot_hold_the_orbit_is_refused_clearly():
     weak = V.VesselParams(rudder_gain_per_m=0.1)       # needs 1/(0.1·5) = 2 rad at R = 5 m
-    with pytest.raises(ValueError, match="no hull of the randomisation ranges holds a 5 m orbit"):
+    with pytest.raises(ValueError, match=r"no hull of the \(fixed\) nominal hull holds a 5 m orbit .* the limit is 1.18 rad"):
         NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=weak).reset()
     NavVecEnv("circle", 1, seed=0, randomisation=V.NO_RANDOMISATION, nominal=weak,
               orbit_rudder_limit_fraction=None).reset()

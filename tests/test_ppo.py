@@ -147,6 +147,8 @@ def test_orbit_rudder_limit_reaches_the_circle_env_and_may_change_on_resume(tmp_
     assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction is None
     assert train_main([*base, "--steps", "768", "--resume", "--orbit-rudder-limit", "0.6"]) == 0
     assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction == 0.6
+    assert train_main([*base, "--steps", "1024", "--resume", "--orbit-rudder", "0.5"]) == 0   # an abbreviation too
+    assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction == 0.5
 
 
 def test_slow_hull_fraction_reaches_the_avoidance_env_and_may_change_on_resume(tmp_path, capsys):

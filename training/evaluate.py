@@ -23,7 +23,10 @@ episodes in the same call, and those restarts are stepped along but never record
 field for every episode after the draw (the draws themselves are unchanged, so the same
 seed gives the same starts with and without an override — a robustness check on the same
 episodes; an override of ``hull_speed_mps`` rescales the initial surge speed with it).
-Overrides apply to the validation scenarios too.
+Overrides apply to the validation scenarios too. Circle batches redraw hulls that cannot
+hold the orbit with a quarter of the rudder to spare (``--orbit-rudder-limit``, as in
+training); an override of the rudder gain, hull speed, wind or leeway switches that off,
+since the drawn figures it judges are then replaced (the record says so).
 
 **Validation scenarios** (§4.2.1, §4.2.2): fixed starts, nominal hull, a constant
 1.0 m/s wind blowing towards the east ("to the right", §4.2), initial surge speed = the
@@ -514,10 +517,24 @@ def scenario_env(sc: Scenario, overrides: dict[str, float], max_steps: int = SCE
 
 
 # =========================================================================== randomised batches
+ORBIT_LIMIT_FIELDS = ("rudder_gain_per_m", "hull_speed_mps", "wind_speed_mps", "leeway")
+"""The vessel figures :meth:`VesselParams.orbit_hold_rudder_rad` reads."""
+
+
+def orbit_limit_applies(overrides: dict[str, float]) -> bool:
+    """False where ``--vessel-override`` replaces a figure the orbit rudder limit is computed from."""
+    return not any(k in ORBIT_LIMIT_FIELDS for k in overrides)
+
+
 def random_env(task: str, n: int, seed: int, randomise: bool, overrides: dict[str, float],
                max_steps: int = 500, actuation_delay_s: float = 0.0,
                orbit_rudder_limit_fraction: float | None = ORBIT_RUDDER_LIMIT_FRACTION) -> NavVecEnv:
-    """N episodes of the training distribution, reset under ``seed``, overrides applied after the draw."""
+    """N episodes of the training distribution, reset under ``seed``, overrides applied after the draw.
+
+    The orbit rudder limit judges the drawn hull, so it is not applied where an override
+    replaces a figure it depends on (:func:`orbit_limit_applies`)."""
+    if not orbit_limit_applies(overrides):
+        orbit_rudder_limit_fraction = None
     env = NavVecEnv(task, n, seed=seed, randomisation=None if randomise else V.NO_RANDOMISATION, max_steps=max_steps,
                     actuation_delay_range_s=_delay(actuation_delay_s),
                     orbit_rudder_limit_fraction=orbit_rudder_limit_fraction)
@@ -598,7 +615,8 @@ def _random_records(ctx: EvalContext, controllers: list[Controller]) -> list[dic
         records.append({"module": ctx.module, "kind": "random", "scenario": "random", "controller": ctrl.name,
                         "seed": ctx.seed, "randomise": ctx.randomise, "max_steps": ctx.max_steps,
                         "actuation_delay_s": ctx.actuation_delay_s,
-                        **({"orbit_rudder_limit_fraction": ctx.orbit_rudder_limit_fraction}
+                        **({"orbit_rudder_limit_fraction": ctx.orbit_rudder_limit_fraction
+                            if orbit_limit_applies(ctx.overrides) else None}
                            if ctx.module == "circle" else {}),
                         "metrics": summarise(eps, ctx.module), "episodes": eps})
     return records
@@ -850,7 +868,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, default=ORBIT_RUDDER_LIMIT_FRACTION,
                    metavar="FRACTION|none",
                    help="circle batches: redraw hulls whose orbit takes more than FRACTION of full rudder in "
-                   f"steady state (default {ORBIT_RUDDER_LIMIT_FRACTION:g}, as training; none keeps every draw)")
+                   f"steady state (default {ORBIT_RUDDER_LIMIT_FRACTION:g}, as training; none keeps every draw; off when "
+                   "--vessel-override sets rudder_gain_per_m, hull_speed_mps, wind_speed_mps or leeway)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p

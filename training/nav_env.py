@@ -49,8 +49,9 @@ ORBIT_RUDDER_LIMIT_FRACTION = 0.75
 """Circle: a drawn hull (with its wind) is redrawn while holding the episode's orbit would take
 more than this share of full rudder in steady state (:meth:`VesselParams.orbit_hold_rudder_rad`).
 A boat that needs more has too little rudder left to correct the lag and the drift: with
-R_r = 5 m a slow-turning hull (K = 0.2) in a 0.6 m/s drift needs 1.96 rad, more than the stop.
-About 4 % of the full ranges' draws at R_r = 5 m are redrawn. The share was chosen after
+R_r = 5 m a slow-turning hull (K = 0.2) at 1.5 m/s in a 0.6 m/s drift needs 1.96 rad, more than
+the stop. 4.3 % of the full ranges' draws at R_r = 5 m are redrawn. The formula leaves out the
+speed lost in the turn, so the real margin is a little smaller than the quarter it reads as. The share was chosen after
 measuring where the first circle policy failed (success fell from 97 % to 50 % past 1.2 rad);
 ``None`` keeps every draw."""
 
@@ -160,10 +161,12 @@ class NavVecEnv:
                 return p, u0
             p = self.randomisation.sample(rng, 1, self.nominal)
             u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
-        raise ValueError(f"no hull of the randomisation ranges holds a {radius_m:g} m orbit with at most "
+        where = "the randomisation ranges" if self.randomisation != V.NO_RANDOMISATION else "the (fixed) nominal hull"
+        raise ValueError(f"no hull of {where} holds a {radius_m:g} m orbit with at most "
                          f"{self.orbit_rudder_limit_fraction:.0%} of full rudder in {MAX_HULL_DRAWS} draws "
-                         f"(needs {float(p.orbit_hold_rudder_rad(radius_m)[0]):.2f} rad); widen the ranges, "
-                         "choose a larger orbit or pass orbit_rudder_limit_fraction=None")
+                         f"(the last draw needs {float(p.orbit_hold_rudder_rad(radius_m)[0]):.2f} rad, the limit is "
+                         f"{limit_rad:.2f} rad); choose a stronger rudder or a larger orbit, or pass "
+                         "orbit_rudder_limit_fraction=None")
 
     def reset_envs(self, idx) -> np.ndarray:
         """Start new episodes in slots ``idx``; returns every slot's observation."""

@@ -95,6 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--orbit-radius-nominal-fraction", type=float,
                     help="circle, with --orbit-radius-range: share of episodes at R_r = 5 m (default 0)")
     ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, metavar="FRACTION|none",
+                    default=argparse.SUPPRESS,
                     help="circle: redraw hulls whose orbit takes more than FRACTION of full rudder "
                     "(default 0.75; none keeps every draw); may change on --resume")
     ap.add_argument("--actuation-delay-range", type=lambda t: tuple(float(v) for v in t.split(",")),
@@ -156,9 +157,7 @@ def main(argv=None) -> int:
         overrides["learning_rate"] = args.learning_rate
     if args.orbit_radius_range:
         overrides["orbit_radius_range_m"] = args.orbit_radius_range
-    rudder_limit_given = any(a == "--orbit-rudder-limit" or a.startswith("--orbit-rudder-limit=")
-                             for a in (sys.argv[1:] if argv is None else argv))
-    if rudder_limit_given:
+    if hasattr(args, "orbit_rudder_limit"):          # given (its default is SUPPRESS: None means "none")
         overrides["orbit_rudder_limit_fraction"] = args.orbit_rudder_limit
     cfg = PPOConfig.for_task(args.task, **overrides)
     if args.resume:  # the checkpoint's own hyperparameters win over defaults; the step budget may grow
