@@ -186,6 +186,15 @@ def ort_session(path_or_bytes, threads: int = 1) -> ort.InferenceSession:
 
 
 # ======================================================================== metadata
+_OPTIONAL_FLAGS = (("orbit_radius_range_m", "--orbit-radius-range"),
+                   ("orbit_radius_nominal_fraction", "--orbit-radius-nominal-fraction"),
+                   ("orbit_rudder_limit_fraction", "--orbit-rudder-limit"),
+                   ("actuation_delay_range_s", "--actuation-delay-range"),
+                   ("encounter_weights", "--encounter-weights"),
+                   ("slow_hull_fraction", "--slow-hull-fraction"))
+"""Config fields written as ``usv-train`` flags only when set (lists joined by commas), in order."""
+
+
 def training_command(cfg: PPOConfig) -> str:
     """The ``usv-train`` command line that reproduces ``cfg`` (training.train_cli's flags)."""
     default = PPOConfig.for_task(cfg.task)
@@ -194,24 +203,15 @@ def training_command(cfg: PPOConfig) -> str:
         parts += ["--image-size", str(cfg.image_size_px)]
     if cfg.n_envs != default.n_envs:
         parts += ["--n-envs", str(cfg.n_envs)]
-    radius_range = getattr(cfg, "orbit_radius_range_m", None)
-    if radius_range is not None:
-        parts += ["--orbit-radius-range", ",".join(f"{float(v):g}" for v in radius_range)]
-    nominal_fraction = getattr(cfg, "orbit_radius_nominal_fraction", 0.0)
-    if nominal_fraction:
-        parts += ["--orbit-radius-nominal-fraction", f"{float(nominal_fraction):g}"]
-    rudder_limit = getattr(cfg, "orbit_rudder_limit_fraction", None)
-    if cfg.task == "circle" and rudder_limit != default.orbit_rudder_limit_fraction:
-        parts += ["--orbit-rudder-limit", "none" if rudder_limit is None else f"{float(rudder_limit):g}"]
-    delay = getattr(cfg, "actuation_delay_range_s", None)
-    if delay is not None:
-        parts += ["--actuation-delay-range", ",".join(f"{float(v):g}" for v in delay)]
-    weights = getattr(cfg, "encounter_weights", None)
-    if weights is not None:
-        parts += ["--encounter-weights", ",".join(f"{float(v):g}" for v in weights)]
-    slow = getattr(cfg, "slow_hull_fraction", 0.0)
-    if slow:
-        parts += ["--slow-hull-fraction", f"{float(slow):g}"]
+    for field_name, flag in _OPTIONAL_FLAGS:
+        value = getattr(cfg, field_name, None)
+        if field_name == "orbit_rudder_limit_fraction":      # None is a value here ("none"); set by default
+            if cfg.task == "circle" and value != default.orbit_rudder_limit_fraction:
+                parts += [flag, "none" if value is None else f"{float(value):g}"]
+        elif isinstance(value, (tuple, list)):
+            parts += [flag, ",".join(f"{float(v):g}" for v in value)]
+        elif value:
+            parts += [flag, f"{float(value):g}"]
     if cfg.learning_rate != default.learning_rate:
         parts += ["--learning-rate", f"{float(cfg.learning_rate):g}"]
     if not cfg.randomise_vessel:

@@ -105,7 +105,7 @@ class VesselParams:
         r = (1 + w/U)·(U + w)/R and, with r = K·U·δ (Nomoto steady state),
         δ = (1 + w/U)²/(K·R). Lag, sway and the speed lost in the turn all ask for more.
         """
-        drift = np.asarray(self.wind_speed_mps, dtype=float) * self.leeway
+        drift = np.hypot(*self.wind_drift_mps())
         return (1.0 + drift / self.hull_speed_mps) ** 2 / (self.rudder_gain_per_m * np.asarray(radius_m, dtype=float))
 
     def min_turn_radius_m(self):

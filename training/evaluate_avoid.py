@@ -33,6 +33,9 @@ from training import avoid_env as A
 STARBOARD_TURN_RAD = math.radians(10.0)
 PORT_LIMIT_RAD = math.radians(5.0)
 STAND_ON_RAD = math.radians(10.0)
+STEP_SERIES = ("heading_dev", "lateral", "clearance", "rudder")
+"""Per-step series of an encounter record, for figures: the results file keeps none of them, and
+keeps the tracks (``"track"``, ``"obstacle"``) of the scenarios only."""
 
 
 class AvoidPolicy:
@@ -299,8 +302,7 @@ def evaluate_avoid(ctx) -> list[dict]:
             batches[controller.name] = eps
             records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": controller.name,
                             "seed": ctx.seed, "metrics": summarise(eps),
-                            "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", "heading_dev",
-                                                                                   "lateral", "clearance", "rudder")}
+                            "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", *STEP_SERIES)}
                                          for e in eps]})
         if ctx.figures and any(e["collision"] for e in batches["ppo"]):
             ctx.figure_paths.append(plot_collision_rudders(batches["ppo"], batches["scripted"],
@@ -310,7 +312,7 @@ def evaluate_avoid(ctx) -> list[dict]:
         eps = run_encounters(env, policy, obs)
         for sc, e in zip(SCENARIOS, eps):
             records.append({"module": "avoid", "kind": "scenario", "scenario": sc.name, "controller": "ppo",
-                            "metrics": {k: v for k, v in e.items() if k not in ("heading_dev", "lateral", "clearance", "rudder")}})
+                            "metrics": {k: v for k, v in e.items() if k not in STEP_SERIES}})
         if ctx.figures:
             ctx.figure_paths.append(plot_encounters(eps, Path(ctx.out_dir) / "fig20_avoid.png"))
     return records

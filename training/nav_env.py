@@ -51,9 +51,9 @@ more than this share of full rudder in steady state (:meth:`VesselParams.orbit_h
 A boat that needs more has too little rudder left to correct the lag and the drift: with
 R_r = 5 m a slow-turning hull (K = 0.2) at 1.5 m/s in a 0.6 m/s drift needs 1.96 rad, more than
 the stop. 4.3 % of the full ranges' draws at R_r = 5 m are redrawn. The formula leaves out the
-speed lost in the turn, so the real margin is a little smaller than the quarter it reads as. The share was chosen after
-measuring where the first circle policy failed (success fell from 97 % to 50 % past 1.2 rad);
-``None`` keeps every draw."""
+speed lost in the turn, so the real margin is a little smaller than the quarter it reads as.
+The share was chosen after measuring where the first circle policy failed (success fell from
+97 % to 50 % past 1.2 rad); ``None`` keeps every draw."""
 
 MAX_HULL_DRAWS = 100
 
@@ -134,8 +134,7 @@ class NavVecEnv:
             psi0 = rng.uniform(0.0, 2 * math.pi)
             r_g0 = rng.uniform(50.0, 70.0)
             psi_g0 = rng.uniform(0.0, 2 * math.pi)
-            p = self.randomisation.sample(rng, 1, self.nominal)
-            u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
+            p, u0 = self._draw_hull(rng)
             V.put_params(self.params, i, p)
             if self.orbit_radius_range_m is not None:
                 nominal = self.orbit_radius_nominal_fraction > 0 and rng.uniform() < self.orbit_radius_nominal_fraction
@@ -153,14 +152,18 @@ class NavVecEnv:
         bearing, _ = ob.goal_bearing(self.state[idx, V.X], self.state[idx, V.Y], self.goal_xy[idx, 0], self.goal_xy[idx, 1])
         self.bearing_prev[idx] = bearing
 
+    def _draw_hull(self, rng) -> tuple[V.VesselParams, float]:
+        """One hull (and wind) from the ranges, and a start speed of U(0.5, 1)·its hull speed."""
+        p = self.randomisation.sample(rng, 1, self.nominal)
+        return p, rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
+
     def _holdable_hull(self, rng, p: V.VesselParams, u0: float, radius_m: float):
         """Redraw hull and start speed until the orbit takes at most the limit's share of full rudder."""
         limit_rad = self.orbit_rudder_limit_fraction * V.RUDDER_LIMIT_RAD
         for _ in range(MAX_HULL_DRAWS):
             if float(p.orbit_hold_rudder_rad(radius_m)[0]) <= limit_rad:
                 return p, u0
-            p = self.randomisation.sample(rng, 1, self.nominal)
-            u0 = rng.uniform(0.5, 1.0) * float(p.hull_speed_mps[0])
+            p, u0 = self._draw_hull(rng)
         where = "the randomisation ranges" if self.randomisation != V.NO_RANDOMISATION else "the (fixed) nominal hull"
         raise ValueError(f"no hull of {where} holds a {radius_m:g} m orbit with at most "
                          f"{self.orbit_rudder_limit_fraction:.0%} of full rudder in {MAX_HULL_DRAWS} draws "
