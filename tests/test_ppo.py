@@ -164,3 +164,25 @@ def test_slow_hull_fraction_reaches_the_avoidance_env_and_may_change_on_resume(t
     with pytest.raises(SystemExit):
         train_main([*base, "--steps", "384", "--resume", "--slow-hull-fraction", "2"])
     assert "--slow-hull-fraction must lie in [0, 1]" in capsys.readouterr().err
+
+
+def test_resume_may_change_the_buffer_and_the_step_budget_still_ends_the_run(tmp_path, capsys):
+    out = tmp_path / "avoid"
+    base = ["avoid", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1"]
+    # 2 envs × 64 steps = 128 per update: two updates
+    assert train_main([*base, "--n-envs", "2", "--steps", "256"]) == 0
+    # a 4 × 64 = 256 buffer from here on: (768 − 256) / 256 = two more updates
+    assert train_main([*base, "--n-envs", "4", "--minibatch-size", "64", "--steps", "768", "--resume"]) == 0
+    _, cfg, ckpt = load_policy(out / "checkpoint.pt")
+    assert (cfg.n_envs, cfg.num_steps, cfg.minibatch_size) == (4, 64, 64)
+    assert ckpt["global_step"] == 768 and ckpt["update"] == 4
+    with open(out / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["global_step"]) for r in rows] == [128, 256, 512, 768]
+    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
+    # linear annealing in steps: the last update starts at 512 of 768 steps, lr = 2e-4 · (1 − 512/768)
+    assert float(rows[-1]["lr"]) == pytest.approx(2e-4 / 3)
+    assert float(rows[0]["lr"]) == pytest.approx(2e-4)
+    with pytest.raises(SystemExit):
+        train_main([*base, "--steps", "1024", "--resume", "--num-steps", "0"])
+    assert "--num-steps must be a positive integer" in capsys.readouterr().err

@@ -216,7 +216,6 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     vec_key = VECTOR_KEY[cfg.task]
     obs_rms, ret_rms = RunningMeanStd(obs[vec_key].shape[-1:]), RunningMeanStd()
     global_step, start_update = 0, 0
-    num_updates = math.ceil(cfg.total_steps / cfg.buffer_size)
 
     metrics_path = out_dir / "metrics.csv"
     if resume:
@@ -229,7 +228,7 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
         if metrics_path.exists():  # rows logged after the checkpoint are replayed: drop them
             with open(metrics_path, newline="") as f:
                 rows = list(csv.DictReader(f))
-            kept = [r for r in rows if int(r["update"]) <= start_update]
+            kept = [r for r in rows if int(r["global_step"]) <= global_step]
             if len(kept) < len(rows):
                 with open(metrics_path, "w", newline="") as f:
                     w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -243,6 +242,9 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
         metrics_path.unlink(missing_ok=True)
     with open(out_dir / "config.json", "w") as f:  # the settings the run continues with
         json.dump(dataclasses.asdict(cfg), f, indent=2)
+    # A resumed run may change its buffer (n_envs × num_steps): count the updates still to do
+    # from the steps left, so the step budget, not the update count, ends the run.
+    num_updates = start_update + max(0, math.ceil((cfg.total_steps - global_step) / cfg.buffer_size))
 
     n, T = cfg.n_envs, cfg.num_steps
     buf_obs = {k: np.zeros((T, n, *v.shape[1:]), dtype=v.dtype) for k, v in obs.items()}
@@ -260,16 +262,16 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=num_updates * cfg.buffer_size, initial=global_step, unit="step", dynamic_ncols=True,
+        bar = tqdm(total=global_step + (num_updates - start_update) * cfg.buffer_size, initial=global_step, unit="step", dynamic_ncols=True,
                    desc=f"train {cfg.task}")
     t_start, steps_at_start = time.time(), global_step
     last_checkpoint_step = global_step
 
     for update in range(start_update, num_updates):
         # 0. learning-rate schedule and the normalisation the policy sees this round
-        if cfg.anneal_lr:
+        if cfg.anneal_lr:  # linear in the steps taken (the same as in updates while the buffer is unchanged)
             for g in optimizer.param_groups:
-                g["lr"] = cfg.learning_rate * (1.0 - update / num_updates)
+                g["lr"] = cfg.learning_rate * max(0.0, 1.0 - global_step / cfg.total_steps)
         if cfg.normalise_obs:
             model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
             model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))

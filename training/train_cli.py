@@ -88,7 +88,10 @@ def main(argv=None) -> int:
     group.add_argument("--restart", action="store_true", help="discard the folder's checkpoint and start over")
     ap.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
-    ap.add_argument("--n-envs", type=int, help="parallel environments")
+    ap.add_argument("--n-envs", type=int, help="parallel environments; may change on --resume")
+    ap.add_argument("--num-steps", type=int, help="rollout steps per environment and update (buffer = n-envs × "
+                    "num-steps: 2048 / 1024, Table 2); may change on --resume")
+    ap.add_argument("--minibatch-size", type=int, help="samples per gradient step; may change on --resume")
     ap.add_argument("--image-size", type=int, default=64, help="avoidance: radar image side in pixels (default 64)")
     ap.add_argument("--orbit-radius-range", type=lambda t: tuple(float(v) for v in t.split(",")),
                     help="circle: draw each episode's orbit radius from LO,HI metres (default: 5 m as the paper)")
@@ -140,8 +143,12 @@ def main(argv=None) -> int:
         overrides["orbit_radius_nominal_fraction"] = args.orbit_radius_nominal_fraction
     if args.steps:
         overrides["total_steps"] = args.steps
-    if args.n_envs:
-        overrides["n_envs"] = args.n_envs
+    for name in ("n_envs", "num_steps", "minibatch_size"):
+        value = getattr(args, name)
+        if value is not None:
+            if value < 1:
+                ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+            overrides[name] = value
     if args.encounter_weights is not None:
         w = args.encounter_weights
         if len(w) != 4 or min(w) < 0 or not sum(w) > 0:
@@ -168,7 +175,7 @@ def main(argv=None) -> int:
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
                                "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction",
-                               "slow_hull_fraction")})
+                               "slow_hull_fraction", "n_envs", "num_steps", "minibatch_size")})
         if args.seed is not None:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)

@@ -1,0 +1,231 @@
+"""``usv-select``: score a run's snapshots on validation seeds and name the one to ship.
+
+A long PPO run keeps ``checkpoint_<steps>.pt`` snapshots (``usv-train --snapshot-every``), and
+the deterministic policy's figures swing by points from one snapshot to the next. The shipped
+policy is therefore chosen here, on randomised batches under *validation* seeds (default 100
+and 101), and reported on the test seed 0 with ``usv-eval`` afterwards, so that the selection
+does not flatter the reported figure.
+
+Score: success rate for ``goal`` and ``circle``; collision-free rate (1 − collisions) for
+``avoid``, whose target is the collision rate. Each figure comes with its 95 % Wilson interval:
+two snapshots whose intervals overlap widely are not told apart by the batch.
+
+Scores are cached in the CSV (one row per checkpoint step and seed), so a rerun during a
+training scores only the new snapshots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+
+CSV_FIELDS = ("checkpoint", "global_step", "seed", "episodes", "orbit_rudder_limit", "successes", "collisions")
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial rate k/n (95 % at z = 1.96)."""
+    if n <= 0:
+        return math.nan, math.nan
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def checkpoint_step(path: Path) -> tuple[str, int]:
+    """(task, global_step) stored in a checkpoint."""
+    import torch
+
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    return ckpt["config"]["task"], int(ckpt.get("global_step", 0))
+
+
+def collect_checkpoints(paths: list[Path]) -> list[Path]:
+    """Checkpoint files from files and run folders (a folder gives its ``checkpoint*.pt``)."""
+    out = []
+    for p in paths:
+        if p.is_dir():
+            out.extend(sorted(p.glob("checkpoint*.pt")))
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise FileNotFoundError(f"no checkpoint or run folder at {p}")
+    if not out:
+        raise FileNotFoundError(f"no checkpoint*.pt in {', '.join(map(str, paths))}")
+    return out
+
+
+def score_batch(task: str, checkpoint: Path, seed: int, episodes: int,
+                orbit_rudder_limit: float | None) -> tuple[int, int]:
+    """(successes, collisions) of the deterministic policy on the randomised batch of ``seed``:
+    the same batch ``usv-eval <task> --random-only --seed <seed> --episodes <episodes>`` plays."""
+    if task == "avoid":
+        from training import evaluate_avoid as EA
+
+        policy = EA.AvoidPolicy(checkpoint)
+        ctx = types.SimpleNamespace(episodes=episodes, seed=seed, randomise=True, overrides={})
+        env, obs, _ = EA.random_batch(ctx, policy.image_size_px)
+        eps = EA.run_encounters(env, policy, obs)
+        return sum(e["success"] for e in eps), sum(e["collision"] for e in eps)
+    from training import evaluate as E
+
+    env = E.random_env(task, episodes, seed, True, {}, orbit_rudder_limit_fraction=orbit_rudder_limit)
+    ro = E.run_episodes(env, E.PolicyController(checkpoint), progress=False)
+    return int(ro.success.sum()), int(ro.collision.sum())
+
+
+def _limit_key(limit: float | None) -> str:
+    return "none" if limit is None else f"{limit:g}"
+
+
+def load_cache(path: Path) -> dict[tuple, tuple[int, int]]:
+    if not path.exists():
+        return {}
+    with open(path, newline="") as f:
+        return {(r["checkpoint"], int(r["global_step"]), int(r["seed"]), int(r["episodes"]), r["orbit_rudder_limit"]):
+                (int(r["successes"]), int(r["collisions"])) for r in csv.DictReader(f)}
+
+
+def save_cache(path: Path, cache: dict[tuple, tuple[int, int]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_FIELDS)
+        for key, value in sorted(cache.items(), key=lambda kv: (kv[0][1], kv[0][0], kv[0][2])):
+            w.writerow([*key, *value])
+    tmp.replace(path)
+
+
+def score_snapshots(checkpoints: list[Path], seeds: list[int], episodes: int, orbit_rudder_limit: float | None,
+                    cache_path: Path, log=print) -> tuple[str, list[dict]]:
+    """Score every checkpoint on every seed (cached); rows sorted by step, one per distinct step."""
+    cache = load_cache(cache_path)
+    by_step: dict[int, Path] = {}
+    task = None
+    for path in checkpoints:
+        t, step = checkpoint_step(path)
+        if task is None:
+            task = t
+        elif t != task:
+            raise ValueError(f"{path} holds a {t!r} policy; the others are {task!r}")
+        # checkpoint.pt repeats the last snapshot's step: keep the snapshot's name
+        if step not in by_step or by_step[step].name == "checkpoint.pt":
+            by_step[step] = path
+    limit = orbit_rudder_limit if task == "circle" else None
+    rows = []
+    for step, path in sorted(by_step.items()):
+        k_ok = k_coll = n = 0
+        per_seed = {}
+        for seed in seeds:
+            key = (path.name, step, seed, episodes, _limit_key(limit))
+            if key not in cache:
+                log(f"usv-select: scoring {path.name} ({step:,} steps) on seed {seed}, {episodes} episodes ...")
+                cache[key] = score_batch(task, path, seed, episodes, limit)
+                save_cache(cache_path, cache)      # nothing lost if the scoring is stopped
+            ok, coll = cache[key]
+            per_seed[seed] = (ok, coll)
+            k_ok, k_coll, n = k_ok + ok, k_coll + coll, n + episodes
+        good = n - k_coll if task == "avoid" else k_ok
+        lo, hi = wilson_interval(good, n)
+        rows.append(dict(checkpoint=path, global_step=step, per_seed=per_seed, episodes=n, score=good / n,
+                         score_lo=lo, score_hi=hi, success_rate=k_ok / n, collision_rate=k_coll / n))
+    return task, rows
+
+
+def best_row(rows: list[dict]) -> dict:
+    """Highest score; among equal scores the later snapshot (more training)."""
+    return max(rows, key=lambda r: (r["score"], r["global_step"]))
+
+
+def format_rows(task: str, rows: list[dict], seeds: list[int]) -> str:
+    label = "no-collision" if task == "avoid" else "success"
+    head = f"{'checkpoint':<26} {'steps':>11} " + " ".join(f"{'seed ' + str(s):>14}" for s in seeds)
+    head += f" {label:>13} {'95 % interval':>15}"
+    lines = [head]
+    best = best_row(rows)
+    for r in rows:
+        cells = []
+        for s in seeds:
+            ok, coll = r["per_seed"][s]
+            n = r["episodes"] // len(seeds)
+            cells.append(f"{(n - coll) / n if task == 'avoid' else ok / n:>14.3f}")
+        mark = "  <- best" if r is best else ""
+        lines.append(f"{r['checkpoint'].name:<26} {r['global_step']:>11,} {' '.join(cells)} {r['score']:>13.3f} "
+                     f"{r['score_lo']:>7.3f}-{r['score_hi']:.3f}{mark}")
+    return "\n".join(lines)
+
+
+def plot_rows(task: str, rows: list[dict], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["global_step"] for r in rows], float)
+    score = np.array([r["score"] for r in rows])
+    err = np.array([[r["score"] - r["score_lo"] for r in rows], [r["score_hi"] - r["score"] for r in rows]])
+    best = best_row(rows)
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    ax.errorbar(steps, 100 * score, yerr=100 * err, fmt="o-", capsize=3, label="snapshot (95 % Wilson interval)")
+    ax.plot([best["global_step"]], [100 * best["score"]], "r*", ms=14, label=f"best: {best['checkpoint'].name}")
+    ax.set_xlabel("training steps")
+    ax.set_ylabel(("collision-free" if task == "avoid" else "success") + " rate on validation seeds (%)")
+    ax.set_title(f"{task}: snapshots on {rows[0]['episodes']:,} validation episodes each")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from training.nav_env import parse_orbit_rudder_limit
+
+    ap = argparse.ArgumentParser(prog="usv-select", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoints", nargs="+", type=Path, help="checkpoint files or run folders")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101], help="validation seeds (default 100 101)")
+    ap.add_argument("--episodes", type=int, default=1000, help="episodes per seed (default 1000)")
+    ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, default=0.75, metavar="FRACTION|none",
+                    help="circle: as usv-eval (default 0.75)")
+    ap.add_argument("--out", type=Path, help="score CSV (a cache) and PNG go here (default: the first run folder)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        ap.error(f"--episodes must be positive, got {args.episodes}")
+    try:
+        checkpoints = collect_checkpoints(args.checkpoints)
+    except FileNotFoundError as e:
+        print(f"usv-select: {e}", file=sys.stderr)
+        return 2
+    out = args.out or (args.checkpoints[0] if args.checkpoints[0].is_dir() else args.checkpoints[0].parent)
+    try:
+        task, rows = score_snapshots(checkpoints, args.seeds, args.episodes, args.orbit_rudder_limit,
+                                     out / "snapshot_scores.csv", log=lambda m: print(m, file=sys.stderr))
+    except ValueError as e:
+        print(f"usv-select: {e}", file=sys.stderr)
+        return 2
+    print(format_rows(task, rows, args.seeds))
+    png = plot_rows(task, rows, out / "snapshot_scores.png")
+    best = best_row(rows)
+    print(f"best: {best['checkpoint']} ({best['global_step']:,} steps); scores in {out / 'snapshot_scores.csv'}, "
+          f"plot {png}. Report it on the test seed with usv-eval {task} --checkpoint {best['checkpoint']} --seed 0")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
