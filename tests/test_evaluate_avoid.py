@@ -133,3 +133,23 @@ def test_collision_rudder_figure_pairs_each_collision_with_the_scripted_turn(tmp
     scripted = [ep(False, [-90] * 20), ep(False, [-90] * 15), ep(True, [-90] * 8)]
     path = EA.plot_collision_rudders(policy, scripted, tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 10_000 and path.endswith("c.png")
+
+
+def test_a_rerun_keeps_the_earlier_default_results_file(tmp_path, monkeypatch, capsys):
+    cfg = ppo.PPOConfig.for_task("avoid", total_steps=0, image_size_px=16)
+    model = ppo.make_model(cfg, {"motion": np.zeros((1, 6), np.float32)})
+    path = tmp_path / "checkpoint.pt"
+    ppo.save_checkpoint(path, cfg, model, torch.optim.Adam(model.parameters()), ppo.RunningMeanStd((6,)),
+                        ppo.RunningMeanStd(), 1, 1)
+    monkeypatch.chdir(tmp_path)
+    args = ["avoid", "--checkpoint", str(path), "--episodes", "2", "--random-only", "--no-figures", "--quiet"]
+    assert E.main([*args, "--seed", "1"]) == 0
+    first = (tmp_path / E.DEFAULT_RESULTS).read_bytes()
+    assert E.main([*args, "--seed", "2"]) == 0
+    kept = [p for p in (tmp_path / E.DEFAULT_RESULTS).parent.glob("results.*.json")]
+    assert len(kept) == 1 and kept[0].read_bytes() == first
+    assert json.loads((tmp_path / E.DEFAULT_RESULTS).read_text())["seed"] == 2
+    assert f"kept the earlier {E.DEFAULT_RESULTS} as" in capsys.readouterr().err
+    explicit = tmp_path / "mine.json"                       # a named file is the user's to overwrite
+    assert E.main([*args, "--json", str(explicit)]) == 0 and E.main([*args, "--json", str(explicit)]) == 0
+    assert not list(tmp_path.glob("mine.*.json"))

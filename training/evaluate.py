@@ -111,6 +111,7 @@ from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, NavVecEnv, parse_orbit
 from training.evaluate_avoid import evaluate_avoid, format_avoid
 
 SCENARIO_MAX_STEPS = 1000
+DEFAULT_RESULTS = Path("out/eval/results.json")
 """Step limit of the validation scenarios (200 s; training uses 500)."""
 YAW_OSC_WINDOW_S = 2.0
 """Width of the centred moving average that :func:`yaw_oscillation_rms` removes."""
@@ -846,7 +847,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="directory holding <module>/checkpoint.pt (default: runs/)")
     p.add_argument("--episodes", type=int, default=500, help="episodes of the randomised batch (default 500)")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised batch (default 0)")
-    p.add_argument("--json", type=Path, default=Path("out/eval/results.json"), help="results file")
+    p.add_argument("--json", type=Path, help=f"results file (default {DEFAULT_RESULTS}; an earlier one there is "
+                   "kept beside it under its time stamp)")
     p.add_argument("--out", type=Path, default=Path("out/eval"), help="directory for the PNG figures")
     only = p.add_mutually_exclusive_group()
     only.add_argument("--scenarios-only", action="store_true", help="only the §4.2 validation scenarios")
@@ -887,6 +889,19 @@ def resolve_checkpoints(args, modules: list[str]) -> dict[str, Path]:
         raise CheckpointError("checkpoint not found — " + "; ".join(missing)
                               + " (train one with usv-train, or point --checkpoint/--checkpoints at it)")
     return paths
+
+
+def keep_earlier_results(path: Path) -> Path | None:
+    """Rename an earlier results file at ``path`` to ``<stem>.<its UTC mtime>.json``; the new name."""
+    if not path.exists():
+        return None
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(path.stat().st_mtime))
+    kept = path.with_name(f"{path.stem}.{stamp}{path.suffix}")
+    n = 1
+    while kept.exists():
+        kept, n = path.with_name(f"{path.stem}.{stamp}-{n}{path.suffix}"), n + 1
+    path.replace(kept)
+    return kept
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -950,6 +965,11 @@ def main(argv: list[str] | None = None) -> int:
             "time_s": "episode length of successful episodes (s)"},
         "results": records, "figures": figures, "wall_s": round(time.time() - t0, 2),
     }
+    if args.json is None:       # the default file: a rerun must not silently lose the last results
+        args.json = DEFAULT_RESULTS
+        kept = keep_earlier_results(args.json)
+        if kept:
+            print(f"usv-eval: kept the earlier {args.json} as {kept}", file=sys.stderr)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with open(args.json, "w") as f:
         json.dump(_json_safe(result), f, indent=1)
