@@ -32,6 +32,8 @@ SETTINGS = {
     "dup": ("5 % duplicated, 2 % reordered, 50 ± 50 ms", ["--link-faults", "duplicate=0.05,reorder=0.02,delay_ms=50,"
                                                         "jitter_ms=50,seed={seed}"]),
     "cut5": ("link cut 5 s at t = 60 s", ["--link-faults", "cut=60+5,seed={seed}"]),
+    "cut5_1s": ("link cut 5 s at t = 60 s, RC_OVERRIDE_TIME set to 1 s", ["--link-faults", "cut=60+5,seed={seed}",
+                                                                         "--override-timeout", "1"]),
     "radar": ("radar: 20 % dropout, freezes, NaN and clutter bursts, 720 beams from t = 100 s",
               ["--radar-faults", "dropout=0.2,freeze=0.01+2,nan=0.01+1.5,spurious=0.005+0.3,beams=100+720,seed={seed}"]),
 }

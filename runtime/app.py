@@ -187,6 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rudder-filter", type=float, metavar="TAU_S",
                     help="first-order low-pass on the rudder command, seconds (default 0 = none; 0.6 for a hull "
                          "that turns without lag, such as ArduPilot's SITL motorboat: see runtime/actuation.py)")
+    ap.add_argument("--override-timeout", type=float, metavar="S",
+                    help="set the vehicle's RC_OVERRIDE_TIME to S seconds at start-up (how long a link cut carries "
+                         "the last rudder; ArduRover's default 3 s; the value stays stored on the vehicle). "
+                         "Default: leave it, and warn above 1 s")
     ap.add_argument("--radar-timeout", type=float, default=30.0, help="seconds to wait for the first radar scan")
     ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the vehicle")
     ap.add_argument("--position-timeout", type=float, default=120.0, help="seconds to wait for a usable position")
@@ -353,6 +357,8 @@ class MissionRunner:
         if a.pwm is None:
             for note in link.read_rc_ranges():
                 self.event(link.telemetry.boot_s, note)
+        if a.override_timeout is not None:
+            self.event(link.telemetry.boot_s, link.set_override_timeout(a.override_timeout))
         self.event(link.telemetry.boot_s, link.check_override_timeout())
         link.set_mode(ARDUROVER_MODES["MANUAL"])
         self.event(link.telemetry.boot_s, "MANUAL confirmed")
@@ -547,6 +553,10 @@ def main(argv=None) -> int:
         mission = load_mission(args.mission)
     except MissionError as e:
         print(f"usv-runtime: invalid mission, nothing sent to the vehicle:\n{e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.override_timeout is not None and not 0 < args.override_timeout <= 60:
+        print(f"usv-runtime: --override-timeout expects seconds in (0, 60], got {args.override_timeout:g}; "
+              "nothing sent to the vehicle", file=sys.stderr)
         return EXIT_BAD_INPUT
     pwm = None
     if args.pwm is not None:

@@ -330,6 +330,32 @@ class VehicleLink:
                 notes.append(f"RC{ch} range {getattr(self.cfg, attr)} µs (vehicle did not report {', '.join(names)})")
         return notes
 
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
+        """PARAM_SET ``name`` (REAL32, as ArduPilot's float parameters) and wait until the
+        vehicle's PARAM_VALUE reports ``value``; returns the value it had before (None if it
+        was never read). Raises :class:`LinkError` if the vehicle does not confirm it."""
+        before = self.telemetry.params.pop(name, None)
+
+        def send():
+            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), float(value),
+                                         MAV.MAV_PARAM_TYPE_REAL32)
+        confirmed = lambda: name in self.telemetry.params and abs(self.telemetry.params[name] - value) <= 1e-4 * max(1.0, abs(value))  # noqa: E731
+        if not self.wait_for(confirmed, timeout_s, resend=send, resend_every_s=1.0):
+            got = self.telemetry.params.get(name)
+            raise LinkError(f"vehicle did not confirm {name} = {value:g} within {timeout_s:.0f} s "
+                            f"({'no PARAM_VALUE' if got is None else f'it reports {got:g}'}){self._last_text()}")
+        return before
+
+    def set_override_timeout(self, value_s: float, timeout_s: float = 3.0) -> str:
+        """Set RC_OVERRIDE_TIME (seconds > 0) on the vehicle; a line for the log. ArduPilot stores
+        a PARAM_SET in its parameters, so the value outlives this run."""
+        if not value_s > 0:
+            raise ValueError(f"{OVERRIDE_TIMEOUT_PARAM} must be a positive number of seconds, got {value_s}")
+        before = self.read_params([OVERRIDE_TIMEOUT_PARAM], timeout_s).get(OVERRIDE_TIMEOUT_PARAM)
+        self.set_param(OVERRIDE_TIMEOUT_PARAM, value_s, timeout_s)
+        was = "not reported before" if before is None else f"was {before:g} s"
+        return f"{OVERRIDE_TIMEOUT_PARAM} set to {value_s:g} s on the vehicle ({was}; stored in its parameters)"
+
     def check_override_timeout(self, timeout_s: float = 3.0) -> str:
         """Read RC_OVERRIDE_TIME; a line for the log, or :class:`LinkError` where overrides are off."""
         return override_timeout_note(self.read_params([OVERRIDE_TIMEOUT_PARAM], timeout_s).get(OVERRIDE_TIMEOUT_PARAM))

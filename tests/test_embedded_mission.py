@@ -22,10 +22,15 @@ def run_runtime(args, timeout_s):
 
 @pytest.mark.slow
 def test_embedded_multi_buoy_mission_completes(tmp_path):
-    proc = run_runtime(["--mission", "examples/buoys.yaml", "--speedup", "8", "--out-dir", str(tmp_path)], 300)
+    proc = run_runtime(["--mission", "examples/buoys.yaml", "--speedup", "8", "--out-dir", str(tmp_path),
+                        "--override-timeout", "1"], 300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     events = [json.loads(line) for line in (tmp_path / "mission-log.jsonl").read_text().splitlines()]
     texts = [e["event"] for e in events if "event" in e]
+    # the mock autopilot took the PARAM_SET over UDP: read back, the 1 s needs no warning
+    assert "RC_OVERRIDE_TIME set to 1 s on the vehicle (was 3 s; stored in its parameters)" in texts
+    assert any(t.startswith("RC_OVERRIDE_TIME 1 s: a link cut releases") for t in texts)
+    assert not any("warning: RC_OVERRIDE_TIME" in t for t in texts)
     assert any("buoy B1 inspected" in t for t in texts) and any("buoy B2 inspected" in t for t in texts)
     assert "home reached" in texts
     assert texts.index(next(t for t in texts if "B1 inspected" in t)) < texts.index(

@@ -28,6 +28,7 @@ class ScriptedBoat(threading.Thread):
         self.overrides, self.gcs_heartbeats, self.commands = [], 0, []
         self.stop = threading.Event()
         self.boot_ms = 0
+        self.accept_param_set = True
 
     def run(self):
         last_hb = 0.0
@@ -63,6 +64,12 @@ class ScriptedBoat(threading.Thread):
                 name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
                 if name in self.PARAMS:
                     self.conn.mav.param_value_send(name.encode(), self.PARAMS[name], MAV.MAV_PARAM_TYPE_INT16,
+                                                   len(self.PARAMS), 0)
+            elif kind == "PARAM_SET" and self.accept_param_set:
+                name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                if name in self.PARAMS:   # ArduPilot stores the value and answers with PARAM_VALUE
+                    self.PARAMS = {**self.PARAMS, name: msg.param_value}
+                    self.conn.mav.param_value_send(name.encode(), msg.param_value, MAV.MAV_PARAM_TYPE_REAL32,
                                                    len(self.PARAMS), 0)
             elif kind == "RC_CHANNELS_OVERRIDE":
                 self.overrides.append((msg.get_srcSystem(), msg.chan1_raw, msg.chan2_raw, msg.chan3_raw))
@@ -256,3 +263,22 @@ def test_a_vehicle_that_ignores_overrides_is_refused():
         boat.stop.set()
         boat.join(2)
         link.close()
+
+
+def test_override_timeout_is_set_on_the_vehicle_and_confirmed(boat_and_link):
+    boat, link = boat_and_link
+    link.wait_heartbeat(timeout_s=5)
+    note = link.set_override_timeout(1.0, timeout_s=3)
+    assert note == "RC_OVERRIDE_TIME set to 1 s on the vehicle (was 3 s; stored in its parameters)"
+    assert boat.PARAMS["RC_OVERRIDE_TIME"] == 1.0                     # the vehicle holds it now
+    assert link.check_override_timeout(timeout_s=3).startswith("RC_OVERRIDE_TIME 1 s: a link cut releases")
+    with pytest.raises(ValueError, match="positive number of seconds"):
+        link.set_override_timeout(0.0)
+
+
+def test_an_unconfirmed_parameter_set_is_an_error(boat_and_link):
+    boat, link = boat_and_link
+    boat.accept_param_set = False
+    link.wait_heartbeat(timeout_s=5)
+    with pytest.raises(LinkError, match=r"did not confirm RC_OVERRIDE_TIME = 0.5 within 1 s \(no PARAM_VALUE\)"):
+        link.set_param("RC_OVERRIDE_TIME", 0.5, timeout_s=1)
