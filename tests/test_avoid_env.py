@@ -170,3 +170,25 @@ def test_slow_hull_fraction_draws_that_share_from_the_slow_corner():
     assert mixed.params.hull_speed_mps.min() >= 1.5 and mixed.params.hull_speed_mps.max() <= 3.0
     with pytest.raises(ValueError, match="slow_hull_fraction"):
         A.AvoidVecEnv(1, slow_hull_fraction=1.5)
+
+
+def test_time_to_contact_against_hand_values():
+    """Own ship heading north at 2 m/s, no wind; obstacle of radius 0.75 m dead ahead at 9.5 m,
+    heading south at 1 m/s: (9.5 − 0.75 − 1.0) m closing at 3 m/s is 2.583 s. Crossing from
+    starboard at right angles, only the line-of-sight part of the relative velocity closes."""
+    import math
+
+    from sitl import vessel as V
+    from training import avoid_env as A
+
+    env = A.AvoidVecEnv(3, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.params.wind_speed_mps[:] = 0.0
+    env.place(0, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
+    env.place(1, A.RIGHT_CROSSING, (6.0, 8.0), math.pi, 1.0, 0.5, own_speed_mps=2.0)   # moving west
+    env.place(2, A.OVERTAKING, (0.0, 9.0), math.pi / 2, 3.0, 0.5, own_speed_mps=2.0)    # pulling away
+    ttc = env.time_to_contact_s()
+    assert ttc[0] == pytest.approx(7.75 / 3.0)
+    # line of sight (0.6, 0.8); relative velocity (−1, −2): closing 0.6 + 1.6 = 2.2 m/s; gap 10 − 0.5 − 1
+    assert ttc[1] == pytest.approx(8.5 / 2.2)
+    assert ttc[2] == math.inf

@@ -69,6 +69,7 @@ def test_cli_avoid_end_to_end(tmp_path):
     kinds = sorted({r["scenario"] for r in recs})
     assert kinds == ["head_on", "left_crossing", "overtaking", "random", "right_crossing"]
     assert (out / "fig20_avoid.png").stat().st_size > 10_000
+    assert (out / "avoid_time_to_contact.png").stat().st_size > 10_000
     rand = [r for r in recs if r["scenario"] == "random"]
     assert [r["controller"] for r in rand] == ["ppo", "scripted"]
     # the baseline plays the same encounters on the same hulls
@@ -153,3 +154,14 @@ def test_a_rerun_keeps_the_earlier_default_results_file(tmp_path, monkeypatch, c
     explicit = tmp_path / "mine.json"                       # a named file is the user's to overwrite
     assert E.main([*args, "--json", str(explicit)]) == 0 and E.main([*args, "--json", str(explicit)]) == 0
     assert not list(tmp_path.glob("mine.*.json"))
+
+
+def test_collisions_binned_by_time_to_contact():
+    recs = [dict(record("head_on", [0, -20], collision=c), time_to_contact_s=t)
+            for t, c in ((1.5, True), (1.9, False), (2.0, True), (2.5, True), (3.9, False), (math.inf, False))]
+    bins = EA.collision_by_time_to_contact(recs)
+    assert [(b["from_s"], b["episodes"], b["collisions"]) for b in bins] == [
+        (0.0, 2, 1), (2.0, 2, 2), (3.0, 1, 0), (4.0, 0, 0), (6.0, 1, 0)]     # 2.0 s falls in [2, 3); inf in the last
+    assert bins[0]["collision_rate"] == 0.5 and math.isnan(bins[3]["collision_rate"])
+    summary = EA.summarise(recs)["collision_by_time_to_contact"]
+    assert [(b["episodes"], b["collisions"]) for b in summary] == [(b["episodes"], b["collisions"]) for b in bins]

@@ -176,6 +176,19 @@ class AvoidVecEnv:
         return self.encoder.encode(self.ranges[idx], self.beam_angles, self.state[idx, V.PSI],
                                    REFERENCE_HEADING_RAD, index=idx)
 
+    def time_to_contact_s(self) -> np.ndarray:
+        """Per slot: seconds until the obstacle's surface would come within R_usv of the own ship
+        if both held their present velocity over ground, from the closing speed along the line
+        of sight ((centre distance − obstacle radius − R_usv) / closing speed; inf when opening).
+        Taken at an encounter's first frame it says how much time the radar horizon leaves."""
+        vx, vy = V.world_velocity(self.state, self.params)
+        rel = self.obstacle_xy - self.state[:, :2]
+        dist = np.linalg.norm(rel, axis=1)
+        closing = -np.sum((self.obstacle_v - np.stack([vx, vy], axis=1)) * rel, axis=1) / np.maximum(dist, 1e-9)
+        gap = dist - self.obstacle_r - C.SAFETY_RADIUS_M
+        with np.errstate(divide="ignore"):
+            return np.where(closing > 0, np.maximum(gap, 0.0) / np.where(closing > 0, closing, 1.0), np.inf)
+
     def motion(self):
         vx, vy = V.world_velocity(self.state, self.params)
         s = self.state

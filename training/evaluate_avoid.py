@@ -110,7 +110,8 @@ def run_encounters(env: A.AvoidVecEnv, policy, obs: dict, max_steps: int | None 
     n = env.n_envs
     max_steps = max_steps or env.max_steps
     alive = np.ones(n, bool)
-    out = [dict(encounter=A.ENCOUNTERS[env.encounter[i]], track=[env.state[i, :2].copy()],
+    ttc = env.time_to_contact_s()
+    out = [dict(encounter=A.ENCOUNTERS[env.encounter[i]], time_to_contact_s=float(ttc[i]), track=[env.state[i, :2].copy()],
                 obstacle=[env.obstacle_xy[i].copy()], heading_dev=[], lateral=[], clearance=[], rudder=[])
            for i in range(n)]
     for _ in range(max_steps):
@@ -157,6 +158,21 @@ def finish_record(r: dict) -> dict:
     return r
 
 
+TIME_TO_CONTACT_BINS_S = (0.0, 2.0, 3.0, 4.0, 6.0, math.inf)
+"""Edges of the time-to-contact-at-first-sight bins of :func:`collision_by_time_to_contact`."""
+
+
+def collision_by_time_to_contact(records: list[dict], edges=TIME_TO_CONTACT_BINS_S) -> list[dict]:
+    """Collisions per bin of the time the radar horizon left (``time_to_contact_s`` at the
+    encounter's first frame): where in that range an avoidance fails."""
+    out = []
+    for lo, hi in zip(edges, edges[1:]):
+        rs = [r for r in records if lo <= r["time_to_contact_s"] and (r["time_to_contact_s"] < hi or hi == math.inf)]
+        out.append({"from_s": lo, "to_s": hi, "episodes": len(rs), "collisions": sum(r["collision"] for r in rs),
+                    "collision_rate": float(np.mean([r["collision"] for r in rs])) if rs else float("nan")})
+    return out
+
+
 def summarise(records: list[dict]) -> dict:
     def rate(key, rs):
         return float(np.mean([x[key] for x in rs])) if rs else float("nan")
@@ -166,6 +182,8 @@ def summarise(records: list[dict]) -> dict:
            "min_clearance_m": {"p5": float(np.percentile([x["min_clearance_m"] for x in records], 5)),
                                "median": float(np.median([x["min_clearance_m"] for x in records]))},
            "per_encounter": {}}
+    if records and "time_to_contact_s" in records[0]:
+        out["collision_by_time_to_contact"] = collision_by_time_to_contact(records)
     if records and "hull" in records[0]:
         from training.evaluate import success_by_hull  # evaluate imports this module
 
@@ -280,6 +298,40 @@ def plot_collision_rudders(policy_eps: list[dict], scripted_eps: list[dict], pat
     return str(path)
 
 
+def plot_time_to_contact(batches: dict[str, list[dict]], path: Path) -> str:
+    """Collision rate per bin of the time to contact at first sight, one bar per controller,
+    with the number of encounters in each bin: how much of the failure is the radar horizon."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    width = 0.8 / max(1, len(batches))
+    for k, (name, eps) in enumerate(batches.items()):
+        bins = collision_by_time_to_contact(eps)
+        x = np.arange(len(bins)) + (k - (len(batches) - 1) / 2) * width
+        rates = [100 * b["collision_rate"] if b["episodes"] else 0.0 for b in bins]
+        bars = ax.bar(x, rates, width, label=f"{name}: {sum(b['collisions'] for b in bins)} collisions")
+        for bar, b in zip(bars, bins):
+            ax.annotate(f"{b['collisions']}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                        ha="center", va="bottom", fontsize=7)
+    bins = collision_by_time_to_contact(next(iter(batches.values())))
+    ax.set_xticks(np.arange(len(bins)),
+                  [f"{b['from_s']:g}–{b['to_s']:g} s\n({b['episodes']} enc.)" if math.isfinite(b["to_s"])
+                   else f"≥ {b['from_s']:g} s\n({b['episodes']} enc.)" for b in bins], fontsize=8)
+    ax.set_xlabel("time to contact at first sight (both holding course)")
+    ax.set_ylabel("collisions (%)")
+    ax.set_title("Avoidance collisions by the time the radar horizon leaves", fontsize=10)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
 def evaluate_avoid(ctx) -> list[dict]:
     """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
     policy = AvoidPolicy(ctx.checkpoint, ctx.policy_action)
@@ -304,6 +356,8 @@ def evaluate_avoid(ctx) -> list[dict]:
                             "seed": ctx.seed, "metrics": summarise(eps),
                             "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", *STEP_SERIES)}
                                          for e in eps]})
+        if ctx.figures:
+            ctx.figure_paths.append(plot_time_to_contact(batches, Path(ctx.out_dir) / "avoid_time_to_contact.png"))
         if ctx.figures and any(e["collision"] for e in batches["ppo"]):
             ctx.figure_paths.append(plot_collision_rudders(batches["ppo"], batches["scripted"],
                                                            Path(ctx.out_dir) / "avoid_collisions.png"))
@@ -330,6 +384,10 @@ def format_avoid(records: list[dict]) -> str:
                 lines.append(f"{'':<7}{'  ' + enc:<16}{pe['episodes']:>6}{pe['collision_rate']:>7.3f}"
                              f"{pe['success_rate']:>7.3f}{'':>7}{pe['colregs_compliance']:>9.3f}"
                              f"{pe['starboard_manoeuvre_rate']:>7.3f}")
+            if "collision_by_time_to_contact" in m:
+                cells = [f"{b['from_s']:g}-{b['to_s']:g} s {b['collisions']}/{b['episodes']}"
+                         for b in m["collision_by_time_to_contact"]]
+                lines.append(f"{'':<7}{'  collisions by time to contact: ' + ', '.join(cells)}")
         else:
             lines.append(f"{'':<7}{r['scenario']:<16}{1:>6}{float(m['collision']):>7.3f}{float(m['success']):>7.3f}"
                          f"{float(m['truncated']):>7.3f}{float(m['colregs_compliant']):>9.3f}"
