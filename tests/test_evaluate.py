@@ -176,7 +176,7 @@ def test_harness_end_to_end_on_untrained_checkpoints(checkpoints, tmp_path, caps
     scen = next(r for r in res["results"] if r["scenario"] == "circle_inside_2m" and r["controller"] == "los")
     assert len(scen["trajectory"]["x"]) == scen["metrics"]["steps"] + 1
     names = {"fig17_goal.png", "fig18_circle.png", "fig20_avoid.png"} | {f"fig19_{s.name}.png" for s in E.SCENARIOS["circle"]}
-    names |= {f"hull_{m}.png" for m in ("goal", "circle", "avoid")}
+    names |= {f"hull_{m}.png" for m in ("goal", "circle", "avoid")} | {"avoid_time_to_contact.png"}
     avoid_random = next(r for r in res["results"] if r["module"] == "avoid" and r["controller"] == "ppo"
                         and r["kind"] == "random")
     if any(e["collision"] for e in avoid_random["episodes"]):   # drawn only when the policy collided
