@@ -463,13 +463,17 @@ def test_scripted_gcs_session(mock_factory, hull):
     assert math.hypot(positions[-1].vx, positions[-1].vy) > 100               # cm/s
 
     # stop sending: RC_OVERRIDE_TIME (3 s of sim time) later the servos are back at neutral.
-    # The vehicle handles messages in order, so SYSTEM_TIME requested right after the last
-    # override carries the vehicle time at which that override arrived.
+    # The vehicle handles messages in order, so SYSTEM_TIME requested just before and just
+    # after the last override brackets the vehicle time at which that override arrived (on a
+    # loaded machine the two can lie a few sim ticks apart).
+    m.command(M.MAV_CMD_REQUEST_MESSAGE, 2)
+    before_ms = m.wait("SYSTEM_TIME").time_boot_ms
     m.override(ch1=1700, ch3=1600)
     m.command(M.MAV_CMD_REQUEST_MESSAGE, 2)
-    received_ms = m.wait("SYSTEM_TIME").time_boot_ms
+    after_ms = m.wait("SYSTEM_TIME").time_boot_ms
     neutral = m.wait("SERVO_OUTPUT_RAW", lambda s: s.servo1_raw == 1500, timeout=10)
-    assert 2980 <= neutral.time_usec / 1000 - received_ms <= 3150
+    neutral_ms = neutral.time_usec / 1000
+    assert neutral_ms - before_ms >= 2980 and neutral_ms - after_ms <= 3150
     m.wait("SERVO_OUTPUT_RAW", lambda s: s.servo3_raw == 1500, timeout=5)
     rc, out = m.stop()
     assert rc == 0
