@@ -173,22 +173,27 @@ def test_slow_hull_fraction_draws_that_share_from_the_slow_corner():
 
 
 def test_time_to_contact_against_hand_values():
-    """Own ship heading north at 2 m/s, no wind; obstacle of radius 0.75 m dead ahead at 9.5 m,
-    heading south at 1 m/s: (9.5 − 0.75 − 1.0) m closing at 3 m/s is 2.583 s. Crossing from
-    starboard at right angles, only the line-of-sight part of the relative velocity closes."""
+    """Own ship heading north at 2 m/s, no wind, so an obstacle moving west at 1 m/s has
+    relative velocity (−1, −2) and contact is at |offset| = r + R_usv = 0.5 + 1.0 = 1.5 m.
+    Dead ahead at 9.5 m (radius 0.75) heading south at 1 m/s: 7.75 m closing at 3 m/s = 2.583 s.
+    From (4, 8) the offset is (4 − t)(1, 2): √5·(4 − t) = 1.5 at t = 4 − 1.5/√5 = 3.3292 s.
+    From (5, 8): 5t² − 42t + 89 = 2.25, t = (42 − √29)/10 = 3.6615 s (a glancing hit; it would
+    pass 2/√5 = 0.89 m off centre). From (9, 8) it passes 10/√5 = 4.47 m off: inf; and one
+    pulling away ahead: inf."""
     import math
 
     from sitl import vessel as V
     from training import avoid_env as A
 
-    env = A.AvoidVecEnv(3, seed=0, randomisation=V.NO_RANDOMISATION)
+    env = A.AvoidVecEnv(5, seed=0, randomisation=V.NO_RANDOMISATION)
     env.reset()
     env.params.wind_speed_mps[:] = 0.0
     env.place(0, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
-    env.place(1, A.RIGHT_CROSSING, (6.0, 8.0), math.pi, 1.0, 0.5, own_speed_mps=2.0)   # moving west
-    env.place(2, A.OVERTAKING, (0.0, 9.0), math.pi / 2, 3.0, 0.5, own_speed_mps=2.0)    # pulling away
+    for i, x in ((1, 4.0), (2, 5.0), (3, 9.0)):
+        env.place(i, A.RIGHT_CROSSING, (x, 8.0), math.pi, 1.0, 0.5, own_speed_mps=2.0)   # moving west
+    env.place(4, A.OVERTAKING, (0.0, 9.0), math.pi / 2, 3.0, 0.5, own_speed_mps=2.0)
     ttc = env.time_to_contact_s()
     assert ttc[0] == pytest.approx(7.75 / 3.0)
-    # line of sight (0.6, 0.8); relative velocity (−1, −2): closing 0.6 + 1.6 = 2.2 m/s; gap 10 − 0.5 − 1
-    assert ttc[1] == pytest.approx(8.5 / 2.2)
-    assert ttc[2] == math.inf
+    assert ttc[1] == pytest.approx(4 - 1.5 / math.sqrt(5))
+    assert ttc[2] == pytest.approx((42 - math.sqrt(29)) / 10)
+    assert ttc[3] == math.inf and ttc[4] == math.inf

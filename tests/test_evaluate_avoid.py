@@ -146,7 +146,7 @@ def test_a_rerun_keeps_the_earlier_default_results_file(tmp_path, monkeypatch, c
     args = ["avoid", "--checkpoint", str(path), "--episodes", "2", "--random-only", "--no-figures", "--quiet"]
     assert E.main([*args, "--seed", "1"]) == 0
     first = (tmp_path / E.DEFAULT_RESULTS).read_bytes()
-    assert E.main([*args, "--seed", "2"]) == 0
+    assert E.main([*args, "--seed", "2", "--json", str(E.DEFAULT_RESULTS)]) == 0      # named, as in the docs
     kept = [p for p in (tmp_path / E.DEFAULT_RESULTS).parent.glob("results.*.json")]
     assert len(kept) == 1 and kept[0].read_bytes() == first
     assert json.loads((tmp_path / E.DEFAULT_RESULTS).read_text())["seed"] == 2

@@ -186,3 +186,6 @@ def test_resume_may_change_the_buffer_and_the_step_budget_still_ends_the_run(tmp
     with pytest.raises(SystemExit):
         train_main([*base, "--steps", "1024", "--resume", "--num-steps", "0"])
     assert "--num-steps must be a positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):                    # 4 × 64 = 256 is not a multiple of 100
+        train_main([*base, "--steps", "1024", "--resume", "--minibatch-size", "100"])
+    assert "is not a multiple of --minibatch-size 100" in capsys.readouterr().err

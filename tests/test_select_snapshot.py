@@ -49,29 +49,41 @@ def test_avoid_scores_match_usv_eval_and_are_cached(tmp_path, monkeypatch, capsy
     a = make_checkpoint(run / "checkpoint_100.pt", "avoid", 100, 0)
     b = make_checkpoint(run / "checkpoint_200.pt", "avoid", 200, 1)
     (run / "checkpoint.pt").write_bytes(b.read_bytes())       # the latest repeats the last snapshot
-    assert S.main([str(run), "--seeds", "3", "4", "--episodes", "12"]) == 0
+    out = tmp_path / "select"
+    args = ["--seeds", "3", "4", "3", "--episodes", "12", "--out", str(out)]      # seed 3 given twice: once
+    assert S.main([str(run), *args]) == 0
     printed = capsys.readouterr().out
-    with open(run / "snapshot_scores.csv", newline="") as f:
+    with open(out / "snapshot_scores.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert sorted((r["checkpoint"], r["seed"]) for r in rows) == [
-        ("checkpoint_100.pt", "3"), ("checkpoint_100.pt", "4"), ("checkpoint_200.pt", "3"), ("checkpoint_200.pt", "4")]
+        (str(a.resolve()), "3"), (str(a.resolve()), "4"), (str(b.resolve()), "3"), (str(b.resolve()), "4")]
     # the second implementation: usv-eval's own avoid evaluator on the same seeds
     for ckpt in (a, b):
         for seed in (3, 4):
-            row = next(r for r in rows if r["checkpoint"] == ckpt.name and r["seed"] == str(seed))
+            row = next(r for r in rows if r["checkpoint"] == str(ckpt.resolve()) and r["seed"] == str(seed))
             assert int(row["collisions"]) / 12 == pytest.approx(eval_rate("avoid", ckpt, seed, 12, tmp_path,
                                                                          "collision_rate"))
     scores = {r["checkpoint"]: 0 for r in rows}
     for r in rows:
         scores[r["checkpoint"]] += 12 - int(r["collisions"])
     best = max(scores, key=lambda k: (scores[k], k))
-    assert f"best: {run / best}" in printed and (run / "snapshot_scores.png").stat().st_size > 5000
+    assert f"best: {best}" in printed and (out / "snapshot_scores.png").stat().st_size > 5000
 
-    def fail(*args, **kw):
-        raise AssertionError("a cached score was recomputed")
-
-    monkeypatch.setattr(S, "score_batch", fail)
-    assert S.main([str(run), "--seeds", "3", "4", "--episodes", "12"]) == 0
+    calls = []
+    real = S.score_batch
+    monkeypatch.setattr(S, "score_batch", lambda *a, **kw: calls.append(a[1].name) or real(*a, **kw))
+    assert S.main([str(run), *args]) == 0
+    assert calls == []                                               # all cached
+    # another run with a snapshot of the same name and step is scored on its own
+    other = make_checkpoint(tmp_path / "run2" / "checkpoint_200.pt", "avoid", 200, 5)
+    assert S.main([str(run), str(other), *args]) == 0
+    assert calls == ["checkpoint_200.pt", "checkpoint_200.pt"]       # run2's, on seeds 3 and 4
+    assert "run2/checkpoint_200.pt" in capsys.readouterr().out
+    # a file rewritten in place is scored again
+    make_checkpoint(a, "avoid", 100, 7)
+    calls.clear()
+    assert S.main([str(a), *args]) == 0
+    assert calls == ["checkpoint_100.pt", "checkpoint_100.pt"]
 
 
 def test_circle_scores_match_usv_eval(tmp_path):
@@ -89,5 +101,9 @@ def test_bad_input_is_refused_clearly(tmp_path, capsys):
     assert "no checkpoint*.pt" in capsys.readouterr().err
     a = make_checkpoint(tmp_path / "x" / "checkpoint_1.pt", "avoid", 1, 0)
     c = make_checkpoint(tmp_path / "x" / "checkpoint_2.pt", "circle", 2, 0)
-    assert S.main([str(a), str(c), "--episodes", "2", "--seeds", "0"]) == 2
+    assert S.main([str(a), str(c), "--episodes", "2", "--seeds", "0", "--out", str(tmp_path / "s")]) == 2
     assert "holds a 'circle' policy" in capsys.readouterr().err
+    junk = tmp_path / "x" / "checkpoint_3.pt"
+    junk.write_bytes(b"not a checkpoint")
+    assert S.main([str(junk), "--out", str(tmp_path / "s")]) == 2
+    assert "is not a usv-train checkpoint" in capsys.readouterr().err

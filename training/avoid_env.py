@@ -178,16 +178,22 @@ class AvoidVecEnv:
 
     def time_to_contact_s(self) -> np.ndarray:
         """Per slot: seconds until the obstacle's surface would come within R_usv of the own ship
-        if both held their present velocity over ground, from the closing speed along the line
-        of sight ((centre distance − obstacle radius − R_usv) / closing speed; inf when opening).
-        Taken at an encounter's first frame it says how much time the radar horizon leaves."""
+        if both held their present velocity over ground (inf where they would pass clear; 0 in
+        contact). The smallest t ≥ 0 with |p + w·t| = r_obstacle + R_usv, p the obstacle's offset
+        and w its velocity relative to the own ship (wind drift included). Taken at an
+        encounter's first frame it says how much time the radar horizon leaves."""
         vx, vy = V.world_velocity(self.state, self.params)
-        rel = self.obstacle_xy - self.state[:, :2]
-        dist = np.linalg.norm(rel, axis=1)
-        closing = -np.sum((self.obstacle_v - np.stack([vx, vy], axis=1)) * rel, axis=1) / np.maximum(dist, 1e-9)
-        gap = dist - self.obstacle_r - C.SAFETY_RADIUS_M
-        with np.errstate(divide="ignore"):
-            return np.where(closing > 0, np.maximum(gap, 0.0) / np.where(closing > 0, closing, 1.0), np.inf)
+        p = self.obstacle_xy - self.state[:, :2]
+        w = self.obstacle_v - np.stack([vx, vy], axis=1)
+        reach = self.obstacle_r + C.SAFETY_RADIUS_M
+        a = np.sum(w * w, axis=1)
+        b = 2.0 * np.sum(p * w, axis=1)
+        c = np.sum(p * p, axis=1) - reach ** 2
+        disc = b * b - 4.0 * a * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            first = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+        hits = (a > 0) & (disc >= 0) & (first >= 0)
+        return np.where(c <= 0, 0.0, np.where(hits, first, np.inf))
 
     def motion(self):
         vx, vy = V.world_velocity(self.state, self.params)

@@ -111,8 +111,9 @@ from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, NavVecEnv, parse_orbit
 from training.evaluate_avoid import evaluate_avoid, format_avoid
 
 SCENARIO_MAX_STEPS = 1000
-DEFAULT_RESULTS = Path("out/eval/results.json")
 """Step limit of the validation scenarios (200 s; training uses 500)."""
+DEFAULT_RESULTS = Path("out/eval/results.json")
+"""Where ``usv-eval`` writes its results without ``--json``; an earlier file there is kept."""
 YAW_OSC_WINDOW_S = 2.0
 """Width of the centred moving average that :func:`yaw_oscillation_rms` removes."""
 STEADY_MIN_ANGLE_RAD = math.pi / 2
@@ -847,7 +848,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="directory holding <module>/checkpoint.pt (default: runs/)")
     p.add_argument("--episodes", type=int, default=500, help="episodes of the randomised batch (default 500)")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised batch (default 0)")
-    p.add_argument("--json", type=Path, help=f"results file (default {DEFAULT_RESULTS}; an earlier one there is "
+    p.add_argument("--json", type=Path, help=f"results file (default {DEFAULT_RESULTS}; an earlier one at that path is "
                    "kept beside it under its time stamp)")
     p.add_argument("--out", type=Path, default=Path("out/eval"), help="directory for the PNG figures")
     only = p.add_mutually_exclusive_group()
@@ -965,8 +966,9 @@ def main(argv: list[str] | None = None) -> int:
             "time_s": "episode length of successful episodes (s)"},
         "results": records, "figures": figures, "wall_s": round(time.time() - t0, 2),
     }
-    if args.json is None:       # the default file: a rerun must not silently lose the last results
+    if args.json is None:
         args.json = DEFAULT_RESULTS
+    if args.json.resolve() == DEFAULT_RESULTS.resolve():  # the default file: a rerun must not lose the last results
         kept = keep_earlier_results(args.json)
         if kept:
             print(f"usv-eval: kept the earlier {args.json} as {kept}", file=sys.stderr)

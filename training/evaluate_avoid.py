@@ -164,7 +164,9 @@ TIME_TO_CONTACT_BINS_S = (0.0, 2.0, 3.0, 4.0, 6.0, math.inf)
 
 def collision_by_time_to_contact(records: list[dict], edges=TIME_TO_CONTACT_BINS_S) -> list[dict]:
     """Collisions per bin of the time the radar horizon left (``time_to_contact_s`` at the
-    encounter's first frame): where in that range an avoidance fails."""
+    encounter's first frame): where in that range an avoidance fails. The last bin also holds
+    the encounters that would pass clear (inf). In the JSON an infinite ``to_s`` or
+    ``time_to_contact_s`` reads null, as does the rate of an empty bin."""
     out = []
     for lo, hi in zip(edges, edges[1:]):
         rs = [r for r in records if lo <= r["time_to_contact_s"] and (r["time_to_contact_s"] < hi or hi == math.inf)]
@@ -319,8 +321,8 @@ def plot_time_to_contact(batches: dict[str, list[dict]], path: Path) -> str:
     bins = collision_by_time_to_contact(next(iter(batches.values())))
     ax.set_xticks(np.arange(len(bins)),
                   [f"{b['from_s']:g}–{b['to_s']:g} s\n({b['episodes']} enc.)" if math.isfinite(b["to_s"])
-                   else f"≥ {b['from_s']:g} s\n({b['episodes']} enc.)" for b in bins], fontsize=8)
-    ax.set_xlabel("time to contact at first sight (both holding course)")
+                   else f"≥ {b['from_s']:g} s or clear\n({b['episodes']} enc.)" for b in bins], fontsize=8)
+    ax.set_xlabel("time to contact at first sight, both holding their velocity (clear: they would miss)")
     ax.set_ylabel("collisions (%)")
     ax.set_title("Avoidance collisions by the time the radar horizon leaves", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
@@ -385,7 +387,8 @@ def format_avoid(records: list[dict]) -> str:
                              f"{pe['success_rate']:>7.3f}{'':>7}{pe['colregs_compliance']:>9.3f}"
                              f"{pe['starboard_manoeuvre_rate']:>7.3f}")
             if "collision_by_time_to_contact" in m:
-                cells = [f"{b['from_s']:g}-{b['to_s']:g} s {b['collisions']}/{b['episodes']}"
+                cells = [(f"{b['from_s']:g}-{b['to_s']:g} s" if math.isfinite(b["to_s"]) else
+                          f">={b['from_s']:g} s or clear") + f" {b['collisions']}/{b['episodes']}"
                          for b in m["collision_by_time_to_contact"]]
                 lines.append(f"{'':<7}{'  collisions by time to contact: ' + ', '.join(cells)}")
         else:

@@ -10,14 +10,16 @@ Score: success rate for ``goal`` and ``circle``; collision-free rate (1 − coll
 ``avoid``, whose target is the collision rate. Each figure comes with its 95 % Wilson interval:
 two snapshots whose intervals overlap widely are not told apart by the batch.
 
-Scores are cached in the CSV (one row per checkpoint step and seed), so a rerun during a
-training scores only the new snapshots.
+Scores are cached in the CSV (one row per checkpoint file and seed, the file named by its
+resolved path, size and modification time), so a rerun during a training scores only the
+new snapshots, and a file rewritten in place is scored again.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import math
 import sys
 import types
@@ -25,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-CSV_FIELDS = ("checkpoint", "global_step", "seed", "episodes", "orbit_rudder_limit", "successes", "collisions")
+CSV_FIELDS = ("checkpoint", "size_bytes", "mtime_ns", "global_step", "seed", "episodes", "orbit_rudder_limit",
+              "successes", "collisions")
+DEFAULT_OUT = Path("out/select")
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -40,11 +44,20 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def checkpoint_step(path: Path) -> tuple[str, int]:
-    """(task, global_step) stored in a checkpoint."""
+    """(task, global_step) stored in a checkpoint; ValueError for a file that is not one."""
     import torch
 
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    return ckpt["config"]["task"], int(ckpt.get("global_step", 0))
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        return ckpt["config"]["task"], int(ckpt.get("global_step", 0))
+    except Exception as e:  # a truncated file, another pickle, a foreign checkpoint
+        raise ValueError(f"{path} is not a usv-train checkpoint ({type(e).__name__}: {e})") from None
+
+
+def file_key(path: Path) -> tuple[str, int, int]:
+    """(resolved path, size, mtime in ns): names one version of one file."""
+    st = path.stat()
+    return str(path.resolve()), st.st_size, st.st_mtime_ns
 
 
 def collect_checkpoints(paths: list[Path]) -> list[Path]:
@@ -89,8 +102,11 @@ def load_cache(path: Path) -> dict[tuple, tuple[int, int]]:
     if not path.exists():
         return {}
     with open(path, newline="") as f:
-        return {(r["checkpoint"], int(r["global_step"]), int(r["seed"]), int(r["episodes"]), r["orbit_rudder_limit"]):
-                (int(r["successes"]), int(r["collisions"])) for r in csv.DictReader(f)}
+        rows = list(csv.DictReader(f))
+    if rows and set(CSV_FIELDS) - set(rows[0]):
+        return {}                       # an older layout: score again
+    return {(r["checkpoint"], int(r["size_bytes"]), int(r["mtime_ns"]), int(r["global_step"]), int(r["seed"]),
+             int(r["episodes"]), r["orbit_rudder_limit"]): (int(r["successes"]), int(r["collisions"])) for r in rows}
 
 
 def save_cache(path: Path, cache: dict[tuple, tuple[int, int]]) -> None:
@@ -99,35 +115,38 @@ def save_cache(path: Path, cache: dict[tuple, tuple[int, int]]) -> None:
     with open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(CSV_FIELDS)
-        for key, value in sorted(cache.items(), key=lambda kv: (kv[0][1], kv[0][0], kv[0][2])):
+        for key, value in sorted(cache.items(), key=lambda kv: (kv[0][3], kv[0][0], kv[0][4])):
             w.writerow([*key, *value])
     tmp.replace(path)
 
 
 def score_snapshots(checkpoints: list[Path], seeds: list[int], episodes: int, orbit_rudder_limit: float | None,
                     cache_path: Path, log=print) -> tuple[str, list[dict]]:
-    """Score every checkpoint on every seed (cached); rows sorted by step, one per distinct step."""
+    """Score every checkpoint on every seed (cached); rows sorted by step. A run folder's
+    ``checkpoint.pt`` that is a byte-for-byte copy of a snapshot of the same step is scored once,
+    under the snapshot's name; checkpoints of other runs at the same step are kept apart."""
+    seeds = list(dict.fromkeys(seeds))          # a seed given twice would count its batch twice
     cache = load_cache(cache_path)
-    by_step: dict[int, Path] = {}
+    chosen: dict[tuple, tuple[Path, int]] = {}  # (step, size, content) → path
     task = None
-    for path in checkpoints:
+    for path in dict.fromkeys(p.resolve() for p in checkpoints):
         t, step = checkpoint_step(path)
         if task is None:
             task = t
         elif t != task:
             raise ValueError(f"{path} holds a {t!r} policy; the others are {task!r}")
-        # checkpoint.pt repeats the last snapshot's step: keep the snapshot's name
-        if step not in by_step or by_step[step].name == "checkpoint.pt":
-            by_step[step] = path
+        same = (step, hashlib.sha256(path.read_bytes()).hexdigest())
+        if same not in chosen or chosen[same][0].name == "checkpoint.pt":
+            chosen[same] = (path, step)
     limit = orbit_rudder_limit if task == "circle" else None
     rows = []
-    for step, path in sorted(by_step.items()):
+    for path, step in sorted(chosen.values(), key=lambda ps: (ps[1], str(ps[0]))):
         k_ok = k_coll = n = 0
         per_seed = {}
         for seed in seeds:
-            key = (path.name, step, seed, episodes, _limit_key(limit))
+            key = (*file_key(path), step, seed, episodes, _limit_key(limit))
             if key not in cache:
-                log(f"usv-select: scoring {path.name} ({step:,} steps) on seed {seed}, {episodes} episodes ...")
+                log(f"usv-select: scoring {label(path)} ({step:,} steps) on seed {seed}, {episodes} episodes ...")
                 cache[key] = score_batch(task, path, seed, episodes, limit)
                 save_cache(cache_path, cache)      # nothing lost if the scoring is stopped
             ok, coll = cache[key]
@@ -145,10 +164,15 @@ def best_row(rows: list[dict]) -> dict:
     return max(rows, key=lambda r: (r["score"], r["global_step"]))
 
 
+def label(path: Path) -> str:
+    """``run/checkpoint_<steps>.pt``: enough to tell two runs' snapshots apart."""
+    return f"{path.parent.name}/{path.name}"
+
+
 def format_rows(task: str, rows: list[dict], seeds: list[int]) -> str:
-    label = "no-collision" if task == "avoid" else "success"
-    head = f"{'checkpoint':<26} {'steps':>11} " + " ".join(f"{'seed ' + str(s):>14}" for s in seeds)
-    head += f" {label:>13} {'95 % interval':>15}"
+    score_name = "no-collision" if task == "avoid" else "success"
+    head = f"{'checkpoint':<40} {'steps':>11} " + " ".join(f"{'seed ' + str(s):>14}" for s in seeds)
+    head += f" {score_name:>13} {'95 % interval':>15}"
     lines = [head]
     best = best_row(rows)
     for r in rows:
@@ -158,7 +182,7 @@ def format_rows(task: str, rows: list[dict], seeds: list[int]) -> str:
             n = r["episodes"] // len(seeds)
             cells.append(f"{(n - coll) / n if task == 'avoid' else ok / n:>14.3f}")
         mark = "  <- best" if r is best else ""
-        lines.append(f"{r['checkpoint'].name:<26} {r['global_step']:>11,} {' '.join(cells)} {r['score']:>13.3f} "
+        lines.append(f"{label(r['checkpoint']):<40} {r['global_step']:>11,} {' '.join(cells)} {r['score']:>13.3f} "
                      f"{r['score_lo']:>7.3f}-{r['score_hi']:.3f}{mark}")
     return "\n".join(lines)
 
@@ -169,13 +193,16 @@ def plot_rows(task: str, rows: list[dict], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps = np.array([r["global_step"] for r in rows], float)
-    score = np.array([r["score"] for r in rows])
-    err = np.array([[r["score"] - r["score_lo"] for r in rows], [r["score_hi"] - r["score"] for r in rows]])
     best = best_row(rows)
     fig, ax = plt.subplots(figsize=(7, 3.8))
-    ax.errorbar(steps, 100 * score, yerr=100 * err, fmt="o-", capsize=3, label="snapshot (95 % Wilson interval)")
-    ax.plot([best["global_step"]], [100 * best["score"]], "r*", ms=14, label=f"best: {best['checkpoint'].name}")
+    for folder in dict.fromkeys(r["checkpoint"].parent for r in rows):     # one line per run folder
+        rs = [r for r in rows if r["checkpoint"].parent == folder]
+        steps = np.array([r["global_step"] for r in rs], float)
+        score = np.array([r["score"] for r in rs])
+        err = np.array([[r["score"] - r["score_lo"] for r in rs], [r["score_hi"] - r["score"] for r in rs]])
+        ax.errorbar(steps, 100 * score, yerr=100 * err, fmt="o-", capsize=3,
+                    label=f"{folder.name} (95 % Wilson interval)")
+    ax.plot([best["global_step"]], [100 * best["score"]], "r*", ms=14, label=f"best: {label(best['checkpoint'])}")
     ax.set_xlabel("training steps")
     ax.set_ylabel(("collision-free" if task == "avoid" else "success") + " rate on validation seeds (%)")
     ax.set_title(f"{task}: snapshots on {rows[0]['episodes']:,} validation episodes each")
@@ -198,13 +225,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--episodes", type=int, default=1000, help="episodes per seed (default 1000)")
     ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, default=0.75, metavar="FRACTION|none",
                     help="circle: as usv-eval (default 0.75)")
-    ap.add_argument("--out", type=Path, help="score CSV (a cache) and PNG go here (default: the first run folder)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                    help=f"folder of the score CSV (a cache shared by every run) and the PNG (default {DEFAULT_OUT})")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    args.seeds = list(dict.fromkeys(args.seeds))
     if args.episodes < 1:
         ap.error(f"--episodes must be positive, got {args.episodes}")
     try:
@@ -212,11 +241,11 @@ def main(argv: list[str] | None = None) -> int:
     except FileNotFoundError as e:
         print(f"usv-select: {e}", file=sys.stderr)
         return 2
-    out = args.out or (args.checkpoints[0] if args.checkpoints[0].is_dir() else args.checkpoints[0].parent)
+    out = args.out
     try:
         task, rows = score_snapshots(checkpoints, args.seeds, args.episodes, args.orbit_rudder_limit,
                                      out / "snapshot_scores.csv", log=lambda m: print(m, file=sys.stderr))
-    except ValueError as e:
+    except (ValueError, OSError) as e:
         print(f"usv-select: {e}", file=sys.stderr)
         return 2
     print(format_rows(task, rows, args.seeds))

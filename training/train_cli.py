@@ -180,6 +180,9 @@ def main(argv=None) -> int:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
 
+    if cfg.buffer_size % cfg.minibatch_size:
+        ap.error(f"the buffer of {cfg.n_envs} envs × {cfg.num_steps} steps = {cfg.buffer_size} is not a multiple of "
+                 f"--minibatch-size {cfg.minibatch_size} (a short last minibatch would skew the update)")
     log_fn, writer = _tensorboard_logger(out)
     out.mkdir(parents=True, exist_ok=True)
     # provenance: every invocation of the run, in order (a resumed run may change its settings)
