@@ -351,8 +351,8 @@ class VehicleLink:
         a PARAM_SET in its parameters, so the value outlives this run."""
         if not value_s > 0:
             raise ValueError(f"{OVERRIDE_TIMEOUT_PARAM} must be a positive number of seconds, got {value_s}")
-        before = self.read_params([OVERRIDE_TIMEOUT_PARAM], timeout_s).get(OVERRIDE_TIMEOUT_PARAM)
-        self.set_param(OVERRIDE_TIMEOUT_PARAM, value_s, timeout_s)
+        self.read_params([OVERRIDE_TIMEOUT_PARAM], timeout_s)        # so that set_param can say what it replaced
+        before = self.set_param(OVERRIDE_TIMEOUT_PARAM, value_s, timeout_s)
         was = "not reported before" if before is None else f"was {before:g} s"
         return f"{OVERRIDE_TIMEOUT_PARAM} set to {value_s:g} s on the vehicle ({was}; stored in its parameters)"
 

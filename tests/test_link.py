@@ -248,21 +248,13 @@ def test_override_timeout_notes_by_value():
         override_timeout_note(0.0)
 
 
-def test_a_vehicle_that_ignores_overrides_is_refused():
+def test_a_vehicle_that_ignores_overrides_is_refused(boat_and_link):
     """RC_OVERRIDE_TIME 0 read over the socket: the link refuses, saying why."""
-    port = free_udp_port()
-    link = VehicleLink(f"udpin:127.0.0.1:{port}", LinkConfig())
-    boat = ScriptedBoat(port)
-    boat.PARAMS = {**ScriptedBoat.PARAMS, "RC_OVERRIDE_TIME": 0.0}
-    boat.start()
-    try:
-        link.wait_heartbeat(timeout_s=5)
-        with pytest.raises(LinkError, match="RC_OVERRIDE_TIME is 0 on the vehicle"):
-            link.check_override_timeout(timeout_s=3)
-    finally:
-        boat.stop.set()
-        boat.join(2)
-        link.close()
+    boat, link = boat_and_link
+    boat.PARAMS = {**ScriptedBoat.PARAMS, "RC_OVERRIDE_TIME": 0.0}     # read at each PARAM_REQUEST_READ
+    link.wait_heartbeat(timeout_s=5)
+    with pytest.raises(LinkError, match="RC_OVERRIDE_TIME is 0 on the vehicle"):
+        link.check_override_timeout(timeout_s=3)
 
 
 def test_override_timeout_is_set_on_the_vehicle_and_confirmed(boat_and_link):

@@ -262,8 +262,8 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=global_step + (num_updates - start_update) * cfg.buffer_size, initial=global_step, unit="step", dynamic_ncols=True,
-                   desc=f"train {cfg.task}")
+        bar = tqdm(total=global_step + (num_updates - start_update) * cfg.buffer_size, initial=global_step,
+                   unit="step", dynamic_ncols=True, desc=f"train {cfg.task}")
     t_start, steps_at_start = time.time(), global_step
     last_checkpoint_step = global_step
 

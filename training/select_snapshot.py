@@ -127,7 +127,7 @@ def score_snapshots(checkpoints: list[Path], seeds: list[int], episodes: int, or
     under the snapshot's name; checkpoints of other runs at the same step are kept apart."""
     seeds = list(dict.fromkeys(seeds))          # a seed given twice would count its batch twice
     cache = load_cache(cache_path)
-    chosen: dict[tuple, tuple[Path, int]] = {}  # (step, size, content) → path
+    chosen: dict[tuple, tuple[Path, int]] = {}  # (step, sha256 of the file) → (path, step)
     task = None
     for path in dict.fromkeys(p.resolve() for p in checkpoints):
         t, step = checkpoint_step(path)
