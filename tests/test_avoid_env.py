@@ -197,3 +197,51 @@ def test_time_to_contact_against_hand_values():
     assert ttc[1] == pytest.approx(4 - 1.5 / math.sqrt(5))
     assert ttc[2] == pytest.approx((42 - math.sqrt(29)) / 10)
     assert ttc[3] == math.inf and ttc[4] == math.inf
+    assert env.time_to_contact_s([3, 1]) == pytest.approx([math.inf, 4 - 1.5 / math.sqrt(5)])
+
+
+def _stepped_contact_within(env, horizon_s, dt_s=0.01):
+    """Second implementation: march both vessels at their velocity over ground in small steps
+    and report which slots come within r_obstacle + R_usv before ``horizon_s``."""
+    from sitl import vessel as V
+
+    vx, vy = V.world_velocity(env.state, env.params)
+    own = env.state[:, :2].copy()
+    obstacle = env.obstacle_xy.copy()
+    reach = env.obstacle_r + C.SAFETY_RADIUS_M
+    hit = np.zeros(env.n_envs, bool)
+    for k in range(int(horizon_s / dt_s)):
+        t = k * dt_s
+        hit |= np.linalg.norm(obstacle + env.obstacle_v * t - own - np.stack([vx, vy], 1) * t, axis=1) <= reach
+    return hit
+
+
+def test_short_contact_fraction_redraws_that_share_under_three_seconds():
+    """The natural draw leaves under 3 s to contact in about 42 % of the encounters; with half
+    the encounters redrawn until they do, 0.42 + 0.5·0.58 ≈ 0.71. The share is checked with a
+    stepped contact search, not with the env's own time-to-contact solver."""
+    n = 1500
+    plain = A.AvoidVecEnv(n, seed=4, image_size_px=16)
+    plain.reset()
+    mixed = A.AvoidVecEnv(n, seed=4, image_size_px=16, short_contact_fraction=0.5)
+    mixed.reset()
+    natural = _stepped_contact_within(plain, A.SHORT_CONTACT_S).mean()
+    assert 0.37 < natural < 0.47
+    assert abs(_stepped_contact_within(mixed, A.SHORT_CONTACT_S).mean() - (natural + 0.5 * (1 - natural))) < 0.04
+    # the hulls are drawn as before: the curriculum redraws only the obstacle
+    assert mixed.params.hull_speed_mps.min() >= 1.5 and mixed.params.hull_speed_mps.max() <= 3.0
+    with pytest.raises(ValueError, match="short_contact_fraction"):
+        A.AvoidVecEnv(1, short_contact_fraction=-0.1)
+
+
+def test_curricula_off_leave_the_evaluation_draw_unchanged():
+    """With both curricula at 0 no extra random numbers are drawn: the same seed gives the same
+    encounters as an env built without them (what usv-eval builds)."""
+    a = A.AvoidVecEnv(64, seed=9, image_size_px=16)
+    a.reset()
+    b = A.AvoidVecEnv(64, seed=9, image_size_px=16, slow_hull_fraction=0.0, short_contact_fraction=0.0)
+    b.reset()
+    c = A.AvoidVecEnv(64, seed=9, image_size_px=16, short_contact_fraction=0.3)
+    c.reset()
+    assert np.array_equal(a.obstacle_xy, b.obstacle_xy) and np.array_equal(a.params.hull_speed_mps, b.params.hull_speed_mps)
+    assert not np.array_equal(a.obstacle_xy, c.obstacle_xy)

@@ -151,19 +151,21 @@ def test_orbit_rudder_limit_reaches_the_circle_env_and_may_change_on_resume(tmp_
     assert load_policy(out / "checkpoint.pt")[1].orbit_rudder_limit_fraction == 0.5
 
 
-def test_slow_hull_fraction_reaches_the_avoidance_env_and_may_change_on_resume(tmp_path, capsys):
+@pytest.mark.parametrize("field", ["slow_hull_fraction", "short_contact_fraction"])
+def test_avoidance_curriculum_reaches_the_env_and_may_change_on_resume(tmp_path, capsys, field):
     from training.ppo import make_env
 
-    assert make_env(PPOConfig.for_task("avoid", n_envs=2, image_size_px=16, slow_hull_fraction=0.4)).slow_hull_fraction == 0.4
+    flag = "--" + field.replace("_", "-")
+    assert getattr(make_env(PPOConfig.for_task("avoid", n_envs=2, image_size_px=16, **{field: 0.4})), field) == 0.4
     out = tmp_path / "avoid"
     base = ["avoid", "--n-envs", "2", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1"]
     assert train_main([*base, "--steps", "128"]) == 0
-    assert load_policy(out / "checkpoint.pt")[1].slow_hull_fraction == 0.0
-    assert train_main([*base, "--steps", "256", "--resume", "--slow-hull-fraction", "0.3"]) == 0
-    assert load_policy(out / "checkpoint.pt")[1].slow_hull_fraction == 0.3
+    assert getattr(load_policy(out / "checkpoint.pt")[1], field) == 0.0
+    assert train_main([*base, "--steps", "256", "--resume", flag, "0.3"]) == 0
+    assert getattr(load_policy(out / "checkpoint.pt")[1], field) == 0.3
     with pytest.raises(SystemExit):
-        train_main([*base, "--steps", "384", "--resume", "--slow-hull-fraction", "2"])
-    assert "--slow-hull-fraction must lie in [0, 1]" in capsys.readouterr().err
+        train_main([*base, "--steps", "384", "--resume", flag, "2"])
+    assert f"{flag} must lie in [0, 1]" in capsys.readouterr().err
 
 
 def test_resume_may_change_the_buffer_and_the_step_budget_still_ends_the_run(tmp_path, capsys):

@@ -17,7 +17,8 @@ Start state        own ship at (0, 0) heading north at its hull speed; reference
                    radar horizon (paper §4.3: obstacles appear just outside the detection
                    range). Hull and wind drawn from the randomisation ranges (a training
                    curriculum may draw a share of them from the slow-turning corner,
-                   ``slow_hull_fraction``).
+                   ``slow_hull_fraction``, and a share with little time to contact,
+                   ``short_contact_fraction``).
 Episode end        terminated: any beam < R_usv = 1 m (collision) or every beam reads
                    R_radar = 10 m (clear); truncated after 100 steps
 =================  =======================================================================
@@ -105,11 +106,36 @@ SLOW_HULL_RANGES = {"rudder_gain_per_m": (0.2, 0.4), "yaw_time_constant_s": (0.7
 other hulls; the scripted hard starboard turn: 2.8 % and 0.5 %)."""
 
 
+SHORT_CONTACT_S = 3.0
+"""Time to contact at first sight below which an encounter counts as short for the
+``short_contact_fraction`` curriculum: 25 of the shipped policy's 29 seed-0 collisions, against
+404 of the 1,000 encounters."""
+SHORT_CONTACT_TRIES = 100
+"""Redraws allowed to find a short encounter for a hull before the last draw is kept (a slow own
+ship overtaking, say, may have none)."""
+
+
+def time_to_contact_s(own_velocity, offset_m, obstacle_velocity, reach_m) -> np.ndarray:
+    """Seconds until an obstacle at ``offset_m`` (K, 2) from the own ship comes within
+    ``reach_m`` of it, both holding their velocities over ground (K, 2): the smallest t ≥ 0 with
+    |p + w·t| = reach, w the relative velocity; inf where they pass clear, 0 already in contact."""
+    p = np.asarray(offset_m, float)
+    w = np.asarray(obstacle_velocity, float) - np.asarray(own_velocity, float)
+    a = np.sum(w * w, axis=1)
+    b = 2.0 * np.sum(p * w, axis=1)
+    c = np.sum(p * p, axis=1) - np.asarray(reach_m, float) ** 2
+    disc = b * b - 4.0 * a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        first = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    hits = (a > 0) & (disc >= 0) & (first >= 0)
+    return np.where(c <= 0, 0.0, np.where(hits, first, np.inf))
+
+
 class AvoidVecEnv:
     def __init__(self, n_envs: int = 1, seed=None, randomisation: V.VesselRandomisation | None = None,
                  image_size_px: int = 64, max_steps: int = 100, n_beams: int = C.RADAR_BEAMS,
                  dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
-                 encounter_weights=None, slow_hull_fraction: float = 0.0):
+                 encounter_weights=None, slow_hull_fraction: float = 0.0, short_contact_fraction: float = 0.0):
         self.n_envs, self.max_steps, self.dt_s = n_envs, max_steps, dt_s
         self.image_size_px = image_size_px
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
@@ -119,6 +145,11 @@ class AvoidVecEnv:
         """Training curriculum: this share of the encounters draws its hull from
         :data:`SLOW_HULL_RANGES` (other parameters from ``randomisation``); 0 as in evaluation."""
         self.slow_randomisation = dataclasses.replace(self.randomisation, **SLOW_HULL_RANGES)
+        if not 0.0 <= short_contact_fraction <= 1.0:
+            raise ValueError(f"short_contact_fraction must lie in [0, 1], got {short_contact_fraction}")
+        self.short_contact_fraction = float(short_contact_fraction)
+        """Training curriculum: this share of the encounters is redrawn (same hull) until its time
+        to contact at first sight is under :data:`SHORT_CONTACT_S`; 0 as in evaluation."""
         self.nominal = nominal or V.VesselParams()
         self.encounter_p = None if encounter_weights is None else np.asarray(encounter_weights) / np.sum(encounter_weights)
         self.beam_angles = beam_angles(n_beams)
@@ -148,8 +179,12 @@ class AvoidVecEnv:
             p = (self.slow_randomisation if slow else self.randomisation).sample(rng, 1, self.nominal)
             V.put_params(self.params, i, p)
             v0 = float(p.hull_speed_mps[0])
-            enc = int(rng.choice(4, p=self.encounter_p))
-            self.place(i, enc, *encounter_start(rng, enc, v0), own_speed_mps=v0)
+            short = self.short_contact_fraction > 0 and rng.uniform() < self.short_contact_fraction
+            for _ in range(SHORT_CONTACT_TRIES if short else 1):
+                enc = int(rng.choice(4, p=self.encounter_p))
+                self.place(i, enc, *encounter_start(rng, enc, v0), own_speed_mps=v0)
+                if short and self.time_to_contact_s([i])[0] < SHORT_CONTACT_S:
+                    break
 
     def place(self, i: int, encounter: int, obstacle_xy, course_rad: float, speed_mps: float, radius_m: float,
               own_speed_mps: float | None = None) -> None:
@@ -176,24 +211,15 @@ class AvoidVecEnv:
         return self.encoder.encode(self.ranges[idx], self.beam_angles, self.state[idx, V.PSI],
                                    REFERENCE_HEADING_RAD, index=idx)
 
-    def time_to_contact_s(self) -> np.ndarray:
-        """Per slot: seconds until the obstacle's surface would come within R_usv of the own ship
-        if both held their present velocity over ground (inf where they would pass clear; 0 in
-        contact). The smallest t ≥ 0 with |p + w·t| = r_obstacle + R_usv, p the obstacle's offset
-        and w its velocity relative to the own ship (wind drift included). Taken at an
+    def time_to_contact_s(self, idx=None) -> np.ndarray:
+        """Per slot (or slots ``idx``): seconds until the obstacle's surface would come within
+        R_usv of the own ship if both held their present velocity over ground, wind drift
+        included (:func:`time_to_contact_s` with reach r_obstacle + R_usv). Taken at an
         encounter's first frame it says how much time the radar horizon leaves."""
-        vx, vy = V.world_velocity(self.state, self.params)
-        p = self.obstacle_xy - self.state[:, :2]
-        w = self.obstacle_v - np.stack([vx, vy], axis=1)
-        reach = self.obstacle_r + C.SAFETY_RADIUS_M
-        a = np.sum(w * w, axis=1)
-        b = 2.0 * np.sum(p * w, axis=1)
-        c = np.sum(p * p, axis=1) - reach ** 2
-        disc = b * b - 4.0 * a * c
-        with np.errstate(divide="ignore", invalid="ignore"):
-            first = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-        hits = (a > 0) & (disc >= 0) & (first >= 0)
-        return np.where(c <= 0, 0.0, np.where(hits, first, np.inf))
+        idx = np.arange(self.n_envs) if idx is None else np.asarray(idx)
+        vx, vy = V.world_velocity(self.state[idx], V.take_params(self.params, idx))
+        return time_to_contact_s(np.stack([vx, vy], axis=1), self.obstacle_xy[idx] - self.state[idx, :2],
+                                 self.obstacle_v[idx], self.obstacle_r[idx] + C.SAFETY_RADIUS_M)
 
     def motion(self):
         vx, vy = V.world_velocity(self.state, self.params)

@@ -71,6 +71,9 @@ class PPOConfig:
     slow_hull_fraction: float = 0.0
     """Avoidance only: share of training encounters drawn on slow-turning hulls
     (:data:`training.avoid_env.SLOW_HULL_RANGES`). A curriculum; ``usv-eval`` draws the full ranges."""
+    short_contact_fraction: float = 0.0
+    """Avoidance only: share of training encounters redrawn until the time to contact at first
+    sight is under :data:`training.avoid_env.SHORT_CONTACT_S`. A curriculum; ``usv-eval`` does not."""
     device: str = "cpu"
     torch_threads: int = 2
     checkpoint_every: int = 20
@@ -154,6 +157,8 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
         extra["encounter_weights"] = tuple(cfg.encounter_weights)
     if cfg.task == "avoid" and cfg.slow_hull_fraction:
         extra["slow_hull_fraction"] = cfg.slow_hull_fraction
+    if cfg.task == "avoid" and cfg.short_contact_fraction:
+        extra["short_contact_fraction"] = cfg.short_contact_fraction
     if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:
         extra["actuation_delay_range_s"] = tuple(cfg.actuation_delay_range_s)
     return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,

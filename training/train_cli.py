@@ -112,6 +112,9 @@ def main(argv=None) -> int:
     ap.add_argument("--slow-hull-fraction", type=float, metavar="F",
                     help="avoid: share of training encounters on slow-turning hulls (K 0.2-0.4, T 0.75-1.5 s; "
                     "default 0); may change on --resume")
+    ap.add_argument("--short-contact-fraction", type=float, metavar="F",
+                    help="avoid: share of training encounters redrawn until the time to contact at first sight "
+                    "is under 3 s (default 0); may change on --resume")
     ap.add_argument("--learning-rate", type=float, metavar="LR",
                     help="Adam step size before annealing (default 2e-4, Table 2); may change on --resume")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
@@ -158,6 +161,10 @@ def main(argv=None) -> int:
         if not 0.0 <= args.slow_hull_fraction <= 1.0:
             ap.error(f"--slow-hull-fraction must lie in [0, 1], got {args.slow_hull_fraction}")
         overrides["slow_hull_fraction"] = args.slow_hull_fraction
+    if args.short_contact_fraction is not None:
+        if not 0.0 <= args.short_contact_fraction <= 1.0:
+            ap.error(f"--short-contact-fraction must lie in [0, 1], got {args.short_contact_fraction}")
+        overrides["short_contact_fraction"] = args.short_contact_fraction
     if args.learning_rate is not None:
         if not args.learning_rate > 0:
             ap.error(f"--learning-rate must be positive, got {args.learning_rate}")
@@ -175,7 +182,7 @@ def main(argv=None) -> int:
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
                                "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction",
-                               "slow_hull_fraction", "n_envs", "num_steps", "minibatch_size")})
+                               "slow_hull_fraction", "short_contact_fraction", "n_envs", "num_steps", "minibatch_size")})
         if args.seed is not None:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
