@@ -1,0 +1,72 @@
+"""training.avoid_family: the per-encounter oracles against hand values, and the family's
+policy member against usv-eval's own avoid evaluator on the same batch."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from test_select_snapshot import eval_rate, make_checkpoint
+from training import avoid_family as F
+
+
+def test_oracles_against_hand_values():
+    # three members × three encounters
+    returns = np.array([[1.0, 5.0, -2.0], [3.0, 2.0, -1.0], [0.0, 4.0, -3.0]])
+    collisions = np.array([[0, 1, 1], [0, 0, 1], [1, 0, 1]], bool)
+    pick = F.oracles(returns, collisions)
+    # return-max: 3 (member 1), 5 (member 0), −1 (member 1)
+    assert pick["return_max"].tolist() == [1, 0, 1]
+    # collision-min: both 0 and 1 clear the first (1 pays 3); member 2 clears the second and pays
+    # 4 > 2; nobody clears the third, so the return-max member 1
+    assert pick["collision_min"].tolist() == [1, 2, 1]
+    assert pick["any_safe"].tolist() == [True, True, False]
+
+
+def test_compare_counts_what_the_policy_could_have_cleared():
+    ttc = np.array([1.0, 2.5, 3.5, math.inf])
+    enc = np.zeros(4, int)
+    results = {
+        "policy": {"return": np.array([-250.0, -10.0, -300.0, 5.0]), "collision": np.array([1, 0, 1, 0], bool)},
+        "other": {"return": np.array([-50.0, -20.0, -400.0, 4.0]), "collision": np.array([0, 0, 1, 0], bool)},
+    }
+    for r in results.values():
+        r |= {"time_to_contact_s": ttc, "encounter": enc}
+    s = F.compare(results)
+    assert s["members"]["policy"]["collision_rate"] == 0.5
+    # return-max picks other, policy, policy, policy: one collision (the third) in four
+    assert s["oracle_return_max"]["collision_rate"] == 0.25
+    assert s["oracle_return_max"]["mean_return"] == pytest.approx((-50 - 10 - 300 + 5) / 4)
+    pc = s["policy_collisions"]
+    assert (pc["count"], pc["some_member_clears"], pc["best_clearing_member_pays_more"]) == (2, 1, 1)
+    assert pc["mean_return_gain"] == pytest.approx(200.0)
+    bins = {b["from_s"]: b for b in s["by_time_to_contact"]}
+    assert bins[0.0]["collisions"] == {"policy": 1, "other": 0, "oracle_return_max": 0}
+    assert bins[6.0]["episodes"] == 1 and bins[6.0]["to_s"] is None       # the pass-clear one, last bin
+
+
+def test_policy_member_matches_usv_eval_and_the_oracles_bound_the_members(tmp_path, capsys):
+    ckpt = make_checkpoint(tmp_path / "run" / "checkpoint.pt", "avoid", 100, 3)
+    out = tmp_path / "family"
+    assert F.main([str(ckpt), "--seed", "5", "--episodes", "24", "--out", str(out)]) == 0
+    s = json.loads((out / "avoid_family_seed5.json").read_text())
+    assert (out / "avoid_family_seed5.png").stat().st_size > 10_000
+    # second implementation: usv-eval's avoid evaluator on the same seed and batch
+    assert s["members"]["policy"]["collision_rate"] == pytest.approx(
+        eval_rate("avoid", ckpt, 5, 24, tmp_path, "collision_rate"))
+    members = s["members"].values()
+    assert s["oracle_return_max"]["mean_return"] >= max(m["mean_return"] for m in members)
+    assert s["oracle_collision_min"]["collision_rate"] <= min(m["collision_rate"] for m in members)
+    assert sum(s["oracle_return_max"]["chosen"].values()) == 24
+    assert "[11/11]" in capsys.readouterr().out
+
+
+def test_bad_inputs_are_refused(tmp_path, capsys):
+    assert F.main([str(tmp_path / "missing.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    circle = make_checkpoint(tmp_path / "circle.pt", "circle", 1, 0)
+    assert F.main([str(circle)]) == 2
+    assert "not 'avoid'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        F.main([str(circle), "--episodes", "0"])
