@@ -148,10 +148,10 @@ def plot(summary: dict, path: Path) -> str:
         ax.scatter(100 * m["collision_rate"], m["mean_return"], color="C0" if name == "policy" else "0.5", zorder=3)
         ax.annotate(name, (100 * m["collision_rate"], m["mean_return"]), textcoords="offset points", xytext=(4, 3),
                     fontsize=8)
-    for key, label, colour in (("oracle_return_max", "per-encounter return-max", "C3"),
-                               ("oracle_collision_min", "per-encounter collision-min", "C2")):
-        o = summary[key]
-        ax.scatter(100 * o["collision_rate"], o["mean_return"], marker="*", s=160, color=colour, zorder=4, label=label)
+    for key, label, colour, size in (("oracle_return_max", "per-encounter return-max", "C3", 320),
+                                     ("oracle_collision_min", "per-encounter collision-min", "C2", 110)):
+        o = summary[key]             # drawn large then small, so that both show where they coincide
+        ax.scatter(100 * o["collision_rate"], o["mean_return"], marker="*", s=size, color=colour, zorder=4, label=label)
     ax.axvline(2.0, color="k", lw=0.8, ls="--", label="2 % target")
     ax.set_xlabel("collisions (%)")
     ax.set_ylabel("mean return under the paper's reward")
