@@ -245,3 +245,27 @@ def test_curricula_off_leave_the_evaluation_draw_unchanged():
     c.reset()
     assert np.array_equal(a.obstacle_xy, b.obstacle_xy) and np.array_equal(a.params.hull_speed_mps, b.params.hull_speed_mps)
     assert not np.array_equal(a.obstacle_xy, c.obstacle_xy)
+
+
+def test_critic_state_against_hand_values():
+    """Own ship at the origin heading north at 2 m/s, no wind; obstacle (radius 0.75) dead ahead
+    at 9.5 m heading south at 1 m/s: offset (0, 0.95)·R_radar, relative velocity (0, −3)/3,
+    time to contact 7.75/3 s. Hull K 0.5, T 0.75 s, U 2.25 m/s reads 0 in its three columns."""
+    import math
+
+    from sitl import vessel as V
+
+    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION, critic_state=True)
+    obs, _ = env.reset()
+    assert obs["critic_state"].shape == (1, A.CRITIC_STATE_DIM)
+    env.params.wind_speed_mps[:] = 0.0
+    env.params.rudder_gain_per_m[:] = 0.5
+    env.params.yaw_time_constant_s[:] = 0.75
+    env.params.hull_speed_mps[:] = 2.25
+    env.place(0, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
+    cs = env.critic_state()[0]
+    assert cs == pytest.approx([0.0, 0.95, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 7.75 / 3.0 / 10.0], abs=1e-6)
+    obs, *_ , info = env.step([0.0])
+    assert "critic_state" in obs and obs["critic_state"][0, 1] == pytest.approx((9.5 - 0.2 * 3.0) / 10.0, abs=1e-3)
+    plain = A.AvoidVecEnv(1, seed=0)
+    assert "critic_state" not in plain.reset()[0]

@@ -191,3 +191,44 @@ def test_resume_may_change_the_buffer_and_the_step_budget_still_ends_the_run(tmp
     with pytest.raises(SystemExit):                    # 4 × 64 = 256 is not a multiple of 100
         train_main([*base, "--steps", "1024", "--resume", "--minibatch-size", "100"])
     assert "is not a multiple of --minibatch-size 100" in capsys.readouterr().err
+
+
+def test_widened_critic_keeps_its_values_and_the_actor_is_untouched():
+    """A symmetric critic given zero-weight privileged inputs computes the same values whatever
+    those inputs hold; the actor's rudder does not depend on them at all."""
+    from training import networks as N
+
+    torch.manual_seed(0)
+    sym = N.AvoidActorCritic(16)
+    opt = torch.optim.Adam(sym.parameters())
+    obs = {"radar_image": torch.randint(0, 255, (5, 1, 16, 16), dtype=torch.uint8), "motion": torch.randn(5, 6)}
+    sym.value(obs).sum().backward()        # moments to widen
+    opt.step()
+    names = [n for n, _ in sym.named_parameters()]
+    state, opt_state = N.widen_critic_inputs(sym.state_dict(), opt.state_dict(), names, 9)
+    asym = N.AvoidActorCritic(16, critic_state_dim=9)
+    asym.load_state_dict(state)
+    opt2 = torch.optim.Adam(asym.parameters())
+    opt2.load_state_dict(opt_state)
+    priv = {**obs, "critic_state": torch.randn(5, 9) * 5}
+    with torch.no_grad():
+        assert torch.allclose(asym.value(priv), sym.value(obs))
+        assert torch.equal(asym.deterministic_rudder(obs["radar_image"], obs["motion"]),
+                           sym.deterministic_rudder(obs["radar_image"], obs["motion"]))
+    # the optimizer steps on the widened shapes, and the new columns start to learn
+    asym.value(priv).sum().backward()
+    opt2.step()
+    assert asym.critic.out.weight[:, -9:].abs().sum() > 0
+
+
+def test_privileged_critic_switched_on_at_resume_trains_and_cannot_be_dropped(tmp_path):
+    from training.avoid_env import CRITIC_STATE_DIM
+
+    out = tmp_path / "avoid"
+    base = ["avoid", "--n-envs", "2", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1"]
+    assert train_main([*base, "--steps", "128"]) == 0
+    assert train_main([*base, "--steps", "256", "--resume", "--privileged-critic"]) == 0
+    model, cfg, _ = load_policy(out / "checkpoint.pt")
+    assert cfg.privileged_critic and model.critic_state_dim == CRITIC_STATE_DIM
+    assert train_main([*base, "--steps", "384", "--resume"]) == 0          # stays on without the flag
+    assert load_policy(out / "checkpoint.pt")[1].privileged_critic

@@ -106,6 +106,8 @@ SLOW_HULL_RANGES = {"rudder_gain_per_m": (0.2, 0.4), "yaw_time_constant_s": (0.7
 other hulls; the scripted hard starboard turn: 2.8 % and 0.5 %)."""
 
 
+CRITIC_STATE_DIM = 9
+"""Width of :meth:`AvoidVecEnv.critic_state`."""
 SHORT_CONTACT_S = 3.0
 """Time to contact at first sight below which an encounter counts as short for the
 ``short_contact_fraction`` curriculum: 25 of the shipped policy's 29 seed-0 collisions, against
@@ -135,7 +137,8 @@ class AvoidVecEnv:
     def __init__(self, n_envs: int = 1, seed=None, randomisation: V.VesselRandomisation | None = None,
                  image_size_px: int = 64, max_steps: int = 100, n_beams: int = C.RADAR_BEAMS,
                  dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
-                 encounter_weights=None, slow_hull_fraction: float = 0.0, short_contact_fraction: float = 0.0):
+                 encounter_weights=None, slow_hull_fraction: float = 0.0, short_contact_fraction: float = 0.0,
+                 critic_state: bool = False):
         self.n_envs, self.max_steps, self.dt_s = n_envs, max_steps, dt_s
         self.image_size_px = image_size_px
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
@@ -150,6 +153,8 @@ class AvoidVecEnv:
         self.short_contact_fraction = float(short_contact_fraction)
         """Training curriculum: this share of the encounters is redrawn (same hull) until its time
         to contact at first sight is under :data:`SHORT_CONTACT_S`; 0 as in evaluation."""
+        self.with_critic_state = bool(critic_state)
+        """Add ``obs["critic_state"]`` (:meth:`critic_state`) for an asymmetric critic in training."""
         self.nominal = nominal or V.VesselParams()
         self.encounter_p = None if encounter_weights is None else np.asarray(encounter_weights) / np.sum(encounter_weights)
         self.beam_angles = beam_angles(n_beams)
@@ -221,6 +226,27 @@ class AvoidVecEnv:
         return time_to_contact_s(np.stack([vx, vy], axis=1), self.obstacle_xy[idx] - self.state[idx, :2],
                                  self.obstacle_v[idx], self.obstacle_r[idx] + C.SAFETY_RADIUS_M)
 
+    def critic_state(self) -> np.ndarray:
+        """Simulator truth for an asymmetric critic (float32 [N, CRITIC_STATE_DIM], each about
+        unit scale): the obstacle's offset from the own ship / R_radar (x, y in the reference
+        frame), its velocity relative to the own ship's velocity over ground / 3 m/s, its
+        radius, the hull's rudder gain, yaw time constant and speed, and the time to contact
+        (min(t, 10 s) / 10 s). The actor never sees it, and nothing deployed needs it."""
+        vx, vy = V.world_velocity(self.state, self.params)
+        rel_v = self.obstacle_v - np.stack([vx, vy], axis=1)
+        p = self.params
+        return np.column_stack([
+            (self.obstacle_xy - self.state[:, :2]) / C.RADAR_RANGE_M, rel_v / 3.0,
+            (self.obstacle_r - 0.75) / 0.25, (np.asarray(p.rudder_gain_per_m) - 0.5) / 0.3,
+            (np.asarray(p.yaw_time_constant_s) - 0.75) / 0.75, (np.asarray(p.hull_speed_mps) - 2.25) / 0.75,
+            np.minimum(self.time_to_contact_s(), 10.0) / 10.0]).astype(np.float32)
+
+    def _observation(self, images, motion=None) -> dict:
+        obs = {"radar_image": images[:, None].copy(), "motion": self.motion() if motion is None else motion.copy()}
+        if self.with_critic_state:
+            obs["critic_state"] = self.critic_state()
+        return obs
+
     def motion(self):
         vx, vy = V.world_velocity(self.state, self.params)
         s = self.state
@@ -241,7 +267,7 @@ class AvoidVecEnv:
     def observe_after_place(self, idx) -> dict:
         """Observation of every environment, after (re)placing ``idx``: their first frames."""
         self._last_images[idx] = self._encode(np.asarray(idx))
-        return {"radar_image": self._last_images[:, None].copy(), "motion": self.motion()}
+        return self._observation(self._last_images)
 
     def step(self, rudder_rad):
         rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
@@ -269,8 +295,8 @@ class AvoidVecEnv:
                 "heading_change_rad": self.heading_change.copy(),
                 "clearance_m": np.linalg.norm(self.obstacle_xy - self.state[:, :2], axis=1) - self.obstacle_r}
         if done.any():
-            info["final_obs"] = {"radar_image": images[:, None].copy(), "motion": motion.copy()}
+            info["final_obs"] = self._observation(images, motion)
             idx = np.flatnonzero(done)
             self._reset_envs(idx)
             return self.observe_after_place(idx), reward.astype(np.float32), terminated, truncated, info
-        return {"radar_image": images[:, None], "motion": motion}, reward.astype(np.float32), terminated, truncated, info
+        return self._observation(images, motion), reward.astype(np.float32), terminated, truncated, info

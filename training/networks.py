@@ -139,22 +139,33 @@ class DenseWithSkips(nn.Module):
 
 
 class AvoidActorCritic(nn.Module):
-    """CNN on the radar image shared by actor and critic, motion vector fed to every dense layer (§3.3.5)."""
+    """CNN on the radar image shared by actor and critic, motion vector fed to every dense layer (§3.3.5).
 
-    def __init__(self, image_size_px: int, motion_dim: int = 6, widths: tuple[int, ...] = (256, 128, 64)):
+    ``critic_state_dim`` > 0 makes the critic asymmetric: it also reads ``obs["critic_state"]``,
+    simulator truth the actor never sees (:meth:`training.avoid_env.AvoidVecEnv.critic_state`),
+    fed to each of its dense layers beside the motion vector. Only the actor is exported, so the
+    deployed policy's inputs are those of the paper."""
+
+    def __init__(self, image_size_px: int, motion_dim: int = 6, widths: tuple[int, ...] = (256, 128, 64),
+                 critic_state_dim: int = 0):
         super().__init__()
-        self.image_size_px, self.motion_dim = image_size_px, motion_dim
+        self.image_size_px, self.motion_dim, self.critic_state_dim = image_size_px, motion_dim, critic_state_dim
         self.trunk, feat_dim = conv_trunk(image_size_px)
         self.norm = Normaliser(motion_dim)
         self.actor = DenseWithSkips(feat_dim, motion_dim, widths, 2, out_std=0.01)
-        self.critic = DenseWithSkips(feat_dim, motion_dim, widths, 1, out_std=1.0)
+        self.critic = DenseWithSkips(feat_dim, motion_dim + critic_state_dim, widths, 1, out_std=1.0)
 
     def _features(self, image: torch.Tensor, motion: torch.Tensor):
         return self.trunk(image.float() / 255.0), self.norm(motion)
 
+    def _critic(self, f, m, obs) -> torch.Tensor:
+        if self.critic_state_dim:
+            m = torch.cat([m, obs["critic_state"].float()], dim=-1)
+        return self.critic(f, m).squeeze(-1)
+
     def value(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         f, m = self._features(obs["radar_image"], obs["motion"])
-        return self.critic(f, m).squeeze(-1)
+        return self._critic(f, m, obs)
 
     def distribution(self, obs: dict[str, torch.Tensor]) -> Beta:
         f, m = self._features(obs["radar_image"], obs["motion"])
@@ -162,9 +173,32 @@ class AvoidActorCritic(nn.Module):
 
     def value_and_distribution(self, obs: dict[str, torch.Tensor]):
         f, m = self._features(obs["radar_image"], obs["motion"])
-        return self.critic(f, m).squeeze(-1), Beta(*beta_params(self.actor(f, m)))
+        return self._critic(f, m, obs), Beta(*beta_params(self.actor(f, m)))
 
     def deterministic_rudder(self, radar_image: torch.Tensor, motion: torch.Tensor) -> torch.Tensor:
         f, m = self._features(radar_image, motion)
         alpha, beta = beta_params(self.actor(f, m))
         return unit_to_rudder(beta_mean(alpha, beta)).unsqueeze(-1)
+
+
+def widen_critic_inputs(state: dict, optimizer_state: dict | None, param_names: list[str], extra: int):
+    """Give a symmetric avoidance critic's saved weights ``extra`` more low-dimensional inputs
+    (an asymmetric critic resumed from a symmetric checkpoint). Each critic layer reads
+    [h, motion] and now [h, motion, critic_state]: zero columns are appended, so the critic's
+    value is unchanged until training moves them. Adam's moments of those weights get zero
+    columns too (``param_names`` in ``model.parameters()`` order). Returns both, widened."""
+    state = dict(state)
+    widened = set()
+    for name, w in list(state.items()):
+        if name.startswith("critic.") and name.endswith(".weight"):
+            state[name] = torch.cat([w, w.new_zeros(w.shape[0], extra)], dim=1)
+            widened.add(name)
+    if optimizer_state is not None:
+        optimizer_state = {"state": {k: dict(v) for k, v in optimizer_state["state"].items()},
+                           "param_groups": optimizer_state["param_groups"]}
+        for index, moments in optimizer_state["state"].items():
+            if param_names[int(index)] in widened:
+                for key in ("exp_avg", "exp_avg_sq"):
+                    m = moments[key]
+                    moments[key] = torch.cat([m, m.new_zeros(m.shape[0], extra)], dim=1)
+    return state, optimizer_state

@@ -74,6 +74,11 @@ class PPOConfig:
     short_contact_fraction: float = 0.0
     """Avoidance only: share of training encounters redrawn until the time to contact at first
     sight is under :data:`training.avoid_env.SHORT_CONTACT_S`. A curriculum; ``usv-eval`` does not."""
+    privileged_critic: bool = False
+    """Avoidance only: an asymmetric critic that also reads simulator truth
+    (:meth:`training.avoid_env.AvoidVecEnv.critic_state`: the obstacle's offset and relative
+    velocity, the hull's turn response, the time to contact). It sharpens the advantages of
+    the first few frames of an encounter; the actor, the only part exported, sees what it saw."""
     device: str = "cpu"
     torch_threads: int = 2
     checkpoint_every: int = 20
@@ -159,6 +164,8 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
         extra["slow_hull_fraction"] = cfg.slow_hull_fraction
     if cfg.task == "avoid" and cfg.short_contact_fraction:
         extra["short_contact_fraction"] = cfg.short_contact_fraction
+    if cfg.task == "avoid" and cfg.privileged_critic:
+        extra["critic_state"] = True
     if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:
         extra["actuation_delay_range_s"] = tuple(cfg.actuation_delay_range_s)
     return make_vec_env(cfg.task, n_envs or cfg.n_envs, seed=cfg.seed if seed is None else seed,
@@ -167,8 +174,15 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
 
 def make_model(cfg: PPOConfig, obs_example: dict[str, np.ndarray]) -> nn.Module:
     if cfg.task == "avoid":
-        return N.AvoidActorCritic(cfg.image_size_px, obs_example["motion"].shape[-1])
+        return N.AvoidActorCritic(cfg.image_size_px, obs_example["motion"].shape[-1],
+                                  critic_state_dim=critic_state_dim(cfg))
     return N.NavActorCritic(obs_example["obs"].shape[-1])
+
+
+def critic_state_dim(cfg: PPOConfig) -> int:
+    from training.avoid_env import CRITIC_STATE_DIM
+
+    return CRITIC_STATE_DIM if cfg.task == "avoid" and cfg.privileged_critic else 0
 
 
 VECTOR_KEY = {"goal": "obs", "circle": "obs", "avoid": "motion"}
@@ -195,7 +209,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> tuple[nn.Module, PPOCo
     ckpt = torch.load(path, map_location=device, weights_only=False)
     cfg = PPOConfig(**ckpt["config"])
     if cfg.task == "avoid":
-        model = N.AvoidActorCritic(cfg.image_size_px)
+        model = N.AvoidActorCritic(cfg.image_size_px, critic_state_dim=critic_state_dim(cfg))
     else:
         model = N.NavActorCritic(4 if cfg.task == "circle" else 3)
     model.load_state_dict(ckpt["model"])
@@ -225,8 +239,17 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     metrics_path = out_dir / "metrics.csv"
     if resume:
         ckpt = torch.load(resume, map_location=device, weights_only=False)
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
+        model_state, optimizer_state = ckpt["model"], ckpt["optimizer"]
+        saved_privileged = bool(ckpt["config"].get("privileged_critic", False))
+        if cfg.task == "avoid" and cfg.privileged_critic and not saved_privileged:
+            # a symmetric critic grows the new inputs with zero weights: the same values to start
+            names = [name for name, _ in model.named_parameters()]
+            model_state, optimizer_state = N.widen_critic_inputs(model_state, optimizer_state, names,
+                                                                 critic_state_dim(cfg))
+        elif saved_privileged and not cfg.privileged_critic:
+            raise ValueError("the checkpoint's critic reads the privileged critic state; it cannot be dropped on resume")
+        model.load_state_dict(model_state)
+        optimizer.load_state_dict(optimizer_state)
         obs_rms.load_state_dict(ckpt["obs_rms"])
         ret_rms.load_state_dict(ckpt["ret_rms"])
         global_step, start_update = ckpt["global_step"], ckpt["update"]

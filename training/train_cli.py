@@ -115,6 +115,9 @@ def main(argv=None) -> int:
     ap.add_argument("--short-contact-fraction", type=float, metavar="F",
                     help="avoid: share of training encounters redrawn until the time to contact at first sight "
                     "is under 3 s (default 0); may change on --resume")
+    ap.add_argument("--privileged-critic", action="store_true", default=None,
+                    help="avoid: the critic also reads simulator truth (obstacle offset and relative velocity, "
+                    "hull response, time to contact); the exported actor does not. May be switched on at --resume")
     ap.add_argument("--learning-rate", type=float, metavar="LR",
                     help="Adam step size before annealing (default 2e-4, Table 2); may change on --resume")
     ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
@@ -165,6 +168,8 @@ def main(argv=None) -> int:
         if not 0.0 <= args.short_contact_fraction <= 1.0:
             ap.error(f"--short-contact-fraction must lie in [0, 1], got {args.short_contact_fraction}")
         overrides["short_contact_fraction"] = args.short_contact_fraction
+    if args.privileged_critic:
+        overrides["privileged_critic"] = True
     if args.learning_rate is not None:
         if not args.learning_rate > 0:
             ap.error(f"--learning-rate must be positive, got {args.learning_rate}")
@@ -182,7 +187,7 @@ def main(argv=None) -> int:
                       if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
                                "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
                                "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction",
-                               "slow_hull_fraction", "short_contact_fraction", "n_envs", "num_steps", "minibatch_size")})
+                               "slow_hull_fraction", "short_contact_fraction", "privileged_critic", "n_envs", "num_steps", "minibatch_size")})
         if args.seed is not None:
             saved["seed"] = args.seed
         cfg = PPOConfig(**saved)
