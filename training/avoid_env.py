@@ -4,7 +4,9 @@
 Observation        ``radar_image`` uint8 [1, H, W]: the §3.3.3 encoding of the 360-beam scan
                    (history decay γ_ri = 0.8, safety disc, heading pointer), in the local
                    frame of the locked reference (north-up here, θ_ref = π/2);
-                   ``motion`` float32 [6]: [x', y', ψ', ẋ', ẏ', ψ̇'] (§3.3.3, §3.4)
+                   ``motion`` float32 [6]: [x', y', ψ', ẋ', ẏ', ψ̇'] (§3.3.3, §3.4);
+                   with ``critic_state=True`` also ``critic_state`` float32 [9], simulator
+                   truth for an asymmetric critic only (:meth:`AvoidVecEnv.critic_state`)
 Action             rudder δ ∈ [-π/2, π/2] rad, + turns to port; throttle held at 1
 Reward             r6 + 0.5·r7 + 0.5·r8 + r9 per step (§3.3.4, :mod:`training.rewards`);
                    −250 on collision, 0 on success
