@@ -59,7 +59,7 @@ def test_policy_member_matches_usv_eval_and_the_oracles_bound_the_members(tmp_pa
     assert s["oracle_return_max"]["mean_return"] >= max(m["mean_return"] for m in members)
     assert s["oracle_collision_min"]["collision_rate"] <= min(m["collision_rate"] for m in members)
     assert sum(s["oracle_return_max"]["chosen"].values()) == 24
-    assert "[11/11]" in capsys.readouterr().out
+    assert "[13/13]" in capsys.readouterr().out
 
 
 def test_bad_inputs_are_refused(tmp_path, capsys):
@@ -70,3 +70,33 @@ def test_bad_inputs_are_refused(tmp_path, capsys):
     assert "not 'avoid'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         F.main([str(circle), "--episodes", "0"])
+
+
+def test_radar_guard_fires_when_the_scan_predicts_contact():
+    """Head-on, own ship 2 m/s north, obstacle (radius 0.75) 9.5 m ahead at 1 m/s south, no
+    wind: the nearest return is 8.75 m away and falls 0.6 m a scan (3 m/s closing). After the
+    first scan the estimate is (8.15 − 1)/3 = 2.38 s: a 3 s guard fires at once, a 2 s guard
+    waits until (r − 1)/3 < 2, i.e. r < 7 m: the fourth scan (8.15, 7.55, then 6.95 m)."""
+    from sitl import vessel as V
+    from training import avoid_env as A
+
+    class Straight:
+        def act(self, obs):
+            return np.zeros(2)
+
+    env = A.AvoidVecEnv(2, seed=0, randomisation=V.NO_RANDOMISATION)
+    obs, _ = env.reset()
+    env.params.wind_speed_mps[:] = 0.0
+    env.params.hull_speed_mps[:] = 2.0
+    for i in range(2):
+        env.place(i, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
+    obs = env.observe_after_place([0, 1])
+    guard3 = F.RadarContactGuard(env, Straight(), 3.0)
+    guard2 = F.RadarContactGuard(env, Straight(), 2.0)
+    fired3, fired2 = [], []
+    for _ in range(5):
+        fired3.append(guard3.act(obs)[0] < 0)
+        fired2.append(guard2.act(obs)[1] < 0)
+        obs, *_ = env.step(np.zeros(2))     # both slots sail straight: the guards only watch
+    assert fired3 == [False, True, True, True, True]
+    assert fired2 == [False, False, False, True, True]

@@ -12,6 +12,10 @@ member              rudder
 ``scripted<D>``     :class:`~training.evaluate_avoid.ScriptedStarboardTurn` to D° (30, 60, 90)
 ``stbd<K>+policy``  full starboard for the first K control periods, then the policy
 ``port<K>+policy``  full port for the first K control periods, then the policy
+``guard<S>+policy``  the policy until the radar alone says contact is under S s away (the
+                    nearest return's range and its fall over one scan, obstacle within 60° of
+                    the bow), then the scripted 90° starboard turn; a rule a real boat could
+                    run, unlike the oracles
 ==================  =========================================================================
 
 Because every member meets the same encounters, it can say, encounter by encounter, which
@@ -39,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime import constants as C
+from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from training import evaluate_avoid as EA
 
@@ -60,6 +66,36 @@ class HoldThenPolicy:
         return np.full_like(u, self.rudder_rad) if self.t <= self.periods else u
 
 
+class RadarContactGuard:
+    """``policy`` until the scan itself predicts contact within ``trigger_s`` (range of the
+    nearest return minus R_usv, over its fall since the previous scan, the return within
+    ``bow_sector_rad`` of the bow), then :class:`~training.evaluate_avoid.ScriptedStarboardTurn`
+    for the rest of the encounter. Reads only the radar ranges and the heading change, both
+    of which a boat has."""
+
+    def __init__(self, env, policy, trigger_s: float, bow_sector_rad: float = math.radians(60.0)):
+        self.env, self.policy, self.trigger_s, self.bow_sector_rad = env, policy, trigger_s, bow_sector_rad
+        self.turn = EA.ScriptedStarboardTurn(env)
+        self.previous_range = None
+        self.latched = np.zeros(env.n_envs, bool)
+
+    def act(self, obs: dict) -> np.ndarray:
+        ranges = self.env.ranges
+        nearest = ranges.argmin(axis=1)
+        r = ranges[np.arange(len(nearest)), nearest]
+        bearing = np.abs(wrap_angle(self.env.beam_angles[nearest]))
+        if self.previous_range is not None:
+            closing_mps = (self.previous_range - r) / self.env.dt_s
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ttc = np.where(closing_mps > 0, (r - C.SAFETY_RADIUS_M) / closing_mps, np.inf)
+            self.latched |= (ttc < self.trigger_s) & (bearing < self.bow_sector_rad) & (r < C.RADAR_RANGE_M)
+        self.previous_range = r
+        return np.where(self.latched, self.turn.act(obs), self.policy.act(obs))
+
+
+GUARD_TRIGGERS_S = (2.0, 3.0)
+
+
 def family(policy) -> dict:
     """Member name → factory(env) → controller with ``act(obs)`` (table above)."""
     members = {"policy": lambda env: policy}
@@ -69,6 +105,8 @@ def family(policy) -> dict:
         members[f"stbd{k}+policy"] = lambda env, k=k: HoldThenPolicy(policy, -V.RUDDER_LIMIT_RAD, k)
     for k in PORT_PERIODS:
         members[f"port{k}+policy"] = lambda env, k=k: HoldThenPolicy(policy, V.RUDDER_LIMIT_RAD, k)
+    for t in GUARD_TRIGGERS_S:
+        members[f"guard{t:g}s+policy"] = lambda env, t=t: RadarContactGuard(env, policy, t)
     return members
 
 
@@ -171,6 +209,8 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=1000, help="encounters (default 1000)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    ap.add_argument("--members", nargs="+", metavar="NAME",
+                    help="play only these members (default all; policy is always played)")
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error(f"--episodes must be positive, got {args.episodes}")
@@ -188,6 +228,11 @@ def main(argv=None) -> int:
     ctx = types.SimpleNamespace(episodes=args.episodes, seed=args.seed, randomise=True, overrides={})
     results = {}
     members = family(policy)
+    if args.members:
+        unknown = sorted(set(args.members) - set(members))
+        if unknown:
+            ap.error(f"unknown members {unknown}; choose from {list(members)}")
+        members = {k: v for k, v in members.items() if k == "policy" or k in args.members}
     for i, (name, make) in enumerate(members.items(), 1):
         t0 = time.monotonic()
         results[name] = play(ctx, policy.image_size_px, make)
