@@ -9,6 +9,7 @@ import pytest
 
 from test_select_snapshot import eval_rate, make_checkpoint
 from training import avoid_family as F
+from training import evaluate_avoid as EA
 
 
 def test_oracles_against_hand_values():
@@ -91,8 +92,8 @@ def test_radar_guard_fires_when_the_scan_predicts_contact():
     for i in range(2):
         env.place(i, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
     obs = env.observe_after_place([0, 1])
-    guard3 = F.RadarContactGuard(env, Straight(), 3.0)
-    guard2 = F.RadarContactGuard(env, Straight(), 2.0)
+    guard3 = EA.RadarContactGuard(env, Straight(), 3.0)
+    guard2 = EA.RadarContactGuard(env, Straight(), 2.0)
     fired3, fired2 = [], []
     for _ in range(5):
         fired3.append(guard3.act(obs)[0] < 0)
@@ -100,3 +101,28 @@ def test_radar_guard_fires_when_the_scan_predicts_contact():
         obs, *_ = env.step(np.zeros(2))     # both slots sail straight: the guards only watch
     assert fired3 == [False, True, True, True, True]
     assert fired2 == [False, False, False, True, True]
+
+
+def test_usv_eval_contact_guard_row_matches_the_family_member(tmp_path, capsys):
+    """usv-eval's ``ppo+guard`` row (its own episode loop, run_encounters) and the family's
+    ``guard3s+policy`` member (avoid_family.play) collide in the same encounters."""
+    from training import evaluate as E
+
+    ckpt = make_checkpoint(tmp_path / "run" / "checkpoint.pt", "avoid", 100, 7)
+    out = tmp_path / "eval"
+    assert E.main(["avoid", "--checkpoint", str(ckpt), "--episodes", "20", "--seed", "6", "--random-only",
+                   "--contact-guard", "3", "--json", str(out / "r.json"), "--out", str(out), "--quiet"]) == 0
+    recs = json.loads((out / "r.json").read_text())["results"]
+    rows = {r["controller"]: r for r in recs if r["scenario"] == "random"}
+    assert list(rows) == ["ppo", "scripted", "ppo+guard"]
+    assert F.main([str(ckpt), "--seed", "6", "--episodes", "20", "--members", "guard3s+policy",
+                   "--out", str(tmp_path / "family")]) == 0
+    s = json.loads((tmp_path / "family" / "avoid_family_seed6.json").read_text())
+    assert rows["ppo+guard"]["metrics"]["collision_rate"] == pytest.approx(s["members"]["guard3s+policy"]["collision_rate"])
+    assert rows["ppo"]["metrics"]["collision_rate"] == pytest.approx(s["members"]["policy"]["collision_rate"])
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        E.main(["avoid", "--checkpoint", str(ckpt), "--contact-guard", "0"])
+    assert "--contact-guard must lie in (0, 10]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        F.main([str(ckpt), "--members", "nonsense"])

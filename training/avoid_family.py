@@ -43,8 +43,6 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime import constants as C
-from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from training import evaluate_avoid as EA
 
@@ -66,33 +64,6 @@ class HoldThenPolicy:
         return np.full_like(u, self.rudder_rad) if self.t <= self.periods else u
 
 
-class RadarContactGuard:
-    """``policy`` until the scan itself predicts contact within ``trigger_s`` (range of the
-    nearest return minus R_usv, over its fall since the previous scan, the return within
-    ``bow_sector_rad`` of the bow), then :class:`~training.evaluate_avoid.ScriptedStarboardTurn`
-    for the rest of the encounter. Reads only the radar ranges and the heading change, both
-    of which a boat has."""
-
-    def __init__(self, env, policy, trigger_s: float, bow_sector_rad: float = math.radians(60.0)):
-        self.env, self.policy, self.trigger_s, self.bow_sector_rad = env, policy, trigger_s, bow_sector_rad
-        self.turn = EA.ScriptedStarboardTurn(env)
-        self.previous_range = None
-        self.latched = np.zeros(env.n_envs, bool)
-
-    def act(self, obs: dict) -> np.ndarray:
-        ranges = self.env.ranges
-        nearest = ranges.argmin(axis=1)
-        r = ranges[np.arange(len(nearest)), nearest]
-        bearing = np.abs(wrap_angle(self.env.beam_angles[nearest]))
-        if self.previous_range is not None:
-            closing_mps = (self.previous_range - r) / self.env.dt_s
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ttc = np.where(closing_mps > 0, (r - C.SAFETY_RADIUS_M) / closing_mps, np.inf)
-            self.latched |= (ttc < self.trigger_s) & (bearing < self.bow_sector_rad) & (r < C.RADAR_RANGE_M)
-        self.previous_range = r
-        return np.where(self.latched, self.turn.act(obs), self.policy.act(obs))
-
-
 GUARD_TRIGGERS_S = (2.0, 3.0)
 
 
@@ -106,7 +77,7 @@ def family(policy) -> dict:
     for k in PORT_PERIODS:
         members[f"port{k}+policy"] = lambda env, k=k: HoldThenPolicy(policy, V.RUDDER_LIMIT_RAD, k)
     for t in GUARD_TRIGGERS_S:
-        members[f"guard{t:g}s+policy"] = lambda env, t=t: RadarContactGuard(env, policy, t)
+        members[f"guard{t:g}s+policy"] = lambda env, t=t: EA.RadarContactGuard(env, policy, t)
     return members
 
 

@@ -591,6 +591,8 @@ class EvalContext:
     """Navigation: the previous rudder holds this long into every step (link latency)."""
     orbit_rudder_limit_fraction: float | None = ORBIT_RUDDER_LIMIT_FRACTION
     """Circle: hulls whose orbit takes more than this share of full rudder are redrawn (None: kept)."""
+    contact_guard_s: float | None = None
+    """Avoid: also play the policy with a radar contact guard of this trigger (evaluate_avoid.RadarContactGuard)."""
     out_dir: Path = Path("out/eval")
     figures: bool = True
     progress: bool = True
@@ -873,6 +875,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="circle batches: redraw hulls whose orbit takes more than FRACTION of full rudder in "
                    f"steady state (default {ORBIT_RUDDER_LIMIT_FRACTION:g}, as training; none keeps every draw; off when "
                    "--vessel-override sets rudder_gain_per_m, hull_speed_mps, wind_speed_mps or leeway)")
+    p.add_argument("--contact-guard", type=float, metavar="S",
+                   help="avoid: also play the policy with a radar-only guard that takes over with a hard starboard "
+                   "turn once the scan predicts contact within S seconds (row 'ppo+guard')")
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -915,6 +920,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     if args.episodes < 1:
         parser.error("--episodes must be ≥ 1")
+    if args.contact_guard is not None and not 0 < args.contact_guard <= 10:
+        parser.error(f"--contact-guard must lie in (0, 10] seconds, got {args.contact_guard:g}")
     modules = list(EVALUATORS) if args.module == "all" else [args.module]
     try:
         checkpoints = resolve_checkpoints(args, modules)
@@ -937,7 +944,8 @@ def main(argv: list[str] | None = None) -> int:
                           scenario_max_steps=args.scenario_steps, los_direction=args.los_direction,
                           policy_action=args.policy_action, rudder_filter_s=args.rudder_filter,
                           actuation_delay_s=args.actuation_delay,
-                          orbit_rudder_limit_fraction=args.orbit_rudder_limit, out_dir=args.out, figures=not args.no_figures,
+                          orbit_rudder_limit_fraction=args.orbit_rudder_limit, contact_guard_s=args.contact_guard,
+                          out_dir=args.out, figures=not args.no_figures,
                           progress=not args.quiet)
         if not args.quiet:
             print(f"usv-eval: {module} ← {ctx.checkpoint}", file=sys.stderr, flush=True)

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime import constants as C
+from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from sitl.world import collision_course_start, encounter_course
 from training import avoid_env as A
@@ -85,6 +86,38 @@ class ScriptedStarboardTurn:
         dev = self.env.heading_change            # + to port
         hold = np.clip(self.gain * (-self.turn_rad - dev), -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD)
         return np.where(dev > -self.turn_rad + 0.2, -V.RUDDER_LIMIT_RAD, hold)
+
+
+class RadarContactGuard:
+    """``policy`` until the scan itself predicts contact within ``trigger_s`` (range of the
+    nearest return minus R_usv, over its fall since the previous scan, the return within
+    ``bow_sector_rad`` of the bow), then :class:`ScriptedStarboardTurn`
+    for the rest of the encounter. Reads only the radar ranges and the heading change, both
+    of which a boat has. ``usv-eval avoid --contact-guard S`` plays it beside the policy.
+    COLREGs rule 17(b) asks that last-moment action of a stand-on vessel too, and rule 17(c)
+    bars her a turn to port for a vessel on her port side: the guard turns to starboard."""
+
+    name = "ppo+guard"
+
+    def __init__(self, env, policy, trigger_s: float, bow_sector_rad: float = math.radians(60.0)):
+        self.env, self.policy, self.trigger_s, self.bow_sector_rad = env, policy, trigger_s, bow_sector_rad
+        self.turn = ScriptedStarboardTurn(env)
+        self.previous_range = None
+        self.latched = np.zeros(env.n_envs, bool)
+
+    def act(self, obs: dict) -> np.ndarray:
+        ranges = self.env.ranges
+        nearest = ranges.argmin(axis=1)
+        r = ranges[np.arange(len(nearest)), nearest]
+        bearing = np.abs(wrap_angle(self.env.beam_angles[nearest]))
+        if self.previous_range is not None:
+            closing_mps = (self.previous_range - r) / self.env.dt_s
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ttc = np.where(closing_mps > 0, (r - C.SAFETY_RADIUS_M) / closing_mps, np.inf)
+            self.latched |= (ttc < self.trigger_s) & (bearing < self.bow_sector_rad) & (r < C.RADAR_RANGE_M)
+        self.previous_range = r
+        return np.where(self.latched, self.turn.act(obs), self.policy.act(obs))
+
 
 
 def random_batch(ctx, image_size_px: int):
@@ -341,7 +374,10 @@ def evaluate_avoid(ctx) -> list[dict]:
                            "image_size_px": policy.image_size_px}
     records, batches = [], {}
     if ctx.random:
-        for make_controller in (lambda env: policy, ScriptedStarboardTurn):
+        controllers = [lambda env: policy, ScriptedStarboardTurn]
+        if ctx.contact_guard_s:
+            controllers.append(lambda env: RadarContactGuard(env, policy, ctx.contact_guard_s))
+        for make_controller in controllers:
             env, obs, hulls = random_batch(ctx, policy.image_size_px)
             controller = make_controller(env)
             eps = run_encounters(env, controller, obs)
