@@ -60,7 +60,7 @@ def test_policy_member_matches_usv_eval_and_the_oracles_bound_the_members(tmp_pa
     assert s["oracle_return_max"]["mean_return"] >= max(m["mean_return"] for m in members)
     assert s["oracle_collision_min"]["collision_rate"] <= min(m["collision_rate"] for m in members)
     assert sum(s["oracle_return_max"]["chosen"].values()) == 24
-    assert "[13/13]" in capsys.readouterr().out
+    assert "[14/14]" in capsys.readouterr().out
 
 
 def test_bad_inputs_are_refused(tmp_path, capsys):

@@ -12,10 +12,11 @@ member              rudder
 ``scripted<D>``     :class:`~training.evaluate_avoid.ScriptedStarboardTurn` to D° (30, 60, 90)
 ``stbd<K>+policy``  full starboard for the first K control periods, then the policy
 ``port<K>+policy``  full port for the first K control periods, then the policy
-``guard<S>+policy``  the policy until the radar alone says contact is under S s away (the
-                    nearest return's range and its fall over one scan, obstacle within 60° of
-                    the bow), then the scripted 90° starboard turn; a rule a real boat could
-                    run, unlike the oracles
+``guard<S>+policy``  S = 2, 3, 4 s: the policy until the radar alone says contact is under S s
+                    away (the nearest return's range and its fall over one scan, obstacle
+                    within 60° of the bow), then the scripted 90° starboard turn
+                    (:class:`~training.evaluate_avoid.RadarContactGuard`); a rule a real boat
+                    could run, unlike the oracles
 ==================  =========================================================================
 
 Because every member meets the same encounters, it can say, encounter by encounter, which
@@ -64,7 +65,7 @@ class HoldThenPolicy:
         return np.full_like(u, self.rudder_rad) if self.t <= self.periods else u
 
 
-GUARD_TRIGGERS_S = (2.0, 3.0)
+GUARD_TRIGGERS_S = (2.0, 3.0, 4.0)
 
 
 def family(policy) -> dict:
