@@ -228,22 +228,26 @@ def test_short_contact_fraction_redraws_that_share_under_three_seconds():
     natural = _stepped_contact_within(plain, A.SHORT_CONTACT_S).mean()
     assert 0.37 < natural < 0.47
     assert abs(_stepped_contact_within(mixed, A.SHORT_CONTACT_S).mean() - (natural + 0.5 * (1 - natural))) < 0.04
-    # the hulls are drawn as before: the curriculum redraws only the obstacle
-    assert mixed.params.hull_speed_mps.min() >= 1.5 and mixed.params.hull_speed_mps.max() <= 3.0
+    # the hulls are drawn as before, from the same streams: the curriculum redraws only the obstacle
+    for f in ("hull_speed_mps", "rudder_gain_per_m", "yaw_time_constant_s", "wind_speed_mps"):
+        assert np.array_equal(getattr(mixed.params, f), getattr(plain.params, f))
     with pytest.raises(ValueError, match="short_contact_fraction"):
         A.AvoidVecEnv(1, short_contact_fraction=-0.1)
 
 
 def test_curricula_off_leave_the_evaluation_draw_unchanged():
-    """With both curricula at 0 no extra random numbers are drawn: the same seed gives the same
-    encounters as an env built without them (what usv-eval builds)."""
+    """With both curricula at 0 no extra random numbers are drawn: seed 9 gives the encounters
+    that the environment drew before the curricula existed (values pinned from commit 58236b3,
+    what usv-eval's seed-0 figures of sessions 2-5 were measured on)."""
     a = A.AvoidVecEnv(64, seed=9, image_size_px=16)
     a.reset()
-    b = A.AvoidVecEnv(64, seed=9, image_size_px=16, slow_hull_fraction=0.0, short_contact_fraction=0.0)
-    b.reset()
+    assert a.obstacle_xy[:3].ravel() == pytest.approx([-3.438542, 7.914734, 0.042043, 10.18651, -0.827626, 10.092876],
+                                                      abs=1e-6)
+    assert float(a.obstacle_xy.sum()) == pytest.approx(570.8755323020437, rel=1e-12)
+    assert float(a.params.hull_speed_mps.sum()) == pytest.approx(143.205992385288, rel=1e-12)
+    assert a.encounter[:8].tolist() == [3, 1, 0, 1, 0, 2, 0, 0]
     c = A.AvoidVecEnv(64, seed=9, image_size_px=16, short_contact_fraction=0.3)
     c.reset()
-    assert np.array_equal(a.obstacle_xy, b.obstacle_xy) and np.array_equal(a.params.hull_speed_mps, b.params.hull_speed_mps)
     assert not np.array_equal(a.obstacle_xy, c.obstacle_xy)
 
 

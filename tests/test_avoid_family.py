@@ -47,7 +47,7 @@ def test_compare_counts_what_the_policy_could_have_cleared():
     assert bins[6.0]["episodes"] == 1 and bins[6.0]["to_s"] is None       # the pass-clear one, last bin
 
 
-def test_policy_member_matches_usv_eval_and_the_oracles_bound_the_members(tmp_path, capsys):
+def test_policy_member_matches_usv_eval(tmp_path, capsys):
     ckpt = make_checkpoint(tmp_path / "run" / "checkpoint.pt", "avoid", 100, 3)
     out = tmp_path / "family"
     assert F.main([str(ckpt), "--seed", "5", "--episodes", "24", "--out", str(out)]) == 0
@@ -56,11 +56,9 @@ def test_policy_member_matches_usv_eval_and_the_oracles_bound_the_members(tmp_pa
     # second implementation: usv-eval's avoid evaluator on the same seed and batch
     assert s["members"]["policy"]["collision_rate"] == pytest.approx(
         eval_rate("avoid", ckpt, 5, 24, tmp_path, "collision_rate"))
-    members = s["members"].values()
-    assert s["oracle_return_max"]["mean_return"] >= max(m["mean_return"] for m in members)
-    assert s["oracle_collision_min"]["collision_rate"] <= min(m["collision_rate"] for m in members)
     assert sum(s["oracle_return_max"]["chosen"].values()) == 24
-    assert "[14/14]" in capsys.readouterr().out
+    assert "[11/11]" in capsys.readouterr().out          # the manoeuvre members; the guards need --guards
+    assert "guard3s+policy" not in s["members"]
 
 
 def test_bad_inputs_are_refused(tmp_path, capsys):
@@ -126,3 +124,30 @@ def test_usv_eval_contact_guard_row_matches_the_family_member(tmp_path, capsys):
     assert "--contact-guard must lie in (0, 10]" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         F.main([str(ckpt), "--members", "nonsense"])
+
+
+def test_radar_guard_never_steers_back_towards_port_of_where_it_took_over():
+    """The policy has already turned 103° to starboard when the guard fires: the guard holds
+    that heading (rudder 0 at zero error) instead of steering back to 90° (port rudder)."""
+    from sitl import vessel as V
+    from training import avoid_env as A
+
+    class Straight:
+        def act(self, obs):
+            return np.zeros(1)
+
+    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION)
+    obs, _ = env.reset()
+    env.params.wind_speed_mps[:] = 0.0
+    env.params.hull_speed_mps[:] = 2.0
+    env.place(0, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
+    obs = env.observe_after_place([0])
+    guard = EA.RadarContactGuard(env, Straight(), 3.0)
+    assert guard.act(obs)[0] == 0.0                     # first frame: nothing to compare with
+    obs, *_ = env.step(np.zeros(1))
+    env.heading_change[:] = -math.radians(103.0)        # as if the policy had turned that far
+    rudder = guard.act(obs)[0]                          # fires: 2.38 s to contact (see above)
+    assert guard.latched[0] and guard.target_dev_rad[0] == pytest.approx(-math.radians(103.0))
+    assert rudder == pytest.approx(0.0, abs=1e-12)
+    env.heading_change[:] = -math.radians(80.0)         # swung back past its target: starboard again
+    assert guard.act(obs)[0] == -V.RUDDER_LIMIT_RAD

@@ -1,6 +1,7 @@
 """PPO pieces against hand computations, and a smoke training run of the whole loop."""
 
 import csv
+import dataclasses
 import math
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 import torch
 
 from training import networks as N
+from training import ppo
 from training.ppo import PPOConfig, RunningMeanStd, compute_gae, load_policy
 from training.train_cli import main as train_main
 
@@ -232,3 +234,7 @@ def test_privileged_critic_switched_on_at_resume_trains_and_cannot_be_dropped(tm
     assert cfg.privileged_critic and model.critic_state_dim == CRITIC_STATE_DIM
     assert train_main([*base, "--steps", "384", "--resume"]) == 0          # stays on without the flag
     assert load_policy(out / "checkpoint.pt")[1].privileged_critic
+    # the library refuses to resume it with a symmetric critic (the CLI cannot ask for that)
+    cfg_off = PPOConfig(**{**dataclasses.asdict(cfg), "privileged_critic": False, "total_steps": 512})
+    with pytest.raises(ValueError, match="cannot be dropped"):
+        ppo.train(cfg_off, tmp_path / "elsewhere", resume=out / "checkpoint.pt", progress=False)

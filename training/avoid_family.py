@@ -5,19 +5,19 @@ batch of encounters (the ``usv-eval avoid`` batch of that seed) once per member 
 family of controllers built around the policy, and keeps every encounter's return (the
 environment's reward, §3.3.4, undiscounted) and outcome:
 
-==================  =========================================================================
-member              rudder
-==================  =========================================================================
-``policy``          the checkpoint's deterministic rudder (Beta mean, as exported)
-``scripted<D>``     :class:`~training.evaluate_avoid.ScriptedStarboardTurn` to D° (30, 60, 90)
-``stbd<K>+policy``  full starboard for the first K control periods, then the policy
-``port<K>+policy``  full port for the first K control periods, then the policy
-``guard<S>+policy``  S = 2, 3, 4 s: the policy until the radar alone says contact is under S s
-                    away (the nearest return's range and its fall over one scan, obstacle
-                    within 60° of the bow), then the scripted 90° starboard turn
-                    (:class:`~training.evaluate_avoid.RadarContactGuard`); a rule a real boat
-                    could run, unlike the oracles
-==================  =========================================================================
+=====================  ======================================================================
+member                 rudder
+=====================  ======================================================================
+``policy``             the checkpoint's deterministic rudder (Beta mean, as exported)
+``scripted<D>``        :class:`~training.evaluate_avoid.ScriptedStarboardTurn` to D° (30, 60, 90)
+``stbd<K>+policy``     full starboard for the first K control periods (3, 6, 10, 15), then the
+                       policy
+``port<K>+policy``     full port for the first K control periods (3, 6, 10), then the policy
+``guard<S>s+policy``   with ``--guards``, S = 2, 3, 4: the policy until the radar alone says
+                       contact is under S s away, then a hard starboard turn
+                       (:class:`~training.evaluate_avoid.RadarContactGuard`); a rule a real
+                       boat could run, unlike the oracles
+=====================  ======================================================================
 
 Because every member meets the same encounters, it can say, encounter by encounter, which
 behaviour the reward pays best. Two per-encounter oracles summarise that (they use the
@@ -56,29 +56,30 @@ PORT_PERIODS = (3, 6, 10)
 class HoldThenPolicy:
     """A fixed rudder for the first ``periods`` control periods of each encounter, then ``policy``."""
 
-    def __init__(self, policy, rudder_rad: float, periods: int):
-        self.policy, self.rudder_rad, self.periods, self.t = policy, rudder_rad, periods, 0
+    def __init__(self, env, policy, rudder_rad: float, periods: int):
+        self.env, self.policy, self.rudder_rad, self.periods = env, policy, rudder_rad, periods
 
     def act(self, obs: dict) -> np.ndarray:
         u = self.policy.act(obs)
-        self.t += 1
-        return np.full_like(u, self.rudder_rad) if self.t <= self.periods else u
+        return np.where(self.env.steps < self.periods, self.rudder_rad, u)     # steps: periods flown so far
 
 
 GUARD_TRIGGERS_S = (2.0, 3.0, 4.0)
 
 
-def family(policy) -> dict:
-    """Member name → factory(env) → controller with ``act(obs)`` (table above)."""
+def family(policy, guards: bool = False) -> dict:
+    """Member name → factory(env) → controller with ``act(obs)`` (table above); the guard
+    members only with ``guards``, as they answer another question than the oracles."""
     members = {"policy": lambda env: policy}
     for deg in SCRIPTED_TURNS_DEG:
         members[f"scripted{deg}"] = lambda env, d=deg: EA.ScriptedStarboardTurn(env, turn_deg=d)
     for k in STARBOARD_PERIODS:
-        members[f"stbd{k}+policy"] = lambda env, k=k: HoldThenPolicy(policy, -V.RUDDER_LIMIT_RAD, k)
+        members[f"stbd{k}+policy"] = lambda env, k=k: HoldThenPolicy(env, policy, -V.RUDDER_LIMIT_RAD, k)
     for k in PORT_PERIODS:
-        members[f"port{k}+policy"] = lambda env, k=k: HoldThenPolicy(policy, V.RUDDER_LIMIT_RAD, k)
-    for t in GUARD_TRIGGERS_S:
-        members[f"guard{t:g}s+policy"] = lambda env, t=t: EA.RadarContactGuard(env, policy, t)
+        members[f"port{k}+policy"] = lambda env, k=k: HoldThenPolicy(env, policy, V.RUDDER_LIMIT_RAD, k)
+    if guards:
+        for t in GUARD_TRIGGERS_S:
+            members[f"guard{t:g}s+policy"] = lambda env, t=t: EA.RadarContactGuard(env, policy, t)
     return members
 
 
@@ -139,7 +140,7 @@ def compare(results: dict[str, dict]) -> dict:
     bins = []
     edges = EA.TIME_TO_CONTACT_BINS_S
     for lo, hi in zip(edges, edges[1:]):
-        m = (ttc >= lo) & ((ttc < hi) | (hi == math.inf))
+        m = EA.in_time_to_contact_bin(ttc, lo, hi)
         bins.append({"from_s": lo, "to_s": None if hi == math.inf else hi, "episodes": int(m.sum()),
                      "collisions": {k: int(results[k]["collision"][m].sum()) for k in names}
                      | {"oracle_return_max": int(collisions[pick["return_max"], cols][m].sum())},
@@ -182,7 +183,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ap.add_argument("--members", nargs="+", metavar="NAME",
-                    help="play only these members (default all; policy is always played)")
+                    help="play only these members, guards included (default: every manoeuvre member; the policy "
+                    "is always played)")
+    ap.add_argument("--guards", action="store_true", help="also play the guard members guard2s/3s/4s+policy")
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error(f"--episodes must be positive, got {args.episodes}")
@@ -199,8 +202,10 @@ def main(argv=None) -> int:
         return 2
     ctx = types.SimpleNamespace(episodes=args.episodes, seed=args.seed, randomise=True, overrides={})
     results = {}
-    members = family(policy)
-    if args.members:
+    members = family(policy, guards=True)
+    if not args.members:
+        members = family(policy, guards=args.guards)
+    else:
         unknown = sorted(set(args.members) - set(members))
         if unknown:
             ap.error(f"unknown members {unknown}; choose from {list(members)}")

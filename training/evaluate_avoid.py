@@ -91,33 +91,46 @@ class ScriptedStarboardTurn:
 class RadarContactGuard:
     """``policy`` until the scan itself predicts contact within ``trigger_s`` (range of the
     nearest return minus R_usv, over its fall since the previous scan, the return within
-    ``bow_sector_rad`` of the bow), then :class:`ScriptedStarboardTurn`
-    for the rest of the encounter. Reads only the radar ranges and the heading change, both
-    of which a boat has. ``usv-eval avoid --contact-guard S`` plays it beside the policy.
-    COLREGs rule 17(b) asks that last-moment action of a stand-on vessel too, and rule 17(c)
-    bars her a turn to port for a vessel on her port side: the guard turns to starboard."""
+    ``bow_sector_rad`` of the bow); from then on to the end of the encounter, full starboard
+    rudder until the heading lies ``turn_deg`` to starboard of the locked reference, or of
+    where the policy had already turned if that is further, then hold it (P on the heading
+    error, as :class:`ScriptedStarboardTurn`). Reads only the radar ranges and the heading
+    change, both of which a boat has. ``usv-eval avoid --contact-guard S`` plays it beside
+    the policy. COLREGs rule 17(b) asks that last-moment action of a stand-on vessel too, and
+    rule 17(c) bars her a turn to port for a vessel on her port side: the guard turns to
+    starboard. Each slot's guard restarts at its encounter's first frame."""
 
     name = "ppo+guard"
 
-    def __init__(self, env, policy, trigger_s: float, bow_sector_rad: float = math.radians(60.0)):
+    def __init__(self, env, policy, trigger_s: float, bow_sector_rad: float = math.radians(60.0),
+                 turn_deg: float = 90.0, gain_per_rad: float = 3.0):
         self.env, self.policy, self.trigger_s, self.bow_sector_rad = env, policy, trigger_s, bow_sector_rad
-        self.turn = ScriptedStarboardTurn(env)
-        self.previous_range = None
+        self.turn_rad, self.gain = math.radians(turn_deg), gain_per_rad
+        self.previous_range = np.full(env.n_envs, np.nan)
         self.latched = np.zeros(env.n_envs, bool)
+        self.target_dev_rad = np.zeros(env.n_envs)
+        """Heading change (+ to port) the guard steers to once latched: −turn, or further to starboard."""
 
     def act(self, obs: dict) -> np.ndarray:
-        ranges = self.env.ranges
+        env = self.env
+        first = env.steps == 0                  # a new encounter in the slot: forget the last one
+        self.latched[first] = False
+        self.previous_range[first] = np.nan
+        ranges = env.ranges
         nearest = ranges.argmin(axis=1)
         r = ranges[np.arange(len(nearest)), nearest]
-        bearing = np.abs(wrap_angle(self.env.beam_angles[nearest]))
-        if self.previous_range is not None:
-            closing_mps = (self.previous_range - r) / self.env.dt_s
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ttc = np.where(closing_mps > 0, (r - C.SAFETY_RADIUS_M) / closing_mps, np.inf)
-            self.latched |= (ttc < self.trigger_s) & (bearing < self.bow_sector_rad) & (r < C.RADAR_RANGE_M)
+        bearing = np.abs(wrap_angle(env.beam_angles[nearest]))
+        closing_mps = (self.previous_range - r) / env.dt_s          # NaN on a first frame: no trigger
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ttc = np.where(closing_mps > 0, (r - C.SAFETY_RADIUS_M) / closing_mps, np.inf)
+        fire = ~self.latched & (ttc < self.trigger_s) & (bearing < self.bow_sector_rad) & (r < C.RADAR_RANGE_M)
+        self.target_dev_rad[fire] = np.minimum(-self.turn_rad, env.heading_change[fire])
+        self.latched |= fire
         self.previous_range = r
-        return np.where(self.latched, self.turn.act(obs), self.policy.act(obs))
-
+        dev = env.heading_change
+        hold = np.clip(self.gain * (self.target_dev_rad - dev), -V.RUDDER_LIMIT_RAD, V.RUDDER_LIMIT_RAD)
+        guard_rudder = np.where(dev > self.target_dev_rad + 0.2, -V.RUDDER_LIMIT_RAD, hold)
+        return np.where(self.latched, guard_rudder, self.policy.act(obs))
 
 
 def random_batch(ctx, image_size_px: int):
@@ -195,6 +208,12 @@ TIME_TO_CONTACT_BINS_S = (0.0, 2.0, 3.0, 4.0, 6.0, math.inf)
 """Edges of the time-to-contact-at-first-sight bins of :func:`collision_by_time_to_contact`."""
 
 
+def in_time_to_contact_bin(t_s, lo: float, hi: float):
+    """Whether times ``t_s`` (scalar or array) fall in [lo, hi); the last bin (hi = inf) also
+    holds inf, the encounters that would pass clear."""
+    return (lo <= t_s) & ((t_s < hi) | (hi == math.inf))
+
+
 def collision_by_time_to_contact(records: list[dict], edges=TIME_TO_CONTACT_BINS_S) -> list[dict]:
     """Collisions per bin of the time the radar horizon left (``time_to_contact_s`` at the
     encounter's first frame): where in that range an avoidance fails. The last bin also holds
@@ -202,7 +221,7 @@ def collision_by_time_to_contact(records: list[dict], edges=TIME_TO_CONTACT_BINS
     ``time_to_contact_s`` reads null, as does the rate of an empty bin."""
     out = []
     for lo, hi in zip(edges, edges[1:]):
-        rs = [r for r in records if lo <= r["time_to_contact_s"] and (r["time_to_contact_s"] < hi or hi == math.inf)]
+        rs = [r for r in records if in_time_to_contact_bin(r["time_to_contact_s"], lo, hi)]
         out.append({"from_s": lo, "to_s": hi, "episodes": len(rs), "collisions": sum(r["collision"] for r in rs),
                     "collision_rate": float(np.mean([r["collision"] for r in rs])) if rs else float("nan")})
     return out
