@@ -77,8 +77,9 @@ class PPOConfig:
     privileged_critic: bool = False
     """Avoidance only: an asymmetric critic that also reads simulator truth
     (:meth:`training.avoid_env.AvoidVecEnv.critic_state`: the obstacle's offset and relative
-    velocity, the hull's turn response, the time to contact). It sharpens the advantages of
-    the first few frames of an encounter; the actor, the only part exported, sees what it saw."""
+    velocity, the hull's turn response, the time to contact), meant to sharpen the advantages
+    of an encounter's first frames (not shown by a run yet); the actor, the only part
+    exported, sees what it saw."""
     device: str = "cpu"
     torch_threads: int = 2
     checkpoint_every: int = 20
