@@ -71,25 +71,34 @@ def test_bad_inputs_are_refused(tmp_path, capsys):
         F.main([str(circle), "--episodes", "0"])
 
 
+class Straight:
+    """A stand-in policy that holds the rudder amidships, so the guard alone decides."""
+
+    def act(self, obs):
+        return np.zeros(len(obs["motion"]))
+
+
+def head_on_env(n: int):
+    """``n`` slots of one head-on encounter on the nominal hull, no wind: own ship 2 m/s north,
+    obstacle (radius 0.75) 9.5 m ahead at 1 m/s south; the env and its first observation."""
+    from sitl import vessel as V
+    from training import avoid_env as A
+
+    env = A.AvoidVecEnv(n, seed=0, randomisation=V.NO_RANDOMISATION)
+    env.reset()
+    env.params.wind_speed_mps[:] = 0.0
+    env.params.hull_speed_mps[:] = 2.0
+    for i in range(n):
+        env.place(i, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
+    return env, env.observe_after_place(list(range(n)))
+
+
 def test_radar_guard_fires_when_the_scan_predicts_contact():
     """Head-on, own ship 2 m/s north, obstacle (radius 0.75) 9.5 m ahead at 1 m/s south, no
     wind: the nearest return is 8.75 m away and falls 0.6 m a scan (3 m/s closing). After the
     first scan the estimate is (8.15 − 1)/3 = 2.38 s: a 3 s guard fires at once, a 2 s guard
     waits until (r − 1)/3 < 2, i.e. r < 7 m: the fourth scan (8.15, 7.55, then 6.95 m)."""
-    from sitl import vessel as V
-    from training import avoid_env as A
-
-    class Straight:
-        def act(self, obs):
-            return np.zeros(2)
-
-    env = A.AvoidVecEnv(2, seed=0, randomisation=V.NO_RANDOMISATION)
-    obs, _ = env.reset()
-    env.params.wind_speed_mps[:] = 0.0
-    env.params.hull_speed_mps[:] = 2.0
-    for i in range(2):
-        env.place(i, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
-    obs = env.observe_after_place([0, 1])
+    env, obs = head_on_env(2)
     guard3 = EA.RadarContactGuard(env, Straight(), 3.0)
     guard2 = EA.RadarContactGuard(env, Straight(), 2.0)
     fired3, fired2 = [], []
@@ -130,18 +139,8 @@ def test_radar_guard_never_steers_back_towards_port_of_where_it_took_over():
     """The policy has already turned 103° to starboard when the guard fires: the guard holds
     that heading (rudder 0 at zero error) instead of steering back to 90° (port rudder)."""
     from sitl import vessel as V
-    from training import avoid_env as A
 
-    class Straight:
-        def act(self, obs):
-            return np.zeros(1)
-
-    env = A.AvoidVecEnv(1, seed=0, randomisation=V.NO_RANDOMISATION)
-    obs, _ = env.reset()
-    env.params.wind_speed_mps[:] = 0.0
-    env.params.hull_speed_mps[:] = 2.0
-    env.place(0, A.HEAD_ON, (0.0, 9.5), -math.pi / 2, 1.0, 0.75, own_speed_mps=2.0)
-    obs = env.observe_after_place([0])
+    env, obs = head_on_env(1)
     guard = EA.RadarContactGuard(env, Straight(), 3.0)
     assert guard.act(obs)[0] == 0.0                     # first frame: nothing to compare with
     obs, *_ = env.step(np.zeros(1))
