@@ -337,7 +337,7 @@ def export_policy(checkpoint_path, onnx_path, *, opset: int = DEFAULT_OPSET, mod
     finally:
         tmp.unlink(missing_ok=True)
 
-    return {
+    record = {
         "module": module,
         "file": onnx_path.name,
         "path": str(onnx_path),
@@ -365,6 +365,11 @@ def export_policy(checkpoint_path, onnx_path, *, opset: int = DEFAULT_OPSET, mod
         "exported_utc": _utc_now(),
         "metadata": meta,
     }
+    distilled = (ckpt.get("extra") or {}).get("distillation")
+    if distilled:      # usv-distill fine-tuned the PPO policy: training_command made its teacher
+        record["distillation"] = {k: distilled.get(k) for k in ("command", "teacher", "teacher_sha256",
+                                                                "teacher_global_step", "config", "iterations")}
+    return record
 
 
 # ========================================================================= manifest
