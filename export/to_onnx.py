@@ -367,8 +367,9 @@ def export_policy(checkpoint_path, onnx_path, *, opset: int = DEFAULT_OPSET, mod
     }
     distilled = (ckpt.get("extra") or {}).get("distillation")
     if distilled:      # usv-distill fine-tuned the PPO policy: training_command made its teacher
-        record["distillation"] = {k: distilled.get(k) for k in ("command", "teacher", "teacher_sha256",
-                                                                "teacher_global_step", "config", "iterations")}
+        record["distillation"] = {k: distilled[k] for k in ("command", "command_note", "teacher", "teacher_sha256",
+                                                            "teacher_global_step", "config", "iterations")
+                                  if k in distilled}
     return record
 
 

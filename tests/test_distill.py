@@ -165,3 +165,23 @@ def test_the_recorded_command_reproduces_the_config(tmp_path):
     assert args.seed == 9 and args.teacher == "t.pt" and str(args.out) == str(tmp_path / "o")
     assert args.episodes == D.DistillConfig().episodes_per_iteration
     assert D.command(D.DistillConfig(), tmp_path / "o").split()[5:] == []      # defaults: no flags
+
+
+def test_usv_eval_avoid_records_the_checkpoint_hash_the_manifest_compares(tmp_path):
+    """usv-eval avoid writes the checkpoint's sha256 (hashlib here), so an export given that
+    results file can say the evaluated checkpoint is the exported one."""
+    import hashlib
+    import json
+
+    from export import to_onnx as X
+    from training import evaluate as E
+
+    ckpt = make_checkpoint(tmp_path / "avoid" / "checkpoint.pt", "avoid", 10, 0)
+    res = tmp_path / "r.json"
+    assert E.main(["avoid", "--checkpoint", str(ckpt), "--episodes", "4", "--random-only", "--no-figures",
+                   "--quiet", "--json", str(res)]) == 0
+    recorded = json.loads(res.read_text())["checkpoints"]["avoid"]["sha256"]
+    assert recorded == hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    rec = X.export_policy(ckpt, tmp_path / "models" / "avoid.onnx", parity_samples=10)
+    manifest = json.loads(X.write_manifest(tmp_path / "models", [rec], eval_json=res).read_text())
+    assert manifest["modules"]["avoid"]["evaluation"]["checkpoint_matches"] is True

@@ -389,8 +389,10 @@ def plot_time_to_contact(batches: dict[str, list[dict]], path: Path) -> str:
 def evaluate_avoid(ctx) -> list[dict]:
     """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
     policy = AvoidPolicy(ctx.checkpoint, ctx.policy_action)
-    ctx.checkpoint_info = {"path": str(ctx.checkpoint), "global_step": policy.global_step,
-                           "image_size_px": policy.image_size_px}
+    from runtime.policy import file_sha256
+
+    ctx.checkpoint_info = {"path": str(ctx.checkpoint), "sha256": file_sha256(ctx.checkpoint),
+                           "global_step": policy.global_step, "image_size_px": policy.image_size_px}
     records, batches = [], {}
     if ctx.random:
         controllers = [lambda env: policy, ScriptedStarboardTurn]
