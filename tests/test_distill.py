@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from test_avoid_family import head_on_env
-from test_select_snapshot import make_checkpoint
+from test_select_snapshot import eval_rate, make_checkpoint
+from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from training import distill as D
 from training import evaluate_avoid as EA
@@ -77,6 +78,22 @@ def test_loss_against_a_hand_computation(tmp_path):
         total2, parts2 = D.distillation_loss(model, b, cfg, value_var=2.0)
     assert parts2["value_loss"] == pytest.approx(0.5, rel=1e-5)
     assert float(total2) == pytest.approx(expected + 0.5 * 0.5, rel=1e-5)
+    # a teacher twice as concentrated in α: the KL term is kl_coef · mean over the frames the guard
+    # has not taken over, KL(Beta(2α, β) ‖ Beta(α, β)) written out with log-gamma and digamma
+    b["value"] = b["value"] - 1.0
+    a_t, b_t = 2 * b["alpha"], b["beta"]
+    b["alpha"] = a_t
+    with torch.no_grad():
+        total3, parts3 = D.distillation_loss(model, b, cfg, value_var=2.0)
+        dist = model.distribution({"radar_image": b["radar_image"], "motion": b["motion"]})
+    a_s, b_s = dist.concentration1, dist.concentration0
+    lg, dg = torch.lgamma, torch.digamma
+    kl = (lg(a_t + b_t) - lg(a_t) - lg(b_t) - lg(a_s + b_s) + lg(a_s) + lg(b_s)
+          + (a_t - a_s) * (dg(a_t) - dg(a_t + b_t)) + (b_t - b_s) * (dg(b_t) - dg(a_t + b_t)))
+    free = (~b["latched"]).float()
+    assert float(kl.min()) > 0
+    assert parts3["kl"] == pytest.approx(float((free * kl).mean()), rel=1e-4)
+    assert float(total3) == pytest.approx(expected + 0.5 * float((free * kl).mean()), rel=1e-4)
 
 
 def test_fit_moves_the_students_rudder_to_the_labels(tmp_path):
@@ -99,7 +116,7 @@ def test_fit_moves_the_students_rudder_to_the_labels(tmp_path):
     err_after = float((after[lat] + V.RUDDER_LIMIT_RAD).abs().mean())
     assert err_before > 1.0                      # an untrained actor sits near amidships
     assert err_after < 0.5 * err_before
-    assert float((value - b["value"]).abs().max()) < 0.5 * float(b["value"].std() + 1.0)
+    assert float((value - b["value"]).abs().max()) < 0.1      # untrained values are O(1); without the term: ~0.9
 
 
 def test_a_small_run_end_to_end(tmp_path):
@@ -111,7 +128,6 @@ def test_a_small_run_end_to_end(tmp_path):
     with open(out / "distill.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert [r["flown"] for r in rows] == ["teacher", "student"]
-    assert all(int(r["episodes"]) == 12 for r in rows)
     # the step count: the teacher's 1000 plus every env step flown (slots per step)
     ckpt = torch.load(last, weights_only=False)
     assert ckpt["global_step"] == int(rows[-1]["global_step"])
@@ -122,14 +138,14 @@ def test_a_small_run_end_to_end(tmp_path):
     assert ckpt["extra"]["distillation"]["teacher"] == str(teacher)
     assert len(ckpt["extra"]["distillation"]["iterations"]) == 2
     assert (out / "distill.png").stat().st_size > 0
-    # the student's validation figure is what usv-eval's own batch gives
-    policy = EA.AvoidPolicy(last)
-    import types
-    env, obs, _ = EA.random_batch(types.SimpleNamespace(episodes=8, seed=5, randomise=True, overrides={}), 16)
-    eps = EA.run_encounters(env, policy, obs)
-    assert sum(e["collision"] for e in eps) == int(rows[-1]["val_collisions"])
+    # the student's validation figure is what the usv-eval CLI reports on that batch
+    rate = eval_rate("avoid", last, 5, 8, tmp_path, "collision_rate")
+    assert round(rate * 8) == int(rows[-1]["val_collisions"])
     for name in (f"checkpoint_{r['global_step']}.pt" for r in rows):
         assert (out / name).is_file()
+    assert last.read_bytes() == (out / f"checkpoint_{rows[-1]['global_step']}.pt").read_bytes()
+    assert ckpt["extra"]["distillation"]["teacher_val_collisions"] == round(
+        eval_rate("avoid", teacher, 5, 8, tmp_path, "collision_rate") * 8)
     # the export keeps the teacher's usv-train command and adds how the student was made
     from export import to_onnx as X
     rec = X.export_policy(last, tmp_path / "avoid.onnx", parity_samples=20)
@@ -141,6 +157,47 @@ def test_a_small_run_end_to_end(tmp_path):
     assert "distillation" not in plain
 
 
+def test_scored_encounters_are_each_slots_first_ones(tmp_path):
+    """With as many slots as encounters, the flown teacher's collisions are those of each slot's
+    first encounter: usv-eval's episode loop (run_encounters), flying policy + guard on an env
+    seeded with the same seeds, gives the same count."""
+    from sitl.vessel import VesselRandomisation
+    from training import avoid_env as A
+
+    path = make_checkpoint(tmp_path / "t.pt", "avoid", 10, 3)
+    model, _, _ = load_policy(path)
+    cfg = D.DistillConfig(teacher=str(path), episodes_per_iteration=40, slots=40, trigger_s=3.0)
+    data, outcome = D.collect(model, model, cfg, 16, 0, fly_teacher=True, progress=False)
+    env = A.AvoidVecEnv(40, seed=np.random.SeedSequence([cfg.seed, 7919, 0]).spawn(40),
+                        randomisation=VesselRandomisation(), image_size_px=16)
+    obs, _ = env.reset()
+    eps = EA.run_encounters(env, EA.RadarContactGuard(env, EA.AvoidPolicy(path), 3.0), obs)
+    assert outcome["episodes"] == 40
+    assert outcome["collisions"] == sum(e["collision"] for e in eps)
+    assert 0 < outcome["collisions"] < 40           # an untrained policy: some, not all
+
+
+def test_student_iterations_fly_the_student(tmp_path):
+    """A student whose rudder sits near full port (actor bias) drives the own ship's heading far
+    to port of the reference when it is flown; the teacher's frames of the same encounters
+    (guard turns to starboard only) never get there."""
+    path = make_checkpoint(tmp_path / "t.pt", "avoid", 10, 0)
+    teacher, _, _ = load_policy(path)
+    student, _, _ = load_policy(path)
+    with torch.no_grad():
+        student.actor.out.bias.copy_(torch.tensor([8.0, -8.0]))      # α ≫ β: Beta mean → 1, full port
+    cfg = D.DistillConfig(teacher=str(path), episodes_per_iteration=8, slots=8)
+    flown_student, _ = D.collect(teacher, student, cfg, 16, 1, fly_teacher=False, progress=False)
+    flown_teacher, _ = D.collect(teacher, student, cfg, 16, 1, fly_teacher=True, progress=False)
+    def heading_port(d):       # ψ' − π/2: the heading's deviation from the reference, + to port
+        return float(np.max(wrap_angle(d["motion"][:, 2] - math.pi / 2)))
+
+    assert heading_port(flown_student) > 1.0
+    assert heading_port(flown_teacher) < 0.5
+    # the labels are the teacher's in both
+    assert np.all(flown_student["target_rudder"] <= V.RUDDER_LIMIT_RAD)
+
+
 def test_bad_inputs_are_refused(tmp_path, capsys):
     assert D.main(["--teacher", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
@@ -150,6 +207,20 @@ def test_bad_inputs_are_refused(tmp_path, capsys):
     avoid = make_checkpoint(tmp_path / "a.pt", "avoid", 10, 0)
     assert D.main(["--teacher", str(avoid), "--out", str(tmp_path / "o2"), "--trigger", "0"]) == 2
     assert "trigger_s" in capsys.readouterr().err
+    bad = tmp_path / "junk.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert D.main(["--teacher", str(bad), "--out", str(tmp_path / "o4")]) == 2
+    assert "not a readable checkpoint" in capsys.readouterr().err
+    assert D.main(["--teacher", str(avoid), "--out", str(tmp_path / "o5"), "--val-episodes", "0"]) == 2
+    assert "val_episodes must be at least 1" in capsys.readouterr().err
+    assert D.main(["--teacher", str(avoid), "--out", str(tmp_path / "o6"), "--episodes", "10", "--slots", "4"]) == 2
+    assert "multiple of the slots" in capsys.readouterr().err
+    student = tmp_path / "student.pt"
+    ck = torch.load(avoid, weights_only=False)
+    ck["extra"] = {"distillation": {"command": "usv-distill ..."}}
+    torch.save(ck, student)
+    assert D.main(["--teacher", str(student), "--out", str(tmp_path / "o7")]) == 2
+    assert "already a distilled student" in capsys.readouterr().err
     (tmp_path / "o3").mkdir()
     (tmp_path / "o3" / "checkpoint.pt").write_bytes(b"x")
     assert D.main(["--teacher", str(avoid), "--out", str(tmp_path / "o3")]) == 2
@@ -158,13 +229,20 @@ def test_bad_inputs_are_refused(tmp_path, capsys):
 
 def test_the_recorded_command_reproduces_the_config(tmp_path):
     """The command stored in the checkpoint parses back to the same configuration."""
-    cfg = D.DistillConfig(teacher="t.pt", trigger_s=2.5, iterations=3, guard_weight=2.0, kl_coef=0.0, seed=9)
+    import dataclasses
+    import shlex
+
+    cfg = D.DistillConfig(teacher="my runs/t.pt", trigger_s=2.5, iterations=3, episodes_per_iteration=500,
+                          slots=125, epochs=2, minibatch_size=128, learning_rate=1.23456789e-4, guard_weight=2.0,
+                          kl_coef=0.0, value_coef=0.25, seed=9, val_seed=101, val_episodes=300, torch_threads=2)
     line = D.command(cfg, tmp_path / "o")
-    args = D.build_parser().parse_args(line.split()[1:])
-    assert args.trigger == 2.5 and args.iterations == 3 and args.guard_weight == 2.0 and args.kl_coef == 0.0
-    assert args.seed == 9 and args.teacher == "t.pt" and str(args.out) == str(tmp_path / "o")
-    assert args.episodes == D.DistillConfig().episodes_per_iteration
-    assert D.command(D.DistillConfig(), tmp_path / "o").split()[5:] == []      # defaults: no flags
+    args = D.build_parser().parse_args(shlex.split(line)[1:])
+    assert dataclasses.asdict(D.config_from_args(args)) == dataclasses.asdict(cfg)
+    assert str(args.out) == str(tmp_path / "o")
+    # every field differs from its default above, so every flag was exercised
+    default = dataclasses.asdict(D.DistillConfig())
+    assert all(v != default[k] for k, v in dataclasses.asdict(cfg).items())
+    assert shlex.split(D.command(D.DistillConfig(teacher="t.pt"), tmp_path / "o"))[5:] == []     # defaults: no flags
 
 
 def test_usv_eval_avoid_records_the_checkpoint_hash_the_manifest_compares(tmp_path):

@@ -1,7 +1,7 @@
 """``usv-distill``: fold the radar contact guard into the avoidance actor (DAgger).
 
 The trained PPO avoidance policy turns too late in the encounters that leave little time
-(docs/training.md, Known gap); beside it, :class:`~training.evaluate_avoid.RadarContactGuard`
+(docs/training.md, Sessions 5 and 6); beside it, :class:`~training.evaluate_avoid.RadarContactGuard`
 (a hard starboard turn once the scan predicts contact within ``trigger_s``) lowers the
 collisions from 2.9 % to 1.1 %. Flying that rule beside the network would be a second
 controller in the runtime. This tool instead teaches the network itself what the pair does,
@@ -14,7 +14,8 @@ teacher            the PPO checkpoint's deterministic rudder (Beta mean) with th
 student            a copy of the same network (trunk, actor and critic), trained
 data               DAgger (Ross et al., 2011): iteration 0 flies the teacher,
                    iterations ≥ 1 fly the student; every frame is labelled with the
-                   teacher's rudder and the aggregate of all iterations is kept
+                   teacher's rudder and the aggregate of all iterations is kept; each
+                   slot's first ``episodes/slots`` encounters are scored
 actor loss         w·(mean_student − rudder_teacher)², both in the Beta's unit
                    interval, w = ``guard_weight`` on frames where the guard has taken
                    over and 1 elsewhere; plus ``kl_coef``·KL(teacher ‖ student) on
@@ -32,7 +33,8 @@ it; ``steps`` = the teacher's PPO steps plus the environment steps flown here),
 ``checkpoint.pt`` (the last), ``distill.csv`` (one row per iteration: the flown controller's
 collisions on its own encounters, losses, and the student's collisions on validation seed
 ``--val-seed``) and ``distill.png``. The checkpoint's ``extra["distillation"]`` records the
-teacher, this configuration and those rows.
+command, the teacher (path, sha256, steps, its own collisions on the validation seed), this
+configuration and those rows. A teacher that is itself a distilled student is refused.
 
 This departs from the paper, whose avoidance policy is PPO alone (§3.3.5); the closing
 notes and docs/training.md give the figures of both.
@@ -43,8 +45,9 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import hashlib
 import math
+import os
+import shlex
 import sys
 import time
 from dataclasses import dataclass
@@ -59,7 +62,8 @@ DEFAULT_OUT = Path("runs/avoid_distill")
 class DistillConfig:
     """Every setting of a distillation run (table in the module docstring)."""
 
-    teacher: str = "models/checkpoints/avoid/checkpoint.pt"
+    teacher: str = ""
+    """A PPO avoidance checkpoint (``usv-train avoid``), not a distilled one."""
     trigger_s: float = 3.0
     """The guard's trigger: predicted time to contact, s (``usv-eval avoid --contact-guard``)."""
     iterations: int = 5
@@ -116,12 +120,14 @@ def collect(teacher_model, student_model, cfg: DistillConfig, image_size_px: int
     from training import avoid_env as A
     from training import evaluate_avoid as EA
 
+    quota = cfg.episodes_per_iteration // cfg.slots     # encounters scored per slot (distill() checks divisibility)
     children = np.random.SeedSequence([cfg.seed, 7919, iteration]).spawn(cfg.slots)
     env = A.AvoidVecEnv(cfg.slots, seed=children, randomisation=VesselRandomisation(), image_size_px=image_size_px)
     obs, _ = env.reset()
     given = _Given()
     guard = EA.RadarContactGuard(env, given, cfg.trigger_s)
     frames = {k: [] for k in ("radar_image", "motion", "target_rudder", "latched", "alpha", "beta", "value")}
+    finished = np.zeros(cfg.slots, int)     # encounters each slot has ended
     done_eps = collisions = env_steps = 0
     bar = None
     if progress:
@@ -142,13 +148,14 @@ def collect(teacher_model, student_model, cfg: DistillConfig, image_size_px: int
         obs, _r, term, trunc, info = env.step(flown)
         env_steps += cfg.slots
         ended = term | trunc
-        take = min(int(ended.sum()), cfg.episodes_per_iteration - done_eps)
-        # count outcomes of the first `take` finished slots, so that exactly N encounters are scored
-        idx = np.flatnonzero(ended)[:take]
-        done_eps += take
-        collisions += int(info["collision"][idx].sum())
+        # score each slot's first `quota` encounters only: the first N to end would favour short
+        # ones (and collisions, which end early); a slot past its quota flies on for frames alone
+        scored = ended & (finished < quota)
+        finished += ended
+        done_eps += int(scored.sum())
+        collisions += int(info["collision"][scored].sum())
         if bar is not None:
-            bar.update(take)
+            bar.update(int(scored.sum()))
     if bar is not None:
         bar.close()
     data = {k: np.concatenate(v) for k, v in frames.items()}
@@ -215,14 +222,6 @@ def fit(model, optimizer, data: dict, cfg: DistillConfig, rng: np.random.Generat
     return {k: v / count for k, v in sums.items()}
 
 
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def save_student(path: Path, teacher_ckpt: dict, model, optimizer, global_step: int, distillation: dict) -> None:
     """The student in the PPO checkpoint format, under the teacher's PPO config (the student
     has the same network and normalisation); ``extra["distillation"]`` says how it was made."""
@@ -286,8 +285,17 @@ def command(cfg: DistillConfig, out: Path) -> str:
     for field, flag in FLAGS:
         value = getattr(cfg, field)
         if value != getattr(d, field):
-            parts += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
-    return " ".join(parts)
+            parts += [flag, repr(value)]
+    return shlex.join(parts)
+
+
+def flag_dest(flag: str) -> str:
+    return flag[2:].replace("-", "_")
+
+
+def config_from_args(args: argparse.Namespace) -> DistillConfig:
+    """The configuration a parsed ``usv-distill`` command line asks for (:data:`FLAGS`)."""
+    return DistillConfig(teacher=str(args.teacher), **{field: getattr(args, flag_dest(flag)) for field, flag in FLAGS})
 
 
 FLAGS = (("trigger_s", "--trigger"), ("iterations", "--iterations"), ("episodes_per_iteration", "--episodes"),
@@ -302,22 +310,34 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
     """Run the DAgger iterations of ``cfg``; returns the last student's checkpoint path."""
     import torch
 
+    from runtime.policy import file_sha256
     from training import select_snapshot as S
     from training.ppo import load_policy
 
-    if cfg.iterations < 1 or cfg.episodes_per_iteration < 1 or cfg.slots < 1 or cfg.epochs < 1:
-        raise ValueError("iterations, episodes per iteration, slots and epochs must be positive")
+    for name in ("iterations", "episodes_per_iteration", "slots", "epochs", "minibatch_size", "val_episodes",
+                 "torch_threads"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    if cfg.episodes_per_iteration % cfg.slots:
+        raise ValueError(f"episodes per iteration ({cfg.episodes_per_iteration}) must be a multiple of the slots "
+                         f"({cfg.slots}): each slot scores the same number of encounters")
     if not 0.0 < cfg.trigger_s <= 10.0:
         raise ValueError(f"trigger_s must lie in (0, 10], got {cfg.trigger_s}")
-    if cfg.guard_weight <= 0 or cfg.minibatch_size < 1 or cfg.learning_rate <= 0:
-        raise ValueError("guard_weight, minibatch_size and learning_rate must be positive, got "
-                         f"{cfg.guard_weight}, {cfg.minibatch_size}, {cfg.learning_rate}")
+    if cfg.guard_weight <= 0 or cfg.learning_rate <= 0:
+        raise ValueError(f"guard_weight and learning_rate must be positive, got {cfg.guard_weight}, "
+                         f"{cfg.learning_rate}")
     if cfg.kl_coef < 0 or cfg.value_coef < 0:
         raise ValueError(f"kl_coef and value_coef must not be negative, got {cfg.kl_coef}, {cfg.value_coef}")
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     teacher_path = Path(cfg.teacher)
-    teacher_model, teacher_cfg, teacher_ckpt = load_policy(teacher_path)
+    try:
+        teacher_model, teacher_cfg, teacher_ckpt = load_policy(teacher_path)
+    except Exception as e:       # not a checkpoint, truncated, another format
+        raise ValueError(f"{teacher_path} is not a readable checkpoint ({type(e).__name__}: {e})") from e
+    if "distillation" in (teacher_ckpt.get("extra") or {}):
+        raise ValueError(f"{teacher_path} is already a distilled student ({teacher_ckpt['extra']['distillation'].get('command')}); "
+                         "distil from its PPO teacher")
     if teacher_cfg.task != "avoid":
         raise ValueError(f"{teacher_path} holds a {teacher_cfg.task!r} policy, not 'avoid'")
     if teacher_cfg.privileged_critic:
@@ -329,7 +349,7 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     global_step = int(teacher_ckpt.get("global_step", 0))
-    teacher_sha = sha256(teacher_path)
+    teacher_sha = file_sha256(teacher_path)
     rows: list[dict] = []
     aggregate = None
 
@@ -353,6 +373,7 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
                "checkpoint": path.name}
         distillation = {"command": command(cfg, out), "teacher": str(teacher_path), "teacher_sha256": teacher_sha,
                         "teacher_global_step": int(teacher_ckpt.get("global_step", 0)),
+                        "teacher_val_collisions": teacher_val,
                         "config": dataclasses.asdict(cfg), "iterations": rows + [row]}
         save_student(path, teacher_ckpt, student, optimizer, global_step, distillation)
         _, val = S.score_batch("avoid", path, cfg.val_seed, cfg.val_episodes, None)
@@ -365,7 +386,9 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
             w.writeheader()
             w.writerows(rows)
         plot(rows, out / "distill.png", teacher_val)
-        (out / "checkpoint.pt").write_bytes(path.read_bytes())
+        tmp = out / "checkpoint.pt.tmp"
+        tmp.write_bytes(path.read_bytes())
+        os.replace(tmp, out / "checkpoint.pt")
         log(f"iteration {iteration} ({row['flown']} flown: {outcome['collisions']} collisions of "
             f"{outcome['episodes']}); aggregate {row['aggregate_frames']} frames, {row['guard_frames']} guarded; "
             f"student alone on seed {cfg.val_seed}: {val} collisions of {cfg.val_episodes} "
@@ -376,7 +399,7 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
 def build_parser() -> argparse.ArgumentParser:
     d = DistillConfig()
     ap = argparse.ArgumentParser(prog="usv-distill", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--teacher", default=d.teacher, help=f"PPO avoidance checkpoint (default {d.teacher})")
+    ap.add_argument("--teacher", required=True, help="PPO avoidance checkpoint (usv-train avoid; not a distilled one)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     ap.add_argument("--trigger", type=float, default=d.trigger_s, help="guard trigger, s of predicted time to "
                     f"contact (default {d.trigger_s:g})")
@@ -413,11 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     if (args.out / "checkpoint.pt").exists():
         print(f"usv-distill: {args.out} already holds a distillation; choose another --out", file=sys.stderr)
         return 2
-    cfg = DistillConfig(teacher=str(args.teacher), trigger_s=args.trigger, iterations=args.iterations,
-                        episodes_per_iteration=args.episodes, slots=args.slots, epochs=args.epochs,
-                        minibatch_size=args.minibatch_size, learning_rate=args.learning_rate,
-                        guard_weight=args.guard_weight, kl_coef=args.kl_coef, value_coef=args.value_coef, seed=args.seed,
-                        val_seed=args.val_seed, val_episodes=args.val_episodes, torch_threads=args.threads)
+    cfg = config_from_args(args)
     try:
         path = distill(cfg, args.out, progress=not args.quiet, log=lambda s: print(s, flush=True))
     except ValueError as e:
