@@ -370,6 +370,11 @@ def export_policy(checkpoint_path, onnx_path, *, opset: int = DEFAULT_OPSET, mod
         record["distillation"] = {k: distilled[k] for k in ("command", "command_note", "teacher", "teacher_sha256",
                                                             "teacher_global_step", "config", "iterations")
                                   if k in distilled}
+    resumes = (ckpt.get("extra") or {}).get("resumes")
+    if resumes:        # each PPO resume, as the usv-train line of its config (usv-train --resume continued it)
+        record["resumes"] = [{"from_global_step": r.get("from_global_step"),
+                              "training_command": training_command(PPOConfig(**r["config"])) + " --resume"}
+                             for r in resumes if isinstance(r, dict) and isinstance(r.get("config"), dict)]
     return record
 
 

@@ -74,6 +74,32 @@ def test_smoke_training_runs_checkpoints_and_resumes(tmp_path, task):
     assert int(rows[-1]["global_step"]) == 2 * steps
     model, cfg, ckpt = load_policy(out / "checkpoint.pt")
     assert ckpt["global_step"] == 2 * steps and cfg.task == task
+    assert [r["from_global_step"] for r in ckpt["extra"]["resumes"]] == [steps]
+
+
+def test_resume_keeps_the_checkpoints_provenance(tmp_path):
+    """What a checkpoint carries in ``extra`` (usv-distill's record, say) survives a PPO resume,
+    which appends itself to ``extra["resumes"]``."""
+    out = tmp_path / "avoid"
+    base = ["avoid", "--n-envs", "4", "--out", str(out), "--quiet", "--threads", "1", "--checkpoint-every", "1",
+            "--image-size", "16"]
+    assert train_main([*base, "--steps", "256"]) == 0              # one 4 × 64 buffer per update
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert ckpt["extra"] == {}
+    ckpt["extra"] = {"distillation": {"command": "usv-distill --teacher t.pt"}}
+    torch.save(ckpt, out / "checkpoint.pt")
+    assert train_main([*base, "--steps", "512", "--resume"]) == 0
+    assert train_main([*base, "--steps", "768", "--resume"]) == 0
+    extra = torch.load(out / "checkpoint.pt", weights_only=False)["extra"]
+    assert extra["distillation"] == {"command": "usv-distill --teacher t.pt"}
+    assert [r["from_global_step"] for r in extra["resumes"]] == [256, 512]
+    assert extra["resumes"][-1]["config"]["total_steps"] == 768
+    from export import to_onnx as X
+    rec = X.export_policy(out / "checkpoint.pt", tmp_path / "avoid.onnx", parity_samples=10)
+    assert rec["distillation"]["command"] == "usv-distill --teacher t.pt"
+    assert [r["from_global_step"] for r in rec["resumes"]] == [256, 512]
+    assert rec["resumes"][-1]["training_command"].startswith("usv-train avoid --seed 1 --steps 768 ")
+    assert rec["resumes"][-1]["training_command"].endswith(" --resume")
 
 
 def test_resume_keeps_the_checkpoints_settings(tmp_path):

@@ -236,10 +236,16 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     vec_key = VECTOR_KEY[cfg.task]
     obs_rms, ret_rms = RunningMeanStd(obs[vec_key].shape[-1:]), RunningMeanStd()
     global_step, start_update = 0, 0
+    extra: dict = {}
+    """Provenance carried in every checkpoint (``usv-distill``'s ``distillation`` record, say):
+    a resume keeps what its checkpoint held and appends itself to ``extra["resumes"]``."""
 
     metrics_path = out_dir / "metrics.csv"
     if resume:
         ckpt = torch.load(resume, map_location=device, weights_only=False)
+        extra = dict(ckpt.get("extra") or {})
+        extra["resumes"] = list(extra.get("resumes", [])) + [
+            {"from_global_step": int(ckpt["global_step"]), "config": dataclasses.asdict(cfg)}]
         model_state, optimizer_state = ckpt["model"], ckpt["optimizer"]
         saved_privileged = bool(ckpt["config"].get("privileged_critic", False))
         if cfg.task == "avoid" and cfg.privileged_critic and not saved_privileged:
@@ -417,7 +423,8 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
             if cfg.normalise_obs:  # the saved model carries the statistics it will be deployed with
                 model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
                 model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))
-            save_checkpoint(out_dir / "checkpoint.pt", cfg, model, optimizer, obs_rms, ret_rms, global_step, update + 1)
+            save_checkpoint(out_dir / "checkpoint.pt", cfg, model, optimizer, obs_rms, ret_rms, global_step, update + 1,
+                            extra)
             if cfg.snapshot_every_steps and (global_step // cfg.snapshot_every_steps
                                              > last_checkpoint_step // cfg.snapshot_every_steps):
                 shutil.copyfile(out_dir / "checkpoint.pt", out_dir / f"checkpoint_{global_step}.pt")
