@@ -366,7 +366,7 @@ def export_policy(checkpoint_path, onnx_path, *, opset: int = DEFAULT_OPSET, mod
         "metadata": meta,
     }
     distilled = (ckpt.get("extra") or {}).get("distillation")
-    if distilled:      # usv-distill fine-tuned the PPO policy: training_command made its teacher
+    if distilled:      # usv-distill made this checkpoint or an ancestor (training_command: its last PPO stage or teacher)
         record["distillation"] = {k: distilled[k] for k in ("command", "command_note", "teacher", "teacher_sha256",
                                                             "teacher_global_step", "config", "iterations")
                                   if k in distilled}

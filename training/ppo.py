@@ -236,9 +236,9 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     vec_key = VECTOR_KEY[cfg.task]
     obs_rms, ret_rms = RunningMeanStd(obs[vec_key].shape[-1:]), RunningMeanStd()
     global_step, start_update = 0, 0
+    # provenance carried in every checkpoint (usv-distill's "distillation" record, say): a resume
+    # keeps what its checkpoint held and appends itself to extra["resumes"]
     extra: dict = {}
-    """Provenance carried in every checkpoint (``usv-distill``'s ``distillation`` record, say):
-    a resume keeps what its checkpoint held and appends itself to ``extra["resumes"]``."""
 
     metrics_path = out_dir / "metrics.csv"
     if resume:
