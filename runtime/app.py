@@ -323,9 +323,7 @@ class MissionRunner:
             origin = self.mission.origin or tel.home or (tel.lat_deg, tel.lon_deg)
             x0, y0 = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
         resolved = self.mission.resolve(origin[0], origin[1], boat_xy=(float(x0), float(y0)))
-        plan = MissionPlan(tuple(resolved.ids), np.asarray(resolved.centres_xy, float),
-                           np.asarray(resolved.orbit_radii_m, float), np.asarray(resolved.laps, int),
-                           np.asarray(resolved.home_xy, float), tuple(resolved.directions))
+        plan = MissionPlan.from_resolved(resolved)
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
         decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size))
         self.plan, self.decide = plan, decide
@@ -475,10 +473,14 @@ class MissionRunner:
                 self.event(vt, e)
             if cmd.module == "stop":
                 self.summary = {"mission_time_s": vt - t_start, "switches": decide.switches, "faults": self.faults,
+                                "keep_out_turns": decide.keep_out_turns,
                                 "closest_return_m": min_range_seen}
                 return EXIT_OK
             min_range_seen = min(min_range_seen, cmd.min_range_m)
-            rudder = cmd.rudder_sign * float(self.policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
+            if cmd.rudder_override is not None:      # the keep-out turn away from a known buoy
+                rudder = cmd.rudder_override
+            else:
+                rudder = cmd.rudder_sign * float(self.policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
             if not math.isfinite(rudder):
                 self.faults.append(f"{vt:.1f} s: {cmd.module} policy returned {rudder}")
                 self.event(vt, f"fault: non-finite {cmd.module} output, rudder amidships")
@@ -518,6 +520,9 @@ class MissionRunner:
                   "phase": cmd.phase if cmd else None, "module": cmd.module if cmd else "blind",
                   "buoy_index": cmd.buoy_index if cmd else None,
                   "theta_total": cmd.theta_total_rad if cmd else None, "rudder": rudder,
+                  "keep_out": (self.decide.plan.buoy_ids[cmd.keep_out_buoy]
+                               if cmd is not None and cmd.keep_out_buoy is not None else None),
+                  "mirrored": bool(cmd is not None and cmd.rudder_sign < 0),
                   "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
                   "obstacle": cmd.obstacle if cmd else None,
                   "min_range": cmd.min_range_m if cmd and math.isfinite(cmd.min_range_m) else None,

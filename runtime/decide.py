@@ -46,6 +46,22 @@ Decision rules
   side while the buoy is not well astern), the circle policy goes on round that buoy's orbit — the buoy still masked — in
   the sense just flown, until both are clear (at most one more lap), so the boat never
   sets off across the buoy it circled.
+* Avoidance beside a buoy: when avoidance starts with a known buoy (the target too) within
+  :attr:`DecideConfig.avoid_mirror_range_m` on the starboard side of the course, the whole
+  manoeuvre is flown *mirrored*: the policy gets the radar image flipped left to right and
+  the motion vector mirrored about the reference axis (:func:`runtime.observations.mirror_local_motion`),
+  and its rudder is negated, so its trained starboard turn becomes a turn to port, away
+  from the buoy. (COLREGs rule 2(b): the rules' starboard turn gives way to the danger of
+  the buoy.)
+* Keep-out (every steering module): when the boat's course over ground would pass a known
+  buoy's centre — the target too, masked or not — closer than
+  :attr:`DecideConfig.keep_out_pass_m` within :attr:`DecideConfig.keep_out_horizon_s`, the
+  unit sets :attr:`Command.rudder_override`: full rudder away from that buoy, held until
+  the course passes it :attr:`DecideConfig.keep_out_release_m` wider (or it is no longer
+  ahead). The avoidance policy was trained on vessels in open water and never saw a buoy;
+  in a clockwise orbit the buoy lies on the starboard hand, and its trained starboard turn
+  for a head-on vessel met there took the boat through the masked buoy it was circling
+  (18 of 25 such encounters in the in-process sweep, ``bench/bench_keepout.py``).
 * Re-approach: a full lap around the buoy off the orbit band with θ_total stuck at 0 (a
   policy settled into a circle 1 m inside, after a link cut stopped the boat, say) sends
   the goal policy to a point 10 m outside the orbit on the boat's side, and the circle
@@ -62,7 +78,7 @@ import numpy as np
 
 from runtime import constants as C
 from runtime import observations as ob
-from runtime.conventions import wrap_angle
+from runtime.conventions import RUDDER_LIMIT_RAD, wrap_angle
 from runtime.radar_image import RadarImageEncoder, sanitize_ranges
 
 CIRCLE, HOME, DONE = "circle", "home", "done"
@@ -116,6 +132,13 @@ class MissionPlan:
         return cls(ids, xy, np.broadcast_to(np.asarray(orbit_radius_m, float), (k,)).copy(),
                    np.broadcast_to(np.asarray(laps, int), (k,)).copy(), np.asarray(home_xy, dtype=float), dirs)
 
+    @classmethod
+    def from_resolved(cls, resolved) -> "MissionPlan":
+        """From a :class:`runtime.mission.ResolvedMission` (the mission file, placed in the local frame)."""
+        return cls(tuple(resolved.ids), np.asarray(resolved.centres_xy, float),
+                   np.asarray(resolved.orbit_radii_m, float), np.asarray(resolved.laps, int),
+                   np.asarray(resolved.home_xy, float), tuple(resolved.directions))
+
     def direction(self, i: int) -> str:
         return self.directions[i] if self.directions else "either"
 
@@ -165,6 +188,23 @@ class DecideConfig:
     re-approach: a policy that settled into a circle off the band never finishes on its own."""
     reapproach_distance_m: float = 10.0
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
+    avoid_mirror: bool = True
+    """Fly avoidance mirrored when a known buoy lies to starboard (off: the policy as trained)."""
+    avoid_mirror_range_m: float = C.ORBIT_RADIUS_M + 3.0
+    """A known buoy this close (centre), on the starboard side of the course when avoidance
+    starts, makes the manoeuvre a mirrored one (a turn to port)."""
+    avoid_mirror_sector_rad: tuple[float, float] = (math.radians(10.0), math.radians(170.0))
+    """… counted when its bearing from the course lies this far to starboard (not dead
+    ahead, where either turn clears, nor dead astern)."""
+    keep_out: bool = True
+    """The keep-out turn away from known buoys (off: the modules steer unchecked)."""
+    keep_out_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
+    """Keep-out: no module may hold a course over ground that passes a known buoy's centre
+    closer than this (2.8 m: R_buoy, the 1 m safety radius and 1 m for the turn's lag) …"""
+    keep_out_horizon_s: float = 3.0
+    """… within this many seconds (6 m at 2 m/s: a full-rudder turn away clears from there)."""
+    keep_out_release_m: float = 0.5
+    """Once turning away, the override holds until the course passes this much wider."""
 
 
 @dataclass
@@ -182,6 +222,11 @@ class Command:
     events: list[str] = field(default_factory=list)
     rudder_sign: float = 1.0
     """Multiply the policy's rudder by this (−1 while the circle policy flies a mirrored world)."""
+    rudder_override: float | None = None
+    """Rudder (rad, + = port) to send instead of the module's output: the keep-out turn away
+    from a known buoy (the module's output is not used while it is set)."""
+    keep_out_buoy: int | None = None
+    """Index of the buoy the keep-out turns away from, while :attr:`rudder_override` is set."""
 
 
 def pass_geometry(from_xy, direction_xy, point_xy) -> tuple[float, float]:
@@ -190,6 +235,31 @@ def pass_geometry(from_xy, direction_xy, point_xy) -> tuple[float, float]:
     u = np.asarray(direction_xy, float) / float(np.hypot(*direction_xy))
     rel = np.asarray(point_xy, float) - np.asarray(from_xy, float)
     return float(rel @ u), abs(float(rel[0] * u[1] - rel[1] * u[0]))
+
+
+def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: float, horizon_s: float,
+                  only: int | None = None) -> tuple[int, float] | None:
+    """The nearest-ahead known buoy that the course over ground ``velocity_xy`` runs into —
+    passing its centre closer than ``pass_m`` within ``horizon_s`` — and the rudder sign that
+    turns away from it (+1 port: the buoy lies on the starboard side of the course), or None.
+    ``only``: look at that buoy alone (a latched turn checking its release)."""
+    speed = float(np.hypot(*velocity_xy))
+    if speed < 0.2 or not len(buoys_xy):
+        return None      # a boat that is not making way runs into nothing
+    hit = None
+    for k, centre in enumerate(np.asarray(buoys_xy, float)):
+        if only is not None and k != only:
+            continue
+        ahead, passing = pass_geometry(boat_xy, velocity_xy, centre)
+        if 0.0 < ahead < speed * horizon_s and passing < pass_m and (hit is None or ahead < hit[0]):
+            rel = centre - np.asarray(boat_xy, float)
+            side = float(velocity_xy[0] * rel[1] - velocity_xy[1] * rel[0])   # + : buoy to port
+            if abs(side) < 1e-9 * speed:
+                sign = 1.0 if yaw_rate_rps >= 0.0 else -1.0      # dead ahead: keep turning the way it turns
+            else:
+                sign = -1.0 if side > 0.0 else 1.0
+            hit = (ahead, k, sign)
+    return None if hit is None else (hit[1], hit[2])
 
 
 def mask_known_buoy(ranges_m, angles_rad, boat_xy, heading_rad, buoy_xy, mask_radius_m, range_max_m):
@@ -233,6 +303,11 @@ class DecideAndEncode:
         self.switches: list[tuple[float, str, str, str]] = []
         """(time, from module, to module, reason) of every module switch."""
         self._module = None
+        self.avoid_mirrored = False
+        """The avoidance manoeuvre in progress is flown mirrored (a known buoy to starboard)."""
+        self._keep_out: tuple[int, float] | None = None
+        """(buoy index, rudder sign) of the keep-out turn in progress, or None."""
+        self.keep_out_turns = 0
 
     # ------------------------------------------------------------- persistence
     def progress_state(self) -> dict:
@@ -268,6 +343,7 @@ class DecideAndEncode:
         self.avoiding = False
         self._min_ranges.clear()
         self._module = None
+        self._keep_out = None
 
     # ------------------------------------------------------------- helpers
     @property
@@ -360,6 +436,19 @@ class DecideAndEncode:
         ahead, passing = pass_geometry((boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps), centre)
         return ahead > 0 and ahead / speed < self.cfg.static_horizon_s and passing < self.cfg.static_pass_m
 
+    def _buoy_to_starboard(self, boat: BoatState) -> int | None:
+        """The nearest known buoy within :attr:`DecideConfig.avoid_mirror_range_m` whose bearing
+        lies in :attr:`DecideConfig.avoid_mirror_sector_rad` to starboard of the course, or None."""
+        course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
+        lo, hi = self.cfg.avoid_mirror_sector_rad
+        best = None
+        for k, (bx, by) in enumerate(self.plan.buoy_xy):
+            bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, bx, by)
+            off = float(wrap_angle(float(bearing) - course))       # + : to port
+            if d < self.cfg.avoid_mirror_range_m and lo <= -off <= hi and (best is None or d < best[0]):
+                best = (float(d), k)
+        return None if best is None else best[1]
+
     def _approaching(self, t_s: float, min_range: float, range_max: float) -> bool:
         window = self._min_ranges
         window.append((t_s, min_range))
@@ -391,6 +480,35 @@ class DecideAndEncode:
 
     # ------------------------------------------------------------- the tick
     def update(self, boat: BoatState, scan: RadarScan | None) -> Command:
+        """One control tick: mission progress, obstacle detection, the module to run and its
+        encoded inputs, then the keep-out check over every steering module's course."""
+        cmd = self._decide(boat, scan)
+        if cmd.module != "stop" and self.cfg.keep_out:
+            self._apply_keep_out(boat, cmd)
+        return cmd
+
+    def _apply_keep_out(self, boat: BoatState, cmd: Command) -> None:
+        p, v = (boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps)
+        cfg = self.cfg
+        if self._keep_out is not None:
+            k, sign = self._keep_out
+            if keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m + cfg.keep_out_release_m,
+                             cfg.keep_out_horizon_s, only=k) is None:
+                self._keep_out = None
+                cmd.events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, {cmd.module} steers again")
+        if self._keep_out is None:
+            hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m, cfg.keep_out_horizon_s)
+            if hit is None:
+                return
+            self._keep_out = hit
+            self.keep_out_turns += 1
+            k, sign = hit
+            cmd.events.append(f"keep-out: the {cmd.module} course runs into buoy {self.plan.buoy_ids[k]}: "
+                              f"full rudder to {'port' if sign > 0 else 'starboard'}")
+        k, sign = self._keep_out
+        cmd.rudder_override, cmd.keep_out_buoy = sign * RUDDER_LIMIT_RAD, k
+
+    def _decide(self, boat: BoatState, scan: RadarScan | None) -> Command:
         events: list[str] = []
         # 1. mission progress (θ_total keeps counting during avoidance, eq. 11)
         if self.phase == CIRCLE:
@@ -474,8 +592,12 @@ class DecideAndEncode:
             if not self.avoiding and self._should_avoid(boat, scan, ranges, min_range):
                 self.avoiding = True
                 self._lock(boat)
+                beside = self._buoy_to_starboard(boat) if self.cfg.avoid_mirror else None
+                self.avoid_mirrored = beside is not None
                 events.append(f"obstacle at {min_range:.1f} m: reference locked at "
-                              f"({boat.x_m:.1f}, {boat.y_m:.1f}) heading {math.degrees(wrap_angle(boat.heading_rad)):.0f}°")
+                              f"({boat.x_m:.1f}, {boat.y_m:.1f}) heading {math.degrees(wrap_angle(boat.heading_rad)):.0f}°"
+                              + ("" if beside is None else f"; buoy {self.plan.buoy_ids[beside]} on the starboard hand: "
+                                 "mirrored manoeuvre (turn to port)"))
                 self._switch(boat.t_s, "avoid", f"approaching obstacle at {min_range:.1f} m", events)
             elif self.avoiding and not obstacle:
                 self.avoiding = False
@@ -495,8 +617,12 @@ class DecideAndEncode:
             motion = ob.to_local_frame(boat.x_m, boat.y_m, boat.heading_rad, boat.vx_mps, boat.vy_mps,
                                        boat.yaw_rate_rps, x_ref, y_ref, theta_ref)
             image = self.encoder.encode(ranges, scan.angles_rad, boat.heading_rad, theta_ref)
+            if self.avoid_mirrored:   # drawn θ_ref up about the centre column: a flip mirrors the world
+                image, motion = np.ascontiguousarray(image[:, ::-1]), ob.mirror_local_motion(motion)
             inputs = {"radar_image": image[None, None], "motion": motion[None]}
-            return self._command("avoid", inputs, obstacle, min_range, events)
+            cmd = self._command("avoid", inputs, obstacle, min_range, events)
+            cmd.rudder_sign = -1.0 if self.avoid_mirrored else 1.0
+            return cmd
 
         course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
         theta_e = ob.heading_error(course, bearing)

@@ -258,10 +258,12 @@ def run_embedded(args, mission, policies) -> int:
     contacts = sorted(k for k, v in {**closest, **closest_buoy}.items() if v is not None and v < C.SAFETY_RADIUS_M)
     xt = orbit_cross_track(runner.track, plan.buoy_xy, plan.orbit_radius_m)
     switches = [s for s in runner.summary.get("switches", [])] if runner.summary else []
+    keep_out_turns = runner.summary.get("keep_out_turns", 0) if runner.summary else 0
     lines = [f"exit {code}; mission time {runner.track[-1][2] - runner.track[0][2]:.1f} s (vehicle clock, {speedup:g}x, "
-             f"{wall:.0f} s wall); module switches {max(len(switches) - 1, 0)}",
+             f"{wall:.0f} s wall); module switches {max(len(switches) - 1, 0)}; keep-out turns {keep_out_turns}",
              "closest approach (surface to own-ship centre): "
              + ", ".join(f"{k} {v:.2f} m" if v is not None else f"{k} never spawned" for k, v in closest.items())
+             + "".join(f", buoy {k} {v:.2f} m" for k, v in closest_buoy.items() if v is not None)
              + (f"; orbit cross-track RMS {xt['rms_m']:.3f} m, max {xt['max_m']:.3f} m" if xt["rms_m"] is not None else "")]
     chart = mission_chart([(x, y, m) for x, y, _t, m in runner.track],
                           [(bid, *xy, r) for bid, xy, r in zip(plan.buoy_ids, plan.buoy_xy, plan.orbit_radius_m)],
@@ -271,6 +273,7 @@ def run_embedded(args, mission, policies) -> int:
     chart.save(png)
     figures = {"exit_code": code, "mission_time_s": runner.track[-1][2] - runner.track[0][2], "wall_s": wall,
                "speedup": speedup, "module_switches": max(len(switches) - 1, 0), "switches": switches,
+               "keep_out_turns": keep_out_turns,
                "closest_approach_m": closest, "closest_buoy_m": closest_buoy, "contacts": contacts,
                "orbit_cross_track": xt, "png": str(png), "log": str(log_path)}
     (out_dir / "mission-figures.json").write_text(json.dumps(figures, indent=2, default=str))

@@ -115,6 +115,18 @@ def to_local_frame(x_m, y_m, psi_rad, vx_mps, vy_mps, yaw_rate_rps, x_ref_m, y_r
     return np.stack(np.broadcast_arrays(xl, yl, psil, vxl, vyl, yaw_rate_rps), axis=-1).astype(np.float32)
 
 
+def mirror_local_motion(motion_local):
+    """[x', y', ψ', ẋ', ẏ', ψ̇'] of :func:`to_local_frame` in the world mirrored about the
+    reference axis (the local y axis): port and starboard swap, so a policy that turns to
+    starboard here turns to port in the real world once its rudder is negated."""
+    m = np.array(motion_local, dtype=np.float32, copy=True)
+    m[..., 0] *= -1.0
+    m[..., 2] = wrap_angle(np.pi - m[..., 2].astype(float))
+    m[..., 3] *= -1.0
+    m[..., 5] *= -1.0
+    return m
+
+
 def from_local_frame(motion_local, x_ref_m, y_ref_m, theta_ref_rad):
     """Inverse of :func:`to_local_frame`: [x', y', ψ', ẋ', ẏ', ψ̇'] → world (x, y, ψ, ẋ, ẏ, ψ̇)."""
     m = np.asarray(motion_local, dtype=float)

@@ -74,9 +74,10 @@ class Chart:
 
 def mission_chart(track, buoys, home_xy, obstacles=(), title: str = "", lines=()) -> Chart:
     """Figure 21: ``track`` rows (x, y, module); ``buoys`` rows (id, x, y, orbit_radius);
-    ``obstacles`` a list of (N, 2) tracks; ``lines`` extra text under the title."""
+    ``obstacles`` a list of (N, 2) tracks; ``lines`` extra text under the title; ``home_xy``
+    None: no home marker (a chart zoomed on part of a mission)."""
     xy = np.array([(t[0], t[1]) for t in track], float).reshape(-1, 2)
-    pts = [xy, np.array(home_xy, float).reshape(1, 2)]
+    pts = [xy] + ([] if home_xy is None else [np.array(home_xy, float).reshape(1, 2)])
     pts += [np.array([[b[1] - b[3], b[2] - b[3]], [b[1] + b[3], b[2] + b[3]]]) for b in buoys]
     pts += [np.asarray(o, float).reshape(-1, 2) for o in obstacles if len(o)]
     header = 26 + 18 * len(lines)
@@ -97,9 +98,10 @@ def mission_chart(track, buoys, home_xy, obstacles=(), title: str = "", lines=()
             seg = xy[max(start - 1, 0):i]
             ch.polyline(seg, MODULE_COLOURS.get(track[start][2], (0, 0, 0)), 2)
             start = i
-    hp = ch.px(home_xy)
-    cv2.drawMarker(ch.image, hp, (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 14, 2)
-    ch.text("home", (hp[0] + 10, hp[1] + 16))
+    if home_xy is not None:
+        hp = ch.px(home_xy)
+        cv2.drawMarker(ch.image, hp, (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 14, 2)
+        ch.text("home", (hp[0] + 10, hp[1] + 16))
     ch.text(title, (12, 18), (0, 0, 0), 0.55)
     for k, line in enumerate(lines):
         ch.text(line, (12, 38 + 18 * k), (60, 60, 60), 0.45)

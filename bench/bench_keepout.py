@@ -1,0 +1,128 @@
+"""Vessels met while orbiting a buoy: the decide unit's keep-out and mirrored avoidance.
+
+Flies the README's mission (``examples/buoys.yaml``) in one process (:mod:`sitl.closed_loop`:
+decide unit, shipped ONNX policies, our hull with 1 m/s wind, ray-cast radar) once per
+encounter: an obstacle vessel spawned 11 m away on a collision course at a time swept
+across the boat's first orbit (of B1), for each encounter type asked for. Each sweep runs
+three ways side by side:
+
+* ``as trained``: the avoidance policy's rudder unchecked (the runtime before the keep-out);
+* ``keep-out``: the unit's full-rudder turn away when the course runs into a known buoy;
+* ``keep-out + mirror`` (the runtime's default): also avoidance flown mirrored, a turn to
+  port, when it starts with a buoy on the starboard hand.
+
+Prints, per way and encounter type: encounters, buoy contacts and vessel contacts (a
+surface inside R_usv = 1 m of the own ship's centre), the worst closest approach to each,
+missions completed, keep-out turns and mirrored manoeuvres. Writes a chart of one
+encounter flown the three ways (``--png``).
+
+    python bench/bench_keepout.py [--from 20 --to 45 --step 1] [--encounters head_on,right_crossing]
+                                  [--png docs/img/keepout.png] [--json out/keepout.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from runtime import constants as C  # noqa: E402
+from runtime.decide import DecideConfig, MissionPlan  # noqa: E402
+from runtime.mission import load_mission  # noqa: E402
+from runtime.plot import mission_chart  # noqa: E402
+from runtime.policy import load_policies  # noqa: E402
+from sitl.closed_loop import Encounter, fly  # noqa: E402
+
+WAYS = {"as trained": dict(keep_out=False, avoid_mirror=False),
+        "keep-out": dict(keep_out=True, avoid_mirror=False),
+        "keep-out + mirror": dict(keep_out=True, avoid_mirror=True)}
+
+
+def mission_plan(path: Path) -> MissionPlan:
+    """The mission in its local frame, the boat starting at home (or the origin)."""
+    return MissionPlan.from_resolved(load_mission(path).resolve(0.0, 0.0, boat_xy=(0.0, 0.0)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mission", type=Path, default=ROOT / "examples" / "buoys.yaml")
+    ap.add_argument("--from", dest="t_from", type=float, default=20.0, help="first spawn time, s (default 20)")
+    ap.add_argument("--to", dest="t_to", type=float, default=45.0, help="spawn times up to (excluded), s")
+    ap.add_argument("--step", type=float, default=1.0, help="spawn time step, s")
+    ap.add_argument("--encounters", default="head_on,right_crossing")
+    ap.add_argument("--example", type=float, default=28.0,
+                    help="spawn time of the charted head-on encounter (default 28 s, mid-orbit)")
+    ap.add_argument("--png", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if not args.t_to > args.t_from or not args.step > 0:
+        ap.error("need --to > --from and --step > 0")
+    plan = mission_plan(args.mission)
+    policies = load_policies()
+    size = policies["avoid"].image_size_px
+    times = np.arange(args.t_from, args.t_to, args.step)
+    kinds = [k for k in args.encounters.split(",") if k]
+    results, t0 = {}, time.perf_counter()
+    print(f"{len(times)} spawn times x {len(kinds)} encounter types x {len(WAYS)} ways", flush=True)
+    for kind in kinds:
+        for way, flags in WAYS.items():
+            cfg = DecideConfig(image_size_px=size, **flags)
+            rows = []
+            for t_s in times:
+                f = fly(plan, policies, cfg, encounter=Encounter(float(t_s), kind))
+                rows.append({"t_spawn_s": float(t_s), "completed": f.completed, "mission_time_s": f.mission_time_s,
+                             "closest_buoy_m": min(f.closest_buoy_m.values()), "closest_vessel_m": f.closest_vessel_m,
+                             "keep_out_turns": f.keep_out_turns, "mirrored": f.mirrored_avoidances})
+            results[(kind, way)] = rows
+            print(f"  {kind:15s} {way:18s} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    print()
+    print(f"| encounter | way | encounters | buoy contacts | vessel contacts | worst buoy (m) | worst vessel (m) "
+          f"| completed | median time (s) | keep-out turns | mirrored |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for (kind, way), rows in results.items():
+        buoy = [r["closest_buoy_m"] for r in rows]
+        vessel = [r["closest_vessel_m"] for r in rows if r["closest_vessel_m"] is not None]
+        print(f"| {kind} | {way} | {len(rows)} | {sum(b < C.SAFETY_RADIUS_M for b in buoy)} "
+              f"| {sum(v < C.SAFETY_RADIUS_M for v in vessel)} | {min(buoy):.2f} | {min(vessel):.2f} "
+              f"| {sum(r['completed'] for r in rows)} | {statistics.median(r['mission_time_s'] for r in rows):.1f} "
+              f"| {sum(r['keep_out_turns'] for r in rows)} | {sum(r['mirrored'] for r in rows)} |")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({f"{k}|{w}": r for (k, w), r in results.items()}, indent=1))
+        print(f"wrote {args.json}")
+    if args.png:
+        write_chart(plan, policies, size, args.example, args.png)
+        print(f"wrote {args.png}")
+    return 0
+
+
+def write_chart(plan, policies, size, t_spawn, png: Path) -> None:
+    """The charted encounter flown the three ways, zoomed on the first buoy, side by side."""
+    import cv2
+    panels = []
+    centre = np.asarray(plan.buoy_xy[0], float)
+    for way, flags in WAYS.items():
+        f = fly(plan, policies, DecideConfig(image_size_px=size, **flags), encounter=Encounter(t_spawn, "head_on"))
+        near = [(x, y, m) for t, x, y, m in f.track if t_spawn - 5 <= t <= t_spawn + 30]
+        vessel = np.array([p for p in f.vessel_track if np.hypot(*(np.asarray(p) - centre)) < 25.0]).reshape(-1, 2)
+        lines = [f"{way}: closest B1 {f.closest_buoy_m[plan.buoy_ids[0]]:.2f} m, vessel {f.closest_vessel_m:.2f} m",
+                 f"keep-out turns {f.keep_out_turns}, mirrored manoeuvres {f.mirrored_avoidances}"]
+        chart = mission_chart(near, [(plan.buoy_ids[0], *centre, float(plan.orbit_radius_m[0]))], None,
+                              obstacles=[vessel], title=f"head-on vessel spawned at t = {t_spawn:g} s", lines=lines)
+        panels.append(chart.image)
+    height = max(p.shape[0] for p in panels)
+    panels = [np.pad(p, ((0, height - p.shape[0]), (0, 0), (0, 0)), constant_values=255) for p in panels]
+    png.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(png), np.hstack(panels))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

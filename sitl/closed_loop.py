@@ -1,0 +1,111 @@
+"""A mission flown in one process: the runtime's decide unit and ONNX policies against our
+vessel model and the ray-cast radar, with no sockets and no clock (deterministic).
+
+What ``usv-runtime`` does each control tick, without the shell: the world is stepped one
+control period (:data:`sitl.vessel.CONTROL_PERIOD_S`), the radar is cast from the true
+pose, :class:`runtime.decide.DecideAndEncode` picks the module, the policy's rudder (or
+the unit's keep-out override) goes to the hull. Used by ``bench/bench_keepout.py`` to
+sweep encounters across an orbit, and by tests of the decide unit's behaviour in a whole
+mission. The over-the-sockets chain is what ``usv-runtime``'s embedded simulator and the
+SITL tests prove; this loop trades that for speed and repeatability.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from runtime import constants as C
+from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan
+from sitl import vessel as V
+from sitl.radar import beam_angles, cast_radar
+from sitl.world import buoys, collision_course_start, encounter_course, obstacle_vessels
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """An obstacle vessel spawned at ``t_s`` on a collision course for the own ship's heading
+    then (``assumed_own_speed_mps``), ``distance_m`` away, holding course and speed."""
+
+    t_s: float
+    kind: str = "head_on"
+    speed_mps: float = 1.0
+    distance_m: float = 11.0
+    assumed_own_speed_mps: float = 2.0
+
+
+@dataclass
+class Flight:
+    """What a closed-loop mission did."""
+
+    completed: bool
+    mission_time_s: float
+    closest_buoy_m: dict[str, float]
+    """Surface to own-ship centre, per buoy (the embedded simulator's figure)."""
+    closest_vessel_m: float | None
+    """Surface to own-ship centre; None when no vessel was spawned."""
+    keep_out_turns: int
+    mirrored_avoidances: int
+    events: list[tuple[float, str]] = field(default_factory=list)
+    track: list[tuple[float, float, float, str]] = field(default_factory=list)
+    """(t, x, y, module) per tick."""
+    vessel_track: list[tuple[float, float]] = field(default_factory=list)
+
+
+def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *,
+        encounter: Encounter | None = None, params: V.VesselParams | None = None,
+        start_xy=(0.0, 0.0), start_heading_rad: float = math.pi / 2, n_beams: int = C.RADAR_BEAMS,
+        max_time_s: float = 400.0) -> Flight:
+    """Fly ``plan`` from ``start_xy`` until the unit says the mission is complete or
+    ``max_time_s`` (vehicle time) passes. ``policies``: :func:`runtime.policy.load_policies`.
+    ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2)."""
+    params = params or V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0)
+    config = config or DecideConfig(image_size_px=policies["avoid"].image_size_px)
+    state = V.make_state(x=start_xy[0], y=start_xy[1], psi=start_heading_rad, u=params.hull_speed_mps, n=1)
+    decide = DecideAndEncode(plan, config)
+    angles = beam_angles(n_beams)
+    static = buoys(np.asarray(plan.buoy_xy, float)[None])
+    vessel = None
+    closest_buoy = np.full(len(plan.buoy_ids), math.inf)
+    closest_vessel = math.inf
+    events, track, vessel_track, mirrored = [], [], [], 0
+    t, completed = 0.0, False
+    while t < max_time_s:
+        if encounter is not None and vessel is None and t >= encounter.t_s:
+            heading = float(state[0, V.PSI])
+            course = encounter_course(encounter.kind, heading)
+            centre = collision_course_start(state[0, :2], heading, encounter.assumed_own_speed_mps, course,
+                                            encounter.speed_mps, encounter.distance_m)
+            vessel = obstacle_vessels(centre[None, None], np.array([[course]]), np.array([[encounter.speed_mps]]))
+        objects = static if vessel is None else static.concat(vessel)
+        ranges = cast_radar(state[:, :2], state[:, V.PSI], objects.centers_xy, objects.radii_m,
+                            n_beams=n_beams, active=objects.active)[0]
+        vx, vy = V.world_velocity(state, params)
+        boat = BoatState(t, float(state[0, V.X]), float(state[0, V.Y]), float(state[0, V.PSI]),
+                         float(vx[0]), float(vy[0]), float(state[0, V.R]))
+        was_avoiding = decide.avoiding
+        cmd = decide.update(boat, RadarScan(t, ranges, angles, pose=(boat.x_m, boat.y_m, boat.heading_rad)))
+        events += [(t, e) for e in cmd.events]
+        if decide.avoiding and not was_avoiding and decide.avoid_mirrored:
+            mirrored += 1
+        if cmd.module == "stop":
+            completed = True
+            break
+        if cmd.rudder_override is not None:
+            rudder = cmd.rudder_override
+        else:
+            rudder = cmd.rudder_sign * float(policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
+        position = state[0, :2]
+        closest_buoy = np.minimum(closest_buoy, np.hypot(*(plan.buoy_xy - position).T) - C.BUOY_RADIUS_M)
+        if vessel is not None:
+            closest_vessel = min(closest_vessel, float(vessel.clearance_m(state[:, :2])[0]))
+            vessel_track.append(tuple(map(float, vessel.centers_xy[0, 0])))
+            vessel = vessel.advanced(V.CONTROL_PERIOD_S)
+        track.append((t, boat.x_m, boat.y_m, cmd.module))
+        state = V.step(state, params, rudder)
+        t += V.CONTROL_PERIOD_S
+    return Flight(completed, t, dict(zip(plan.buoy_ids, map(float, closest_buoy))),
+                  None if vessel is None else closest_vessel, decide.keep_out_turns, mirrored, events, track,
+                  vessel_track)

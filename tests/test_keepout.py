@@ -1,0 +1,164 @@
+"""Known buoys and the avoidance manoeuvre (runtime/decide.py): the keep-out turn and the
+mirrored manoeuvre, by hand geometry, and over whole missions flown in process with the
+shipped policies (sitl/closed_loop.py).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime import constants as C
+from runtime import observations as ob
+from runtime.conventions import RUDDER_LIMIT_RAD
+from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan, keep_out_turn
+from runtime.radar_image import RadarImageEncoder
+from sitl.radar import beam_angles, cast_radar
+
+ANGLES = beam_angles(360)
+
+
+def boat_at(t, x, y, heading, speed=2.0, yaw_rate=0.0):
+    return BoatState(t, x, y, heading, speed * math.cos(heading), speed * math.sin(heading), yaw_rate)
+
+
+def scan_of(t, boat, objects):
+    c = np.array([[o[0], o[1]] for o in objects])
+    r = np.array([o[2] for o in objects])
+    ranges = cast_radar(np.array([[boat.x_m, boat.y_m]]), np.array([boat.heading_rad]), c, r)[0]
+    return RadarScan(t, ranges, ANGLES, pose=(boat.x_m, boat.y_m, boat.heading_rad))
+
+
+# ----------------------------------------------------------------------------- keep_out_turn, by hand
+@pytest.mark.parametrize("buoy, expected", [
+    ((4.0, -1.0), (0, +1.0)),    # 4 m ahead (2 s at 2 m/s), 1 m to starboard: turn to port
+    ((4.0, 1.0), (0, -1.0)),     # 1 m to port: turn to starboard
+    ((4.0, 2.7), (0, -1.0)),     # passes 2.7 m < 2.8 m
+    ((4.0, 2.9), None),          # passes 2.9 m: clear
+    ((5.9, 0.0), (0, +1.0)),     # 2.95 s ahead, dead ahead: keeps turning the way it turns (port, r >= 0)
+    ((6.1, 0.0), None),          # 3.05 s ahead: beyond the horizon
+    ((-1.0, 0.5), None),         # behind
+])
+def test_keep_out_turn_by_hand(buoy, expected):
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, [buoy], pass_m=2.8, horizon_s=3.0) == expected
+
+
+def test_keep_out_turn_picks_the_nearest_ahead_and_ignores_a_boat_not_making_way():
+    buoys = [(5.0, 0.5), (3.0, -0.5)]
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, buoys, 2.8, 3.0) == (1, +1.0)
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, buoys, 2.8, 3.0, only=0) == (0, -1.0)
+    assert keep_out_turn((0.0, 0.0), (0.1, 0.0), 0.0, buoys, 2.8, 3.0) is None
+    # dead ahead while turning to starboard (r < 0): the turn goes on to starboard
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), -0.3, [(4.0, 0.0)], 2.8, 3.0) == (0, -1.0)
+
+
+def test_the_unit_turns_away_holds_the_turn_and_releases_with_hysteresis():
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0), (20.0, 30.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
+    # heading home past B2 (already inspected is not needed: every known buoy counts), course north-west
+    # from (24, 26): B2 at (20, 30) lies 5.66 m ahead on the course line (dead ahead), r < 0
+    heading = 3 * math.pi / 4
+    cmd = d.update(boat_at(0.0, 24.0, 26.0, heading, yaw_rate=-0.1), None)
+    assert cmd.rudder_override == -RUDDER_LIMIT_RAD and cmd.keep_out_buoy == 1
+    assert any("keep-out" in e and "B2" in e for e in cmd.events)
+    # turned 30° to port: the course passes B2 at 5.66·sin 30° = 2.83 m, outside 2.8 m but inside the
+    # 3.3 m release: still turning (and the latched side does not flip)
+    cmd = d.update(boat_at(0.2, 24.0, 26.0, heading + math.radians(30.0)), None)
+    assert cmd.rudder_override == -RUDDER_LIMIT_RAD
+    # 40°: passes at 5.66·sin 40° = 3.64 m: released, the module steers
+    cmd = d.update(boat_at(0.4, 24.0, 26.0, heading + math.radians(40.0)), None)
+    assert cmd.rudder_override is None and any("course clear of buoy B2" in e for e in cmd.events)
+    assert d.keep_out_turns == 1
+
+
+def test_keep_out_off_leaves_the_module_unchecked():
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0), (20.0, 30.0)], (0.0, 0.0)),
+                        DecideConfig(image_size_px=64, keep_out=False))
+    assert d.update(boat_at(0.0, 24.0, 26.0, 3 * math.pi / 4), None).rudder_override is None
+
+
+# ----------------------------------------------------------------------------- mirroring
+def reflect(x, y, theta):
+    """Reflection about the line through the origin at angle theta (by hand)."""
+    ux, uy = math.cos(theta), math.sin(theta)
+    d = x * ux + y * uy
+    return 2 * d * ux - x, 2 * d * uy - y
+
+
+def test_mirrored_motion_is_the_motion_of_the_reflected_boat():
+    theta_ref, (x_ref, y_ref) = 1.0, (3.0, -2.0)
+    x, y, psi, vx, vy, r = 4.0, 1.0, 1.3, 0.6, 1.7, 0.25
+    mine = ob.to_local_frame(x, y, psi, vx, vy, r, x_ref, y_ref, theta_ref)
+    rx, ry = reflect(x - x_ref, y - y_ref, theta_ref)
+    rvx, rvy = reflect(vx, vy, theta_ref)
+    theirs = ob.to_local_frame(rx + x_ref, ry + y_ref, 2 * theta_ref - psi, rvx, rvy, -r, x_ref, y_ref, theta_ref)
+    np.testing.assert_allclose(ob.mirror_local_motion(mine), theirs, atol=1e-5)
+    np.testing.assert_allclose(ob.mirror_local_motion(ob.mirror_local_motion(mine)), mine, atol=1e-5)
+
+
+def test_flipped_image_is_the_image_of_the_reflected_world():
+    theta_ref, heading, p = 1.0, 1.25, np.array([1.0, 2.0])
+    ux, uy = math.cos(theta_ref), math.sin(theta_ref)
+    right = np.array([uy, -ux])
+
+    def image(side):
+        centre = p + 4.0 * np.array([ux, uy]) + side * 2.5 * right
+        h = theta_ref + side * (heading - theta_ref)
+        ranges = cast_radar(p[None], np.array([h]), centre[None, None], np.array([[0.75]]))[0]
+        return RadarImageEncoder(64).encode(ranges, ANGLES, h, theta_ref)
+
+    real, mirrored = image(+1.0), image(-1.0)
+    assert (real > 0).sum() > 30
+    assert (real[:, ::-1] != mirrored).sum() <= 8       # rasterisation ties only
+
+
+def cw_orbit_boat(t, centre=(0.0, 50.0), radius=5.0, omega=0.4, phase0=math.pi):
+    """A boat on a clockwise circle (buoy on its starboard hand), kinematics by hand."""
+    a = phase0 - omega * t
+    x, y = centre[0] + radius * math.cos(a), centre[1] + radius * math.sin(a)
+    v = radius * omega
+    return BoatState(t, x, y, a - math.pi / 2, v * math.sin(a), -v * math.cos(a), -omega)
+
+
+@pytest.mark.parametrize("clockwise", [True, False])
+def test_avoidance_beside_a_buoy_on_the_starboard_hand_is_mirrored(clockwise):
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
+    if clockwise:
+        boats = [cw_orbit_boat(0.2 * k) for k in range(3)]
+    else:   # the same place, flying the other way round: the buoy to port
+        boats = [cw_orbit_boat(0.2 * k) for k in range(3)]
+        boats = [BoatState(b.t_s, b.x_m, b.y_m, b.heading_rad + math.pi, -b.vx_mps, -b.vy_mps, -b.yaw_rate_rps)
+                 for b in boats]
+    cmds = []
+    for b in boats:   # a vessel 2.5 m off the bow, both scans
+        ahead = (b.x_m + 2.5 * math.cos(b.heading_rad), b.y_m + 2.5 * math.sin(b.heading_rad), 0.75)
+        cmds.append(d.update(b, scan_of(b.t_s, b, [ahead])))
+    assert cmds[-1].module == "avoid"
+    assert d.avoid_mirrored is clockwise
+    assert cmds[-1].rudder_sign == (-1.0 if clockwise else 1.0)
+    assert any(("mirrored manoeuvre" in e) == clockwise for c in cmds for e in c.events if "obstacle at" in e)
+
+
+# ----------------------------------------------------------------------------- whole missions
+@pytest.fixture(scope="module")
+def policies():
+    from runtime.policy import load_policies
+    return load_policies()
+
+
+@pytest.mark.slow
+def test_a_head_on_vessel_met_in_a_clockwise_orbit_no_longer_puts_the_boat_on_the_buoy(policies):
+    """The hazard exists with the policy unchecked (so this test can fail), and the keep-out
+    with the mirrored manoeuvre removes it, over a sweep of spawn times across the orbit."""
+    from sitl.closed_loop import Encounter, fly
+    plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
+    size = policies["avoid"].image_size_px
+    unchecked, shipped = [], []
+    for t_s in (27.0, 31.0, 35.0, 39.0):
+        for way, cfg in ((unchecked, DecideConfig(image_size_px=size, keep_out=False, avoid_mirror=False)),
+                         (shipped, DecideConfig(image_size_px=size))):
+            f = fly(plan, policies, cfg, encounter=Encounter(t_s, "head_on"))
+            assert f.completed
+            way.append(f)
+    assert sum(f.closest_buoy_m["B1"] < C.SAFETY_RADIUS_M for f in unchecked) >= 2
+    assert all(min(f.closest_buoy_m.values()) >= C.SAFETY_RADIUS_M for f in shipped)
+    assert sum(f.mirrored_avoidances for f in shipped) >= 1
