@@ -7,9 +7,14 @@ across the boat's first orbit (of B1), for each encounter type asked for. Each s
 three ways side by side:
 
 * ``as trained``: the avoidance policy's rudder unchecked (the runtime before the keep-out);
-* ``keep-out``: the unit's full-rudder turn away when the course runs into a known buoy;
-* ``keep-out + mirror`` (the runtime's default): also avoidance flown mirrored, a turn to
-  port, when it starts with a buoy on the starboard hand.
+* ``keep-out`` (the runtime's default): the unit's full-rudder turn away when the course
+  runs into a known buoy, on blind ticks too;
+* ``keep-out + mirror``: also avoidance flown mirrored, a turn to port, when it starts
+  with a buoy on the starboard hand (``DecideConfig.avoid_mirror``).
+
+``--radar-faults SPEC`` (the world simulator's spec, e.g. the ``radar`` setting of
+``bench/bench_faults.py``; ``{seed}`` is replaced by the encounter's index) flies every
+mission through :class:`sitl.radar_faults.RadarFaultModel` and the runtime's blind rule.
 
 Prints, per way and encounter type: encounters, buoy contacts and vessel contacts (a
 surface inside R_usv = 1 m of the own ship's centre), the worst closest approach to each,
@@ -17,7 +22,7 @@ missions completed, keep-out turns and mirrored manoeuvres. Writes a chart of on
 encounter flown the three ways (``--png``).
 
     python bench/bench_keepout.py [--from 20 --to 45 --step 1] [--encounters head_on,right_crossing]
-                                  [--png docs/img/keepout.png] [--json out/keepout.json]
+                                  [--radar-faults SPEC] [--png docs/img/keepout.png] [--json out/keepout.json]
 """
 
 from __future__ import annotations
@@ -40,9 +45,10 @@ from runtime.mission import load_mission  # noqa: E402
 from runtime.plot import mission_chart  # noqa: E402
 from runtime.policy import load_policies  # noqa: E402
 from sitl.closed_loop import Encounter, fly  # noqa: E402
+from sitl.radar_faults import RadarFaults  # noqa: E402
 
 WAYS = {"as trained": dict(keep_out=False, avoid_mirror=False),
-        "keep-out": dict(keep_out=True, avoid_mirror=False),
+        "keep-out (default)": dict(keep_out=True, avoid_mirror=False),
         "keep-out + mirror": dict(keep_out=True, avoid_mirror=True)}
 
 
@@ -58,6 +64,8 @@ def main(argv=None) -> int:
     ap.add_argument("--to", dest="t_to", type=float, default=45.0, help="spawn times up to (excluded), s")
     ap.add_argument("--step", type=float, default=1.0, help="spawn time step, s")
     ap.add_argument("--encounters", default="head_on,right_crossing")
+    ap.add_argument("--radar-faults", default="", metavar="SPEC",
+                    help="radar faults per mission, {seed} = the encounter's index (default: none)")
     ap.add_argument("--example", type=float, default=28.0,
                     help="spawn time of the charted head-on encounter (default 28 s, mid-orbit)")
     ap.add_argument("--png", type=Path, default=None)
@@ -65,19 +73,26 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if not args.t_to > args.t_from or not args.step > 0:
         ap.error("need --to > --from and --step > 0")
+    try:
+        RadarFaults.parse(args.radar_faults.replace("{seed}", "0"))
+    except ValueError as e:
+        ap.error(f"--radar-faults: {e}")
     plan = mission_plan(args.mission)
     policies = load_policies()
     size = policies["avoid"].image_size_px
     times = np.arange(args.t_from, args.t_to, args.step)
     kinds = [k for k in args.encounters.split(",") if k]
     results, t0 = {}, time.perf_counter()
-    print(f"{len(times)} spawn times x {len(kinds)} encounter types x {len(WAYS)} ways", flush=True)
+    print(f"{len(times)} spawn times x {len(kinds)} encounter types x {len(WAYS)} ways"
+          + (f", radar faults {args.radar_faults}" if args.radar_faults else ""), flush=True)
     for kind in kinds:
         for way, flags in WAYS.items():
             cfg = DecideConfig(image_size_px=size, **flags)
             rows = []
-            for t_s in times:
-                f = fly(plan, policies, cfg, encounter=Encounter(float(t_s), kind))
+            for i, t_s in enumerate(times):
+                faults = (RadarFaults.parse(args.radar_faults.replace("{seed}", str(i + 1)))
+                          if args.radar_faults else None)
+                f = fly(plan, policies, cfg, encounter=Encounter(float(t_s), kind), radar_faults=faults)
                 rows.append({"t_spawn_s": float(t_s), "completed": f.completed, "mission_time_s": f.mission_time_s,
                              "closest_buoy_m": min(f.closest_buoy_m.values()), "closest_vessel_m": f.closest_vessel_m,
                              "keep_out_turns": f.keep_out_turns, "mirrored": f.mirrored_avoidances})

@@ -19,7 +19,8 @@ time, at least 0.5 s wall)         mission state; when messages return it re-req
 autopilot restarted (its clock     as above, and the mission clock carries on from where it
 went back by > 1 s)                was (time_boot_ms restarts at 0 after a reboot)
 radar stale > 1 s (vehicle time)   *blind*: throttle to neutral and rudder amidships (the
-                                   boat coasts to a stop) until scans are fresh again
+                                   boat coasts to a stop) until scans are fresh again; the
+                                   keep-out still turns it off a known buoy
 no valid position                  waits with throttle neutral, does not steer
 non-finite policy output           rudder amidships for that tick, a fault logged
 SIGINT / SIGTERM                   releases the overrides, requests HOLD, exits 130 / 143
@@ -461,8 +462,13 @@ class MissionRunner:
                 if not blind:
                     blind = True
                     self.event(vt, "radar stale for more than 1 s: blind, stopping (throttle neutral, rudder amidships)")
-                steer_pwm, thr_pwm = link.send_rc(0.0, 0.0)
-                self._publish(vt, boat, None, 0.0, steer_pwm, thr_pwm, blind=True)
+                keep_out_events: list[str] = []   # the keep-out needs no radar: still turns off a known buoy
+                away, _ = decide.keep_out(boat, "blind", keep_out_events)
+                for e in keep_out_events:
+                    self.event(vt, e)
+                rudder = away if away is not None else 0.0
+                steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(rudder)), 0.0)
+                self._publish(vt, boat, None, rudder, steer_pwm, thr_pwm, blind=True)
                 continue
             if blind:
                 blind = False

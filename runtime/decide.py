@@ -46,22 +46,23 @@ Decision rules
   side while the buoy is not well astern), the circle policy goes on round that buoy's orbit — the buoy still masked — in
   the sense just flown, until both are clear (at most one more lap), so the boat never
   sets off across the buoy it circled.
-* Avoidance beside a buoy: when avoidance starts with a known buoy (the target too) within
-  :attr:`DecideConfig.avoid_mirror_range_m` on the starboard side of the course, the whole
+* Avoidance beside a buoy (off unless :attr:`DecideConfig.avoid_mirror`): when avoidance
+  starts with a known buoy (the target too) within :attr:`DecideConfig.avoid_mirror_range_m`
+  on the starboard side of the course, and the obstacle not well to port, the whole
   manoeuvre is flown *mirrored*: the policy gets the radar image flipped left to right and
   the motion vector mirrored about the reference axis (:func:`runtime.observations.mirror_local_motion`),
   and its rudder is negated, so its trained starboard turn becomes a turn to port, away
-  from the buoy. (COLREGs rule 2(b): the rules' starboard turn gives way to the danger of
-  the buoy.)
+  from the buoy.
 * Keep-out (every steering module): when the boat's course over ground would pass a known
   buoy's centre — the target too, masked or not — closer than
-  :attr:`DecideConfig.keep_out_pass_m` within :attr:`DecideConfig.keep_out_horizon_s`, the
+  :attr:`DecideConfig.keep_out_pass_m` within :attr:`DecideConfig.keep_out_lookahead_m`, the
   unit sets :attr:`Command.rudder_override`: full rudder away from that buoy, held until
   the course passes it :attr:`DecideConfig.keep_out_release_m` wider (or it is no longer
-  ahead). The avoidance policy was trained on vessels in open water and never saw a buoy;
-  in a clockwise orbit the buoy lies on the starboard hand, and its trained starboard turn
-  for a head-on vessel met there took the boat through the masked buoy it was circling
-  (18 of 25 such encounters in the in-process sweep, ``bench/bench_keepout.py``).
+  ahead). It needs no radar, so a blind tick (the shell's stale-radar rule) asks it too
+  (:meth:`DecideAndEncode.keep_out`). The avoidance policy was trained on vessels in open
+  water and never saw a buoy; in a clockwise orbit the buoy lies on the starboard hand, and
+  its trained starboard turn for a head-on vessel met there took the boat through the
+  masked buoy it was circling (18 of 25 such encounters in ``bench/bench_keepout.py``).
 * Re-approach: a full lap around the buoy off the orbit band with θ_total stuck at 0 (a
   policy settled into a circle 1 m inside, after a link cut stopped the boat, say) sends
   the goal policy to a point 10 m outside the orbit on the boat's side, and the circle
@@ -188,21 +189,29 @@ class DecideConfig:
     re-approach: a policy that settled into a circle off the band never finishes on its own."""
     reapproach_distance_m: float = 10.0
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
-    avoid_mirror: bool = True
-    """Fly avoidance mirrored when a known buoy lies to starboard (off: the policy as trained)."""
+    avoid_mirror: bool = False
+    """Fly avoidance mirrored when a known buoy lies to starboard. Off by default: measured
+    with the keep-out (``bench/bench_keepout.py``) it kept the hull further off the buoy but
+    met the vessel worse — 9 vessel contacts in 150 encounter missions against 5 for the
+    keep-out alone (and 4 as trained, which hit the buoy in 58)."""
     avoid_mirror_range_m: float = C.ORBIT_RADIUS_M + 3.0
     """A known buoy this close (centre), on the starboard side of the course when avoidance
     starts, makes the manoeuvre a mirrored one (a turn to port)."""
     avoid_mirror_sector_rad: tuple[float, float] = (math.radians(10.0), math.radians(170.0))
     """… counted when its bearing from the course lies this far to starboard (not dead
     ahead, where either turn clears, nor dead astern)."""
+    avoid_mirror_max_port_rad: float = math.radians(20.0)
+    """… unless the obstacle bears further than this to port of the course: hazards on both
+    hands, the trained starboard turn is the one away from the vessel (the keep-out minds the buoy)."""
     keep_out: bool = True
     """The keep-out turn away from known buoys (off: the modules steer unchecked)."""
     keep_out_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
     """Keep-out: no module may hold a course over ground that passes a known buoy's centre
     closer than this (2.8 m: R_buoy, the 1 m safety radius and 1 m for the turn's lag) …"""
-    keep_out_horizon_s: float = 3.0
-    """… within this many seconds (6 m at 2 m/s: a full-rudder turn away clears from there)."""
+    keep_out_lookahead_m: float = 6.0
+    """… within this distance ahead (3 s at 2 m/s). A distance, not a time: the hull's
+    turning circle does not shrink with speed (steady yaw rate K·u·δ), so a boat slowed
+    by a blind spell needs the same room to turn away."""
     keep_out_release_m: float = 0.5
     """Once turning away, the override holds until the course passes this much wider."""
 
@@ -237,10 +246,10 @@ def pass_geometry(from_xy, direction_xy, point_xy) -> tuple[float, float]:
     return float(rel @ u), abs(float(rel[0] * u[1] - rel[1] * u[0]))
 
 
-def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: float, horizon_s: float,
+def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: float, lookahead_m: float,
                   only: int | None = None) -> tuple[int, float] | None:
     """The nearest-ahead known buoy that the course over ground ``velocity_xy`` runs into —
-    passing its centre closer than ``pass_m`` within ``horizon_s`` — and the rudder sign that
+    passing its centre closer than ``pass_m`` within ``lookahead_m`` ahead — and the rudder sign that
     turns away from it (+1 port: the buoy lies on the starboard side of the course), or None.
     ``only``: look at that buoy alone (a latched turn checking its release)."""
     speed = float(np.hypot(*velocity_xy))
@@ -251,7 +260,7 @@ def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: f
         if only is not None and k != only:
             continue
         ahead, passing = pass_geometry(boat_xy, velocity_xy, centre)
-        if 0.0 < ahead < speed * horizon_s and passing < pass_m and (hit is None or ahead < hit[0]):
+        if 0.0 < ahead < lookahead_m and passing < pass_m and (hit is None or ahead < hit[0]):
             rel = centre - np.asarray(boat_xy, float)
             side = float(velocity_xy[0] * rel[1] - velocity_xy[1] * rel[0])   # + : buoy to port
             if abs(side) < 1e-9 * speed:
@@ -483,30 +492,39 @@ class DecideAndEncode:
         """One control tick: mission progress, obstacle detection, the module to run and its
         encoded inputs, then the keep-out check over every steering module's course."""
         cmd = self._decide(boat, scan)
-        if cmd.module != "stop" and self.cfg.keep_out:
+        if cmd.module != "stop":
             self._apply_keep_out(boat, cmd)
         return cmd
 
     def _apply_keep_out(self, boat: BoatState, cmd: Command) -> None:
+        rudder, k = self.keep_out(boat, cmd.module, cmd.events)
+        cmd.rudder_override, cmd.keep_out_buoy = rudder, k
+
+    def keep_out(self, boat: BoatState, module: str, events: list[str]) -> tuple[float | None, int | None]:
+        """The keep-out rudder (rad) and the buoy it turns away from, or (None, None) when the
+        course is clear. Needs only the pose and the mission (no radar), so the shell also asks
+        it on a blind tick, where the boat otherwise coasts with the rudder amidships."""
         p, v = (boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps)
         cfg = self.cfg
+        if not cfg.keep_out:
+            return None, None
         if self._keep_out is not None:
             k, sign = self._keep_out
             if keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m + cfg.keep_out_release_m,
-                             cfg.keep_out_horizon_s, only=k) is None:
+                             cfg.keep_out_lookahead_m, only=k) is None:
                 self._keep_out = None
-                cmd.events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, {cmd.module} steers again")
+                events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, {module} steers again")
         if self._keep_out is None:
-            hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m, cfg.keep_out_horizon_s)
+            hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m, cfg.keep_out_lookahead_m)
             if hit is None:
-                return
+                return None, None
             self._keep_out = hit
             self.keep_out_turns += 1
             k, sign = hit
-            cmd.events.append(f"keep-out: the {cmd.module} course runs into buoy {self.plan.buoy_ids[k]}: "
-                              f"full rudder to {'port' if sign > 0 else 'starboard'}")
+            events.append(f"keep-out: the {module} course runs into buoy {self.plan.buoy_ids[k]}: "
+                          f"full rudder to {'port' if sign > 0 else 'starboard'}")
         k, sign = self._keep_out
-        cmd.rudder_override, cmd.keep_out_buoy = sign * RUDDER_LIMIT_RAD, k
+        return sign * RUDDER_LIMIT_RAD, k
 
     def _decide(self, boat: BoatState, scan: RadarScan | None) -> Command:
         events: list[str] = []
@@ -593,6 +611,12 @@ class DecideAndEncode:
                 self.avoiding = True
                 self._lock(boat)
                 beside = self._buoy_to_starboard(boat) if self.cfg.avoid_mirror else None
+                if beside is not None:    # the return to port as well: squeezed, the turn away from it stands
+                    x, y, heading = scan.pose if scan.pose is not None else (boat.x_m, boat.y_m, boat.heading_rad)
+                    course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
+                    off = float(wrap_angle(float(np.asarray(scan.angles_rad)[int(np.argmin(ranges))]) + heading - course))
+                    if off > self.cfg.avoid_mirror_max_port_rad:
+                        beside = None
                 self.avoid_mirrored = beside is not None
                 events.append(f"obstacle at {min_range:.1f} m: reference locked at "
                               f"({boat.x_m:.1f}, {boat.y_m:.1f}) heading {math.degrees(wrap_angle(boat.heading_rad)):.0f}°"

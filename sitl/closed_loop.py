@@ -8,6 +8,12 @@ the unit's keep-out override) goes to the hull. Used by ``bench/bench_keepout.py
 sweep encounters across an orbit, and by tests of the decide unit's behaviour in a whole
 mission. The over-the-sockets chain is what ``usv-runtime``'s embedded simulator and the
 SITL tests prove; this loop trades that for speed and repeatability.
+
+Radar faults (``radar_faults``, :class:`sitl.radar_faults.RadarFaults`, the world
+simulator's model) are drawn per scan at 10 Hz, two scans per tick; the tick gets the
+newest scan that arrived, as the runtime does. The runtime's rules at that edge are
+repeated here: a scan with every beam NaN is refused (malformed), and a scan older than
+1 s makes the tick *blind* — rudder amidships, throttle neutral, the unit not called.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from runtime import constants as C
 from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan
 from sitl import vessel as V
 from sitl.radar import beam_angles, cast_radar
+from sitl.radar_faults import RadarFaultModel, RadarFaults
 from sitl.world import buoys, collision_course_start, encounter_course, obstacle_vessels
 
 
@@ -57,7 +64,7 @@ class Flight:
 def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *,
         encounter: Encounter | None = None, params: V.VesselParams | None = None,
         start_xy=(0.0, 0.0), start_heading_rad: float = math.pi / 2, n_beams: int = C.RADAR_BEAMS,
-        max_time_s: float = 400.0) -> Flight:
+        radar_faults: RadarFaults | None = None, max_time_s: float = 400.0) -> Flight:
     """Fly ``plan`` from ``start_xy`` until the unit says the mission is complete or
     ``max_time_s`` (vehicle time) passes. ``policies``: :func:`runtime.policy.load_policies`.
     ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2)."""
@@ -65,12 +72,13 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
     config = config or DecideConfig(image_size_px=policies["avoid"].image_size_px)
     state = V.make_state(x=start_xy[0], y=start_xy[1], psi=start_heading_rad, u=params.hull_speed_mps, n=1)
     decide = DecideAndEncode(plan, config)
-    angles = beam_angles(n_beams)
     static = buoys(np.asarray(plan.buoy_xy, float)[None])
     vessel = None
     closest_buoy = np.full(len(plan.buoy_ids), math.inf)
     closest_vessel = math.inf
     events, track, vessel_track, mirrored = [], [], [], 0
+    faults = RadarFaultModel(radar_faults, C.RADAR_RANGE_M) if radar_faults is not None else None
+    scan: RadarScan | None = None
     t, completed = 0.0, False
     while t < max_time_s:
         if encounter is not None and vessel is None and t >= encounter.t_s:
@@ -80,32 +88,57 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
                                             encounter.speed_mps, encounter.distance_m)
             vessel = obstacle_vessels(centre[None, None], np.array([[course]]), np.array([[encounter.speed_mps]]))
         objects = static if vessel is None else static.concat(vessel)
-        ranges = cast_radar(state[:, :2], state[:, V.PSI], objects.centers_xy, objects.radii_m,
-                            n_beams=n_beams, active=objects.active)[0]
         vx, vy = V.world_velocity(state, params)
         boat = BoatState(t, float(state[0, V.X]), float(state[0, V.Y]), float(state[0, V.PSI]),
                          float(vx[0]), float(vy[0]), float(state[0, V.R]))
-        was_avoiding = decide.avoiding
-        cmd = decide.update(boat, RadarScan(t, ranges, angles, pose=(boat.x_m, boat.y_m, boat.heading_rad)))
-        events += [(t, e) for e in cmd.events]
-        if decide.avoiding and not was_avoiding and decide.avoid_mirrored:
-            mirrored += 1
-        if cmd.module == "stop":
-            completed = True
-            break
-        if cmd.rudder_override is not None:
-            rudder = cmd.rudder_override
-        else:
-            rudder = cmd.rudder_sign * float(policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
-        position = state[0, :2]
-        closest_buoy = np.minimum(closest_buoy, np.hypot(*(plan.buoy_xy - position).T) - C.BUOY_RADIUS_M)
+        closest_buoy = np.minimum(closest_buoy, np.hypot(*(plan.buoy_xy - state[0, :2]).T) - C.BUOY_RADIUS_M)
         if vessel is not None:
             closest_vessel = min(closest_vessel, float(vessel.clearance_m(state[:, :2])[0]))
             vessel_track.append(tuple(map(float, vessel.centers_xy[0, 0])))
+        scan = _newest_scan(scan, faults, t, state, objects, n_beams)
+        module, rudder, throttle = "blind", 0.0, 0.0        # the runtime's stale-radar rule: coast to a stop,
+        if scan is None or t - scan.stamp_s > 1.0:          # turning away from a known buoy if the course runs into one
+            away, _ = decide.keep_out(boat, "blind", [])
+            rudder = away if away is not None else 0.0
+        else:
+            was_avoiding = decide.avoiding
+            cmd = decide.update(boat, scan)
+            events += [(t, e) for e in cmd.events]
+            if decide.avoiding and not was_avoiding and decide.avoid_mirrored:
+                mirrored += 1
+            if cmd.module == "stop":
+                completed = True
+                break
+            module, throttle = cmd.module, 1.0
+            if cmd.rudder_override is not None:
+                rudder = cmd.rudder_override
+            else:
+                rudder = cmd.rudder_sign * float(policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
+        track.append((t, boat.x_m, boat.y_m, module))
+        state = V.step(state, params, rudder, throttle=throttle)
+        if vessel is not None:
             vessel = vessel.advanced(V.CONTROL_PERIOD_S)
-        track.append((t, boat.x_m, boat.y_m, cmd.module))
-        state = V.step(state, params, rudder)
         t += V.CONTROL_PERIOD_S
     return Flight(completed, t, dict(zip(plan.buoy_ids, map(float, closest_buoy))),
                   None if vessel is None else closest_vessel, decide.keep_out_turns, mirrored, events, track,
                   vessel_track)
+
+
+def _newest_scan(previous: RadarScan | None, faults: RadarFaultModel | None, t_s: float, state, objects,
+                 n_beams: int) -> RadarScan | None:
+    """The newest scan the runtime holds at tick ``t_s``: cast from the true pose, through the
+    fault model when there is one (two 10 Hz scans per tick; the hull moves little in 0.1 s,
+    so both are cast here). A lost scan leaves the previous one; an all-NaN one is refused."""
+    beams = n_beams if faults is None else faults.beam_count(t_s, n_beams)
+    angles = beam_angles(beams)
+    ranges = cast_radar(state[:, :2], state[:, V.PSI], objects.centers_xy, objects.radii_m,
+                        n_beams=beams, active=objects.active)[0]
+    pose = (float(state[0, V.X]), float(state[0, V.Y]), float(state[0, V.PSI]))
+    if faults is None:
+        return RadarScan(t_s, ranges, angles, pose=pose)
+    scan = previous
+    for stamp in (t_s - 0.1, t_s):
+        got = faults.apply(stamp, ranges, lambda r, s: RadarScan(s, r, angles, pose=pose))
+        if got is not None and np.isfinite(got.ranges_m).any():
+            scan = got
+    return scan

@@ -31,25 +31,27 @@ def scan_of(t, boat, objects):
 
 # ----------------------------------------------------------------------------- keep_out_turn, by hand
 @pytest.mark.parametrize("buoy, expected", [
-    ((4.0, -1.0), (0, +1.0)),    # 4 m ahead (2 s at 2 m/s), 1 m to starboard: turn to port
+    ((4.0, -1.0), (0, +1.0)),    # 4 m ahead, 1 m to starboard: turn to port
     ((4.0, 1.0), (0, -1.0)),     # 1 m to port: turn to starboard
     ((4.0, 2.7), (0, -1.0)),     # passes 2.7 m < 2.8 m
     ((4.0, 2.9), None),          # passes 2.9 m: clear
-    ((5.9, 0.0), (0, +1.0)),     # 2.95 s ahead, dead ahead: keeps turning the way it turns (port, r >= 0)
-    ((6.1, 0.0), None),          # 3.05 s ahead: beyond the horizon
+    ((5.9, 0.0), (0, +1.0)),     # 5.9 m ahead, dead ahead: keeps turning the way it turns (port, r >= 0)
+    ((6.1, 0.0), None),          # 6.1 m ahead: beyond the look-ahead
     ((-1.0, 0.5), None),         # behind
 ])
 def test_keep_out_turn_by_hand(buoy, expected):
-    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, [buoy], pass_m=2.8, horizon_s=3.0) == expected
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, [buoy], pass_m=2.8, lookahead_m=6.0) == expected
+    # the look-ahead is a distance: the same at half the speed
+    assert keep_out_turn((0.0, 0.0), (1.0, 0.0), 0.0, [buoy], pass_m=2.8, lookahead_m=6.0) == expected
 
 
 def test_keep_out_turn_picks_the_nearest_ahead_and_ignores_a_boat_not_making_way():
     buoys = [(5.0, 0.5), (3.0, -0.5)]
-    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, buoys, 2.8, 3.0) == (1, +1.0)
-    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, buoys, 2.8, 3.0, only=0) == (0, -1.0)
-    assert keep_out_turn((0.0, 0.0), (0.1, 0.0), 0.0, buoys, 2.8, 3.0) is None
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, buoys, 2.8, 6.0) == (1, +1.0)
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 0.0, buoys, 2.8, 6.0, only=0) == (0, -1.0)
+    assert keep_out_turn((0.0, 0.0), (0.1, 0.0), 0.0, buoys, 2.8, 6.0) is None
     # dead ahead while turning to starboard (r < 0): the turn goes on to starboard
-    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), -0.3, [(4.0, 0.0)], 2.8, 3.0) == (0, -1.0)
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), -0.3, [(4.0, 0.0)], 2.8, 6.0) == (0, -1.0)
 
 
 def test_the_unit_turns_away_holds_the_turn_and_releases_with_hysteresis():
@@ -121,7 +123,7 @@ def cw_orbit_boat(t, centre=(0.0, 50.0), radius=5.0, omega=0.4, phase0=math.pi):
 
 @pytest.mark.parametrize("clockwise", [True, False])
 def test_avoidance_beside_a_buoy_on_the_starboard_hand_is_mirrored(clockwise):
-    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64, avoid_mirror=True))
     if clockwise:
         boats = [cw_orbit_boat(0.2 * k) for k in range(3)]
     else:   # the same place, flying the other way round: the buoy to port
@@ -161,4 +163,26 @@ def test_a_head_on_vessel_met_in_a_clockwise_orbit_no_longer_puts_the_boat_on_th
             way.append(f)
     assert sum(f.closest_buoy_m["B1"] < C.SAFETY_RADIUS_M for f in unchecked) >= 2
     assert all(min(f.closest_buoy_m.values()) >= C.SAFETY_RADIUS_M for f in shipped)
-    assert sum(f.mirrored_avoidances for f in shipped) >= 1
+    assert sum(f.keep_out_turns for f in shipped) >= 1
+    assert all(f.mirrored_avoidances == 0 for f in shipped)      # mirroring is off by default
+
+
+@pytest.mark.slow
+def test_the_keep_out_holds_through_blind_spells_and_clutter(policies):
+    """The fault model of the world simulator's ``radar`` setting: as trained, clutter starts
+    avoidance beside an inspected buoy and the boat hits it in some missions; with the keep-out
+    (asked on blind ticks too) none does."""
+    from sitl.closed_loop import fly
+    from sitl.radar_faults import RadarFaults
+    plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
+    size = policies["avoid"].image_size_px
+    spec = "dropout=0.2,freeze=0.01+2,nan=0.01+1.5,spurious=0.005+0.3,beams=100+720,seed={}"
+    seeds = (10, 28)     # two of the 60 seeds where the unchecked policy touched a buoy
+    for seed in seeds:
+        unchecked = fly(plan, policies, DecideConfig(image_size_px=size, keep_out=False),
+                        radar_faults=RadarFaults.parse(spec.format(seed)))
+        shipped = fly(plan, policies, DecideConfig(image_size_px=size), radar_faults=RadarFaults.parse(spec.format(seed)))
+        assert unchecked.completed and shipped.completed
+        assert min(unchecked.closest_buoy_m.values()) < C.SAFETY_RADIUS_M
+        assert min(shipped.closest_buoy_m.values()) >= C.SAFETY_RADIUS_M
+        assert any(m == "blind" for _, _, _, m in shipped.track)
