@@ -463,12 +463,12 @@ class MissionRunner:
                     blind = True
                     self.event(vt, "radar stale for more than 1 s: blind, stopping (throttle neutral, rudder amidships)")
                 keep_out_events: list[str] = []   # the keep-out needs no radar: still turns off a known buoy
-                away, _ = decide.keep_out(boat, "blind", keep_out_events)
+                away, away_from = decide.keep_out(boat, "blind", keep_out_events)
                 for e in keep_out_events:
                     self.event(vt, e)
                 rudder = away if away is not None else 0.0
                 steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(rudder)), 0.0)
-                self._publish(vt, boat, None, rudder, steer_pwm, thr_pwm, blind=True)
+                self._publish(vt, boat, None, rudder, steer_pwm, thr_pwm, blind=True, keep_out_buoy=away_from)
                 continue
             if blind:
                 blind = False
@@ -521,14 +521,13 @@ class MissionRunner:
             return False
         return True
 
-    def _publish(self, vt, boat, cmd, rudder, steer_pwm, thr_pwm, blind=False) -> None:
+    def _publish(self, vt, boat, cmd, rudder, steer_pwm, thr_pwm, blind=False, keep_out_buoy=None) -> None:
+        keep_out_buoy = cmd.keep_out_buoy if cmd is not None else keep_out_buoy
         record = {"t": vt, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad,
                   "phase": cmd.phase if cmd else None, "module": cmd.module if cmd else "blind",
                   "buoy_index": cmd.buoy_index if cmd else None,
                   "theta_total": cmd.theta_total_rad if cmd else None, "rudder": rudder,
-                  "keep_out": (self.decide.plan.buoy_ids[cmd.keep_out_buoy]
-                               if cmd is not None and cmd.keep_out_buoy is not None else None),
-                  "mirrored": bool(cmd is not None and cmd.rudder_sign < 0),
+                  "keep_out": self.decide.plan.buoy_ids[keep_out_buoy] if keep_out_buoy is not None else None,
                   "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
                   "obstacle": cmd.obstacle if cmd else None,
                   "min_range": cmd.min_range_m if cmd and math.isfinite(cmd.min_range_m) else None,

@@ -190,10 +190,10 @@ class DecideConfig:
     reapproach_distance_m: float = 10.0
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
     avoid_mirror: bool = False
-    """Fly avoidance mirrored when a known buoy lies to starboard. Off by default: measured
-    with the keep-out (``bench/bench_keepout.py``) it kept the hull further off the buoy but
-    met the vessel worse — 9 vessel contacts in 150 encounter missions against 5 for the
-    keep-out alone (and 4 as trained, which hit the buoy in 58)."""
+    """Fly avoidance mirrored when a known buoy lies to starboard. Off by default: in the 100
+    encounter missions of ``bench/bench_keepout.py`` (with and without radar faults) it gave
+    1 buoy and 5 vessel contacts beside the keep-out, against 0 and 5 for the keep-out alone
+    (as trained: 57 and 4)."""
     avoid_mirror_range_m: float = C.ORBIT_RADIUS_M + 3.0
     """A known buoy this close (centre), on the starboard side of the course when avoidance
     starts, makes the manoeuvre a mirrored one (a turn to port)."""

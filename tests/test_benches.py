@@ -30,7 +30,9 @@ def test_runtime_tick_runs_the_avoidance_policy_on_the_shipped_model():
 @pytest.mark.parametrize("name, argv", [("world", ["--vessels", "4", "--repeats", "1"]),
                                          ("training", ["--envs", "4", "--steps", "400", "--repeats", "1",
                                                        "--metrics", "/nonexistent.csv"]),
-                                         ("inference", ["--calls", "5", "--calls-256", "2"])])
+                                         ("inference", ["--calls", "5", "--calls-256", "2"]),
+                                         ("keepout", ["--from", "30", "--to", "31", "--encounters", "head_on",
+                                                      "--radar-faults", "dropout=0.2,seed={seed}"])])
 def test_bench_main_runs(name, argv, capsys):
     assert load_bench(name).main(argv) == 0
     assert "x" in capsys.readouterr().out
