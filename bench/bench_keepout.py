@@ -40,12 +40,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from runtime import constants as C  # noqa: E402
+from runtime.app import steering_lag_s  # noqa: E402
 from runtime.decide import DecideConfig, MissionPlan  # noqa: E402
 from runtime.mission import load_mission  # noqa: E402
 from runtime.plot import mission_chart  # noqa: E402
 from runtime.policy import load_policies  # noqa: E402
 from sitl.closed_loop import Encounter, fly  # noqa: E402
+from sitl import vessel as V  # noqa: E402
 from sitl.radar_faults import RadarFaults  # noqa: E402
+from training.evaluate import parse_overrides  # noqa: E402
 
 WAYS = {"as trained": dict(keep_out=False, avoid_mirror=False),
         "keep-out (default)": dict(keep_out=True, avoid_mirror=False),
@@ -66,6 +69,11 @@ def main(argv=None) -> int:
     ap.add_argument("--encounters", default="head_on,right_crossing")
     ap.add_argument("--radar-faults", default="", metavar="SPEC",
                     help="radar faults per mission, {seed} = the encounter's index (default: none)")
+    ap.add_argument("--vessel-override", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="hull fields (sitl.vessel.VesselParams), e.g. yaw_time_constant_s=1.5")
+    ap.add_argument("--rudder-filter", type=float, default=None, metavar="TAU_S", help="as usv-runtime's")
+    ap.add_argument("--steering-lag", type=float, default=None, metavar="S",
+                    help="as usv-runtime's (default 0.8; the rudder filter is added)")
     ap.add_argument("--example", type=float, default=28.0,
                     help="spawn time of the charted head-on encounter (default 28 s, mid-orbit)")
     ap.add_argument("--png", type=Path, default=None)
@@ -77,6 +85,12 @@ def main(argv=None) -> int:
         RadarFaults.parse(args.radar_faults.replace("{seed}", "0"))
     except ValueError as e:
         ap.error(f"--radar-faults: {e}")
+    try:
+        overrides = parse_overrides(args.vessel_override)
+    except ValueError as e:
+        ap.error(str(e))
+    params = V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0).replace(**overrides)
+    lag_s = steering_lag_s(args)
     plan = mission_plan(args.mission)
     policies = load_policies()
     size = policies["avoid"].image_size_px
@@ -84,15 +98,18 @@ def main(argv=None) -> int:
     kinds = [k for k in args.encounters.split(",") if k]
     results, t0 = {}, time.perf_counter()
     print(f"{len(times)} spawn times x {len(kinds)} encounter types x {len(WAYS)} ways"
-          + (f", radar faults {args.radar_faults}" if args.radar_faults else ""), flush=True)
+          + (f", radar faults {args.radar_faults}" if args.radar_faults else "")
+          + (f", hull {' '.join(args.vessel_override)}" if args.vessel_override else "")
+          + f", rudder filter {args.rudder_filter or 0:g} s, keep-out lag {lag_s:g} s", flush=True)
     for kind in kinds:
         for way, flags in WAYS.items():
-            cfg = DecideConfig(image_size_px=size, **flags)
+            cfg = DecideConfig(image_size_px=size, keep_out_lag_s=lag_s, **flags)
             rows = []
             for i, t_s in enumerate(times):
                 faults = (RadarFaults.parse(args.radar_faults.replace("{seed}", str(i + 1)))
                           if args.radar_faults else None)
-                f = fly(plan, policies, cfg, encounter=Encounter(float(t_s), kind), radar_faults=faults)
+                f = fly(plan, policies, cfg, encounter=Encounter(float(t_s), kind), radar_faults=faults,
+                        params=params, rudder_filter_s=args.rudder_filter or 0.0)
                 rows.append({"t_spawn_s": float(t_s), "completed": f.completed, "mission_time_s": f.mission_time_s,
                              "closest_buoy_m": min(f.closest_buoy_m.values()), "closest_vessel_m": f.closest_vessel_m,
                              "keep_out_turns": f.keep_out_turns, "mirrored": f.mirrored_avoidances})
@@ -104,7 +121,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for (kind, way), rows in results.items():
         buoy = [r["closest_buoy_m"] for r in rows]
-        vessel = [r["closest_vessel_m"] for r in rows if r["closest_vessel_m"] is not None]
+        vessel = [r["closest_vessel_m"] for r in rows if r["closest_vessel_m"] is not None] or [float("nan")]
         print(f"| {kind} | {way} | {len(rows)} | {sum(b < C.SAFETY_RADIUS_M for b in buoy)} "
               f"| {sum(v < C.SAFETY_RADIUS_M for v in vessel)} | {min(buoy):.2f} | {min(vessel):.2f} "
               f"| {sum(r['completed'] for r in rows)} | {statistics.median(r['mission_time_s'] for r in rows):.1f} "
@@ -114,21 +131,23 @@ def main(argv=None) -> int:
         args.json.write_text(json.dumps({f"{k}|{w}": r for (k, w), r in results.items()}, indent=1))
         print(f"wrote {args.json}")
     if args.png:
-        write_chart(plan, policies, size, args.example, args.png)
+        write_chart(plan, policies, size, args.example, args.png, params, args.rudder_filter or 0.0, lag_s)
         print(f"wrote {args.png}")
     return 0
 
 
-def write_chart(plan, policies, size, t_spawn, png: Path) -> None:
+def write_chart(plan, policies, size, t_spawn, png: Path, params, rudder_filter_s: float, lag_s: float) -> None:
     """The charted encounter flown the three ways, zoomed on the first buoy, side by side."""
     import cv2
     panels = []
     centre = np.asarray(plan.buoy_xy[0], float)
     for way, flags in WAYS.items():
-        f = fly(plan, policies, DecideConfig(image_size_px=size, **flags), encounter=Encounter(t_spawn, "head_on"))
+        f = fly(plan, policies, DecideConfig(image_size_px=size, keep_out_lag_s=lag_s, **flags),
+                encounter=Encounter(t_spawn, "head_on"), params=params, rudder_filter_s=rudder_filter_s)
         near = [(x, y, m) for t, x, y, m in f.track if t_spawn - 5 <= t <= t_spawn + 30]
         vessel = np.array([p for p in f.vessel_track if np.hypot(*(np.asarray(p) - centre)) < 25.0]).reshape(-1, 2)
-        lines = [f"{way}: closest B1 {f.closest_buoy_m[plan.buoy_ids[0]]:.2f} m, vessel {f.closest_vessel_m:.2f} m",
+        vessel_m = "never spawned" if f.closest_vessel_m is None else f"{f.closest_vessel_m:.2f} m"
+        lines = [f"{way}: closest B1 {f.closest_buoy_m[plan.buoy_ids[0]]:.2f} m, vessel {vessel_m}",
                  f"keep-out turns {f.keep_out_turns}, mirrored manoeuvres {f.mirrored_avoidances}"]
         chart = mission_chart(near, [(plan.buoy_ids[0], *centre, float(plan.orbit_radius_m[0]))], None,
                               obstacles=[vessel], title=f"head-on vessel spawned at t = {t_spawn:g} s", lines=lines)

@@ -188,6 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rudder-filter", type=float, metavar="TAU_S",
                     help="first-order low-pass on the rudder command, seconds (default 0 = none; 0.6 for a hull "
                          "that turns without lag, such as ArduPilot's SITL motorboat: see runtime/actuation.py)")
+    ap.add_argument("--steering-lag", type=float, metavar="S",
+                    help="the boat's steering lag in seconds, which the keep-out allows for when it turns the boat "
+                         "off a known buoy (docs/runtime.md); --rudder-filter is added to it (default 0.8, our "
+                         "hull's yaw time constant; 0 with the embedded --hull ardurover, which turns without lag)")
     ap.add_argument("--override-timeout", type=float, metavar="S",
                     help="set the vehicle's RC_OVERRIDE_TIME to S seconds at start-up (how long a link cut carries "
                          "the last rudder; ArduRover's default 3 s; the value stays stored on the vehicle). "
@@ -326,7 +330,8 @@ class MissionRunner:
         resolved = self.mission.resolve(origin[0], origin[1], boat_xy=(float(x0), float(y0)))
         plan = MissionPlan.from_resolved(resolved)
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
-        decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size))
+        decide = DecideAndEncode(plan, DecideConfig(image_size_px=image_size,
+                                                    keep_out_lag_s=steering_lag_s(self.args)))
         self.plan, self.decide = plan, decide
         self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
                                f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
@@ -461,12 +466,13 @@ class MissionRunner:
             if self.radar is not None and scan is None:
                 if not blind:
                     blind = True
-                    self.event(vt, "radar stale for more than 1 s: blind, stopping (throttle neutral, rudder amidships)")
+                    self.event(vt, "radar stale for more than 1 s: blind, stopping (throttle neutral, rudder amidships "
+                                   "unless the keep-out turns off a buoy)")
                 keep_out_events: list[str] = []   # the keep-out needs no radar: still turns off a known buoy
                 away, away_from = decide.keep_out(boat, "blind", keep_out_events)
                 for e in keep_out_events:
                     self.event(vt, e)
-                rudder = away if away is not None else 0.0
+                rudder = self.rudder_filter(away if away is not None else 0.0)
                 steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(rudder)), 0.0)
                 self._publish(vt, boat, None, rudder, steer_pwm, thr_pwm, blind=True, keep_out_buoy=away_from)
                 continue
@@ -549,6 +555,12 @@ class MissionRunner:
             self.event(self.mission_time_s(), f"shutdown: {e}")
 
 
+def steering_lag_s(args) -> float:
+    """The lag the keep-out allows for: ``--steering-lag`` (default 0.8 s) plus ``--rudder-filter``."""
+    lag = 0.8 if getattr(args, "steering_lag", None) is None else float(args.steering_lag)
+    return lag + float(getattr(args, "rudder_filter", None) or 0.0)
+
+
 def _json_default(o):
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
@@ -563,6 +575,10 @@ def main(argv=None) -> int:
         mission = load_mission(args.mission)
     except MissionError as e:
         print(f"usv-runtime: invalid mission, nothing sent to the vehicle:\n{e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.steering_lag is not None and not 0 <= args.steering_lag <= 10:
+        print(f"usv-runtime: --steering-lag expects seconds in [0, 10], got {args.steering_lag:g}; "
+              "nothing sent to the vehicle", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.override_timeout is not None and not 0 < args.override_timeout <= 60:
         print(f"usv-runtime: --override-timeout expects seconds in (0, 60], got {args.override_timeout:g}; "

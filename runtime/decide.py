@@ -53,8 +53,9 @@ Decision rules
   the motion vector mirrored about the reference axis (:func:`runtime.observations.mirror_local_motion`),
   and its rudder is negated, so its trained starboard turn becomes a turn to port, away
   from the buoy.
-* Keep-out (every steering module): when the boat's course over ground would pass a known
-  buoy's centre — the target too, masked or not — closer than
+* Keep-out (every steering module): when the boat's course over ground — as it is, or as
+  it will be after :attr:`DecideConfig.keep_out_lag_s` at the present yaw rate — would
+  pass a known buoy's centre — the target too, masked or not — closer than
   :attr:`DecideConfig.keep_out_pass_m` within :attr:`DecideConfig.keep_out_lookahead_m`, the
   unit sets :attr:`Command.rudder_override`: full rudder away from that buoy, held until
   the course passes it :attr:`DecideConfig.keep_out_release_m` wider (or it is no longer
@@ -191,9 +192,9 @@ class DecideConfig:
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
     avoid_mirror: bool = False
     """Fly avoidance mirrored when a known buoy lies to starboard. Off by default: in the 100
-    encounter missions of ``bench/bench_keepout.py`` (with and without radar faults) it gave
-    1 buoy and 5 vessel contacts beside the keep-out, against 0 and 5 for the keep-out alone
-    (as trained: 57 and 4)."""
+    encounter missions of ``bench/bench_keepout.py`` (with and without radar faults) beside
+    the keep-out it gave 0 buoy and 5 vessel contacts, as the keep-out alone did (as
+    trained: 57 and 4); it only spares the keep-out most of its turns."""
     avoid_mirror_range_m: float = C.ORBIT_RADIUS_M + 3.0
     """A known buoy this close (centre), on the starboard side of the course when avoidance
     starts, makes the manoeuvre a mirrored one (a turn to port)."""
@@ -214,6 +215,11 @@ class DecideConfig:
     by a blind spell needs the same room to turn away."""
     keep_out_release_m: float = 0.5
     """Once turning away, the override holds until the course passes this much wider."""
+    keep_out_lag_s: float = 0.8
+    """Steering lag the keep-out allows for: the course is also checked as it will be after
+    this long at the present yaw rate (a boat swinging towards a buoy keeps swinging until
+    a new rudder takes hold). 0.8 s: our hull's Nomoto T; the shell adds its rudder filter's
+    time constant."""
 
 
 @dataclass
@@ -246,6 +252,11 @@ def pass_geometry(from_xy, direction_xy, point_xy) -> tuple[float, float]:
     return float(rel @ u), abs(float(rel[0] * u[1] - rel[1] * u[0]))
 
 
+DEAD_AHEAD_M = 0.5
+"""A course passing a buoy's centre closer than this has it dead ahead: the keep-out turns the
+way the boat already turns (a swing under way clears sooner than one reversed)."""
+
+
 def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: float, lookahead_m: float,
                   only: int | None = None) -> tuple[int, float] | None:
     """The nearest-ahead known buoy that the course over ground ``velocity_xy`` runs into —
@@ -263,12 +274,28 @@ def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: f
         if 0.0 < ahead < lookahead_m and passing < pass_m and (hit is None or ahead < hit[0]):
             rel = centre - np.asarray(boat_xy, float)
             side = float(velocity_xy[0] * rel[1] - velocity_xy[1] * rel[0])   # + : buoy to port
-            if abs(side) < 1e-9 * speed:
+            if passing < DEAD_AHEAD_M and abs(yaw_rate_rps) > 0.05 or side == 0.0:
                 sign = 1.0 if yaw_rate_rps >= 0.0 else -1.0      # dead ahead: keep turning the way it turns
             else:
                 sign = -1.0 if side > 0.0 else 1.0
             hit = (ahead, k, sign)
     return None if hit is None else (hit[1], hit[2])
+
+
+def course_after_lag(boat: BoatState, lag_s: float) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """(position, velocity over ground) of the boat after ``lag_s`` at its present speed and
+    yaw rate (a circular arc), then as it is now: the two courses the keep-out checks."""
+    p, v = (boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps)
+    speed, r = math.hypot(*v), boat.yaw_rate_rps
+    if lag_s <= 0.0 or speed < 1e-9:
+        return [(p, v)]
+    c0 = math.atan2(v[1], v[0])
+    c1 = c0 + r * lag_s
+    if abs(r) < 1e-6:
+        dx, dy = speed * lag_s * math.cos(c0), speed * lag_s * math.sin(c0)
+    else:
+        dx, dy = speed / r * (math.sin(c1) - math.sin(c0)), -speed / r * (math.cos(c1) - math.cos(c0))
+    return [((p[0] + dx, p[1] + dy), (speed * math.cos(c1), speed * math.sin(c1))), (p, v)]
 
 
 def mask_known_buoy(ranges_m, angles_rad, boat_xy, heading_rad, buoy_xy, mask_radius_m, range_max_m):
@@ -504,18 +531,26 @@ class DecideAndEncode:
         """The keep-out rudder (rad) and the buoy it turns away from, or (None, None) when the
         course is clear. Needs only the pose and the mission (no radar), so the shell also asks
         it on a blind tick, where the boat otherwise coasts with the rudder amidships."""
-        p, v = (boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps)
         cfg = self.cfg
         if not cfg.keep_out:
             return None, None
+        courses = course_after_lag(boat, cfg.keep_out_lag_s)
+
+        def check(pass_m, only=None):
+            for p, v in courses:     # after the lag first: its side is the one the boat will be on
+                hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, pass_m, cfg.keep_out_lookahead_m, only)
+                if hit is not None:
+                    return hit
+            return None
+
         if self._keep_out is not None:
             k, sign = self._keep_out
-            if keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m + cfg.keep_out_release_m,
-                             cfg.keep_out_lookahead_m, only=k) is None:
+            if check(cfg.keep_out_pass_m + cfg.keep_out_release_m, only=k) is None:
                 self._keep_out = None
-                events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, {module} steers again")
+                events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, "
+                              + ("the rudder amidships again" if module == "blind" else f"{module} steers again"))
         if self._keep_out is None:
-            hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m, cfg.keep_out_lookahead_m)
+            hit = check(cfg.keep_out_pass_m)
             if hit is None:
                 return None, None
             self._keep_out = hit

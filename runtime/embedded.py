@@ -233,6 +233,8 @@ def run_embedded(args, mission, policies) -> int:
     args.arm = True
     if getattr(args, "hull", None) == "ardurover" and args.rudder_filter is None:
         args.rudder_filter = 0.6  # the lag-free SITL motorboat needs the steering actuator lag (runtime/actuation.py)
+    if getattr(args, "hull", None) == "ardurover" and getattr(args, "steering_lag", None) is None:
+        args.steering_lag = 0.0   # no hull lag: the keep-out allows for the rudder filter alone
     t0 = time.monotonic()
     runner_box = {}
     try:

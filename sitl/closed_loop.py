@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from runtime import constants as C
+from runtime.actuation import RudderFilter
 from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan
 from sitl import vessel as V
 from sitl.radar import beam_angles, cast_radar
@@ -64,14 +65,17 @@ class Flight:
 def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *,
         encounter: Encounter | None = None, params: V.VesselParams | None = None,
         start_xy=(0.0, 0.0), start_heading_rad: float = math.pi / 2, n_beams: int = C.RADAR_BEAMS,
-        radar_faults: RadarFaults | None = None, max_time_s: float = 400.0) -> Flight:
+        radar_faults: RadarFaults | None = None, rudder_filter_s: float = 0.0, max_time_s: float = 400.0) -> Flight:
     """Fly ``plan`` from ``start_xy`` until the unit says the mission is complete or
     ``max_time_s`` (vehicle time) passes. ``policies``: :func:`runtime.policy.load_policies`.
-    ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2)."""
+    ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2).
+    ``rudder_filter_s``: the shell's ``--rudder-filter`` (the config's keep-out lag is the
+    caller's to set to match, as the shell does)."""
     params = params or V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0)
     config = config or DecideConfig(image_size_px=policies["avoid"].image_size_px)
     state = V.make_state(x=start_xy[0], y=start_xy[1], psi=start_heading_rad, u=params.hull_speed_mps, n=1)
     decide = DecideAndEncode(plan, config)
+    rudder_filter = RudderFilter(rudder_filter_s, V.CONTROL_PERIOD_S)
     static = buoys(np.asarray(plan.buoy_xy, float)[None])
     vessel = None
     closest_buoy = np.full(len(plan.buoy_ids), math.inf)
@@ -115,7 +119,7 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
             else:
                 rudder = cmd.rudder_sign * float(policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
         track.append((t, boat.x_m, boat.y_m, module))
-        state = V.step(state, params, rudder, throttle=throttle)
+        state = V.step(state, params, rudder_filter(rudder), throttle=throttle)
         if vessel is not None:
             vessel = vessel.advanced(V.CONTROL_PERIOD_S)
         t += V.CONTROL_PERIOD_S

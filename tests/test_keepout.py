@@ -62,14 +62,39 @@ def test_the_unit_turns_away_holds_the_turn_and_releases_with_hysteresis():
     cmd = d.update(boat_at(0.0, 24.0, 26.0, heading, yaw_rate=-0.1), None)
     assert cmd.rudder_override == -RUDDER_LIMIT_RAD and cmd.keep_out_buoy == 1
     assert any("keep-out" in e and "B2" in e for e in cmd.events)
-    # turned 30° to port: the course passes B2 at 5.66·sin 30° = 2.83 m, outside 2.8 m but inside the
-    # 3.3 m release: still turning (and the latched side does not flip)
-    cmd = d.update(boat_at(0.2, 24.0, 26.0, heading + math.radians(30.0)), None)
+    # turned 30° to starboard, as commanded: the course passes B2 at 5.66·sin 30° = 2.83 m, outside
+    # 2.8 m but inside the 3.3 m release: still turning
+    cmd = d.update(boat_at(0.2, 24.0, 26.0, heading - math.radians(30.0)), None)
     assert cmd.rudder_override == -RUDDER_LIMIT_RAD
     # 40°: passes at 5.66·sin 40° = 3.64 m: released, the module steers
-    cmd = d.update(boat_at(0.4, 24.0, 26.0, heading + math.radians(40.0)), None)
+    cmd = d.update(boat_at(0.4, 24.0, 26.0, heading - math.radians(40.0)), None)
     assert cmd.rudder_override is None and any("course clear of buoy B2" in e for e in cmd.events)
     assert d.keep_out_turns == 1
+
+
+def test_course_after_lag_is_the_arc_by_hand():
+    from runtime.decide import course_after_lag
+    # 2 m/s east turning at 0.5 rad/s for 1 s: radius 4 m, 0.5 rad of arc
+    (p, v), now = course_after_lag(boat_at(0.0, 0.0, 0.0, 0.0, yaw_rate=0.5), 1.0)
+    np.testing.assert_allclose(p, (4 * math.sin(0.5), 4 * (1 - math.cos(0.5))), atol=1e-9)
+    np.testing.assert_allclose(v, (2 * math.cos(0.5), 2 * math.sin(0.5)), atol=1e-9)
+    assert now == ((0.0, 0.0), (2.0, 0.0))
+
+
+def test_a_boat_swinging_towards_a_buoy_is_turned_away_before_its_course_points_at_it():
+    # heading east at 2 m/s, swinging to starboard at 1 rad/s. After 0.8 s: at p1 = 2·(sin 0.8, cos 0.8 − 1)
+    # = (1.435, −0.607) on course −0.8 rad. The buoy is put 4 m along that course and 1.5 m to its
+    # starboard: the present course passes it 4.52 m off (clear), the lagged one 1.5 m (inside 2.8 m)
+    c1 = -0.8
+    p1 = np.array([2 * math.sin(0.8), 2 * (math.cos(0.8) - 1)])
+    buoy = p1 + 4.0 * np.array([math.cos(c1), math.sin(c1)]) + 1.5 * np.array([math.sin(c1), -math.cos(c1)])
+    assert abs(buoy[1]) > 2.8
+    plan = MissionPlan.of([tuple(buoy)], (-30.0, 0.0))
+    boat = boat_at(0.0, 0.0, 0.0, 0.0, yaw_rate=-1.0)
+    assert DecideAndEncode(plan, DecideConfig(image_size_px=64, keep_out_lag_s=0.0)).update(boat, None).rudder_override \
+        is None
+    cmd = DecideAndEncode(plan, DecideConfig(image_size_px=64)).update(boat, None)
+    assert cmd.rudder_override == +RUDDER_LIMIT_RAD       # to port, away from the buoy
 
 
 def test_keep_out_off_leaves_the_module_unchecked():
@@ -140,6 +165,15 @@ def test_avoidance_beside_a_buoy_on_the_starboard_hand_is_mirrored(clockwise):
     assert any(("mirrored manoeuvre" in e) == clockwise for c in cmds for e in c.events if "obstacle at" in e)
 
 
+def test_no_mirror_when_the_obstacle_lies_well_to_port():
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64, avoid_mirror=True))
+    for k in range(3):    # clockwise orbit, buoy to starboard; the vessel 2.5 m off, 60° to port
+        b = cw_orbit_boat(0.2 * k)
+        a = b.heading_rad + math.radians(60.0)
+        cmd = d.update(b, scan_of(b.t_s, b, [(b.x_m + 2.5 * math.cos(a), b.y_m + 2.5 * math.sin(a), 0.75)]))
+    assert cmd.module == "avoid" and not d.avoid_mirrored and cmd.rudder_sign == 1.0
+
+
 # ----------------------------------------------------------------------------- whole missions
 @pytest.fixture(scope="module")
 def policies():
@@ -150,7 +184,7 @@ def policies():
 @pytest.mark.slow
 def test_a_head_on_vessel_met_in_a_clockwise_orbit_no_longer_puts_the_boat_on_the_buoy(policies):
     """The hazard exists with the policy unchecked (so this test can fail), and the keep-out
-    with the mirrored manoeuvre removes it, over a sweep of spawn times across the orbit."""
+    removes it, over a sweep of spawn times across the orbit."""
     from sitl.closed_loop import Encounter, fly
     plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
     size = policies["avoid"].image_size_px
