@@ -556,8 +556,9 @@ class MissionRunner:
 
 
 def steering_lag_s(args) -> float:
-    """The lag the keep-out allows for: ``--steering-lag`` (default 0.8 s) plus ``--rudder-filter``."""
-    lag = 0.8 if getattr(args, "steering_lag", None) is None else float(args.steering_lag)
+    """The lag the keep-out allows for: ``--steering-lag`` (default :attr:`DecideConfig.keep_out_lag_s`,
+    0.8 s) plus ``--rudder-filter``."""
+    lag = DecideConfig.keep_out_lag_s if getattr(args, "steering_lag", None) is None else float(args.steering_lag)
     return lag + float(getattr(args, "rudder_filter", None) or 0.0)
 
 

@@ -208,7 +208,7 @@ class DecideConfig:
     """The keep-out turn away from known buoys (off: the modules steer unchecked)."""
     keep_out_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
     """Keep-out: no module may hold a course over ground that passes a known buoy's centre
-    closer than this (2.8 m: R_buoy, the 1 m safety radius and 1 m for the turn's lag) …"""
+    closer than this (2.8 m: R_buoy, the 1 m safety radius and 1 m of margin) …"""
     keep_out_lookahead_m: float = 6.0
     """… within this distance ahead (3 s at 2 m/s). A distance, not a time: the hull's
     turning circle does not shrink with speed (steady yaw rate K·u·δ), so a boat slowed
@@ -274,7 +274,7 @@ def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: f
         if 0.0 < ahead < lookahead_m and passing < pass_m and (hit is None or ahead < hit[0]):
             rel = centre - np.asarray(boat_xy, float)
             side = float(velocity_xy[0] * rel[1] - velocity_xy[1] * rel[0])   # + : buoy to port
-            if passing < DEAD_AHEAD_M and abs(yaw_rate_rps) > 0.05 or side == 0.0:
+            if (passing < DEAD_AHEAD_M and abs(yaw_rate_rps) > 0.05) or side == 0.0:
                 sign = 1.0 if yaw_rate_rps >= 0.0 else -1.0      # dead ahead: keep turning the way it turns
             else:
                 sign = -1.0 if side > 0.0 else 1.0
@@ -520,12 +520,8 @@ class DecideAndEncode:
         encoded inputs, then the keep-out check over every steering module's course."""
         cmd = self._decide(boat, scan)
         if cmd.module != "stop":
-            self._apply_keep_out(boat, cmd)
+            cmd.rudder_override, cmd.keep_out_buoy = self.keep_out(boat, cmd.module, cmd.events)
         return cmd
-
-    def _apply_keep_out(self, boat: BoatState, cmd: Command) -> None:
-        rudder, k = self.keep_out(boat, cmd.module, cmd.events)
-        cmd.rudder_override, cmd.keep_out_buoy = rudder, k
 
     def keep_out(self, boat: BoatState, module: str, events: list[str]) -> tuple[float | None, int | None]:
         """The keep-out rudder (rad) and the buoy it turns away from, or (None, None) when the
@@ -647,7 +643,7 @@ class DecideAndEncode:
                 self._lock(boat)
                 beside = self._buoy_to_starboard(boat) if self.cfg.avoid_mirror else None
                 if beside is not None:    # the return to port as well: squeezed, the turn away from it stands
-                    x, y, heading = scan.pose if scan.pose is not None else (boat.x_m, boat.y_m, boat.heading_rad)
+                    heading = scan.pose[2] if scan.pose is not None else boat.heading_rad
                     course = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
                     off = float(wrap_angle(float(np.asarray(scan.angles_rad)[int(np.argmin(ranges))]) + heading - course))
                     if off > self.cfg.avoid_mirror_max_port_rad:

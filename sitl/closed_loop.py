@@ -13,7 +13,8 @@ Radar faults (``radar_faults``, :class:`sitl.radar_faults.RadarFaults`, the worl
 simulator's model) are drawn per scan at 10 Hz, two scans per tick; the tick gets the
 newest scan that arrived, as the runtime does. The runtime's rules at that edge are
 repeated here: a scan with every beam NaN is refused (malformed), and a scan older than
-1 s makes the tick *blind* — rudder amidships, throttle neutral, the unit not called.
+1 s makes the tick *blind* — throttle neutral, rudder amidships unless the unit's keep-out
+turns the boat off a known buoy, no module run.
 """
 
 from __future__ import annotations
