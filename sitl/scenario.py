@@ -2,7 +2,8 @@
 
 Pure: parsing and validation only (the only I/O is reading the scenario file and the mission
 file it names, in :func:`load_scenario`). A :class:`Scenario` exists only when the whole file is
-valid. The schema, units and example messages are in ``docs/scenario-file.md``; the example is
+valid; the model and :meth:`Scenario.resolve`, which places it in local metres, are in
+:mod:`sitl.scenario_model` (importable from here too). The schema, units and example messages are in ``docs/scenario-file.md``; the example is
 ``examples/scenario_multi_buoy.yaml`` (the paper's §4.2.4 scenario).
 
 Validation follows the mission file (:mod:`runtime.mission`) and reuses its helpers: every
@@ -27,20 +28,21 @@ import math
 import numbers
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import yaml
 
 from runtime import conventions as cv
-from runtime.constants import BUOY_RADIUS_M, OBSTACLE_RADIUS_M, RADAR_BEAMS, RADAR_RANGE_M
-from runtime.mission import (
-    MAX_RANGE_M, Buoy, Mission, MissionError, MissionIssue, Position, load_mission, parse_mission, read_yaml_file,
-)
+from runtime.constants import BUOY_RADIUS_M, OBSTACLE_RADIUS_M
+from runtime.mission import MAX_RANGE_M, Mission, MissionError, MissionIssue, load_mission, parse_mission, read_yaml_file
 # the mission file's validation helpers: one implementation of every message and rule
 from runtime.mission import (  # private helpers, shared on purpose
     _MISSING, _Checker, _check_choice, _check_id, _check_position, _describe, _node_lines,
+)
+# the model of a scenario, importable from here too
+from sitl.scenario_model import (
+    DEFAULT_FRAME_ID, DEFAULT_RATE_HZ, MIN_ASSUMED_OWN_SPEED_MPS, ConstantObstacle, EncounterObstacle, Obstacle,
+    RadarConfig, ResolvedConstant, ResolvedEncounter, ResolvedScenario, Scenario, ScenarioError, Trigger, Wind,
 )
 from sitl.world import ENCOUNTERS
 
@@ -59,11 +61,6 @@ MAX_BEAMS = 100_000
 MAX_RADAR_RANGE_M = 1000.0
 MAX_RATE_HZ = 100.0
 MAX_DURATION_S = 86_400.0
-MIN_ASSUMED_OWN_SPEED_MPS = 0.5
-"""Floor on the measured own speed used for an encounter's geometry (a boat still at rest
-would make every encounter a stationary-target case)."""
-DEFAULT_RATE_HZ = 10.0
-DEFAULT_FRAME_ID = "radar"
 
 TOP_KEYS = ("mission", "buoys", "origin", "buoy_radius_m", "obstacles", "radar", "wind", "duration_s")
 CONSTANT_KEYS = ("id", "start", "course_deg", "speed_mps", "radius_m")
@@ -79,223 +76,6 @@ _ENCOUNTER_ALIASES = {
     "starboardcrossing": "right_crossing", "portcrossing": "left_crossing", "overtake": "overtaking",
     "rightcrossing": "right_crossing", "leftcrossing": "left_crossing",
 }
-
-
-# ------------------------------------------------------------------ errors
-class ScenarioError(MissionError):
-    """An invalid scenario. ``str()`` gives every problem, one per line (as :class:`MissionError`)."""
-
-
-# ------------------------------------------------------------------ model (as written in the file)
-@dataclass(frozen=True)
-class RadarConfig:
-    beams: int = RADAR_BEAMS
-    range_m: float = RADAR_RANGE_M
-    rate_hz: float = DEFAULT_RATE_HZ
-    frame_id: str = DEFAULT_FRAME_ID
-
-    @property
-    def period_s(self) -> float:
-        return 1.0 / self.rate_hz
-
-    @property
-    def angle_increment_rad(self) -> float:
-        return 2.0 * math.pi / self.beams
-
-
-@dataclass(frozen=True)
-class Wind:
-    """Constant wind. The world simulator only records it; whoever launches the mock autopilot
-    passes it on (``VesselParams(wind_speed_mps=..., wind_direction_rad=towards_enu_rad)``)."""
-
-    speed_mps: float = 0.0
-    towards_deg: float = 90.0
-    """Compass direction the wind blows *towards* (90: towards east, the paper's "to the right")."""
-
-    @property
-    def towards_enu_rad(self) -> float:
-        """The same direction in the world frame (ENU, CCW from east): sitl.vessel's convention."""
-        return float(cv.heading_ned_to_enu(math.radians(self.towards_deg)))
-
-
-@dataclass(frozen=True)
-class Trigger:
-    position: Position
-    radius_m: float
-
-
-@dataclass(frozen=True)
-class ConstantObstacle:
-    """A vessel holding course and speed from the start of the simulation."""
-
-    id: str
-    start: Position
-    course_deg: float
-    """Compass course (clockwise from north)."""
-    speed_mps: float
-    radius_m: float = OBSTACLE_RADIUS_M
-
-    @property
-    def course_enu_rad(self) -> float:
-        return float(cv.heading_ned_to_enu(math.radians(self.course_deg)))
-
-
-@dataclass(frozen=True)
-class EncounterObstacle:
-    """A vessel spawned on a collision course when the own ship first enters ``trigger``."""
-
-    id: str
-    encounter: str
-    """One of :data:`sitl.world.ENCOUNTERS`."""
-    trigger: Trigger
-    distance_m: float
-    """Centre-to-centre distance from the own ship at the moment of the spawn."""
-    speed_mps: float
-    course_offset_deg: float = 0.0
-    """Added to the encounter's nominal course, compass sense (positive: clockwise)."""
-    miss_m: float = 0.0
-    """Signed miss distance of :func:`sitl.world.collision_course_start`: the obstacle's track
-    relative to the own ship passes this far to the *left of that relative motion* (head-on:
-    positive passes down the own ship's starboard side); 0 is a collision course."""
-    radius_m: float = OBSTACLE_RADIUS_M
-    assumed_own_speed_mps: float | None = None
-    """Own speed the geometry assumes; None: the measured speed, at least
-    :data:`MIN_ASSUMED_OWN_SPEED_MPS`."""
-
-    @property
-    def course_offset_enu_rad(self) -> float:
-        # a relative angle: clockwise (compass) → counter-clockwise (ENU) is a sign flip,
-        # the same map as runtime.conventions.yaw_rate_ned_to_enu
-        return float(cv.yaw_rate_ned_to_enu(math.radians(self.course_offset_deg)))
-
-
-Obstacle = ConstantObstacle | EncounterObstacle
-
-
-# ------------------------------------------------------------------ model (placed in local metres)
-@dataclass(frozen=True)
-class ResolvedConstant:
-    id: str
-    start_xy: tuple[float, float]
-    course_rad: float
-    """ENU course, CCW from east."""
-    speed_mps: float
-    radius_m: float
-
-    @property
-    def velocity_xy(self) -> tuple[float, float]:
-        return (self.speed_mps * math.cos(self.course_rad), self.speed_mps * math.sin(self.course_rad))
-
-
-@dataclass(frozen=True)
-class ResolvedEncounter:
-    id: str
-    encounter: str
-    trigger_xy: tuple[float, float]
-    trigger_radius_m: float
-    distance_m: float
-    speed_mps: float
-    course_offset_rad: float
-    """ENU sense (CCW positive)."""
-    miss_m: float
-    radius_m: float
-    assumed_own_speed_mps: float | None
-
-
-@dataclass(frozen=True)
-class ResolvedScenario:
-    """A scenario in local ENU metres, ready for :class:`sitl.world_sim.World`."""
-
-    buoy_ids: tuple[str, ...]
-    buoy_xy: np.ndarray
-    """(N, 2) buoy centres, read-only."""
-    buoy_radius_m: float
-    obstacles: tuple[ResolvedConstant | ResolvedEncounter, ...]
-    radar: RadarConfig
-    wind: Wind
-    duration_s: float | None
-    origin: tuple[float, float] | None
-    source: str
-    mission_path: str | None = None
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A valid scenario file. Build it with :func:`load_scenario` or :func:`parse_scenario`."""
-
-    buoys: tuple[Buoy, ...] = ()
-    mission: Mission | None = None
-    """The mission file named by ``mission:`` (its buoys are :attr:`buoys`)."""
-    mission_path: str | None = None
-    """The mission file's path as opened (relative to the scenario file's folder when written so)."""
-    file_origin: tuple[float, float] | None = None
-    """The scenario's own ``origin`` (lat, lon)."""
-    buoy_radius_m: float = BUOY_RADIUS_M
-    obstacles: tuple[Obstacle, ...] = ()
-    radar: RadarConfig = RadarConfig()
-    wind: Wind = Wind()
-    duration_s: float | None = None
-    source: str = "<scenario>"
-    lines: Mapping[str, int] | None = field(default=None, repr=False, compare=False)
-
-    @property
-    def origin(self) -> tuple[float, float] | None:
-        """The scenario's ``origin``, else the mission's; None: the vehicle's home decides."""
-        if self.file_origin is not None:
-            return self.file_origin
-        return self.mission.origin if self.mission is not None else None
-
-    @property
-    def origin_source(self) -> str | None:
-        if self.file_origin is not None:
-            return "scenario"
-        return "mission" if self.origin is not None else None
-
-    def _positions(self):
-        yield from (b.position for b in self.buoys)
-        for o in self.obstacles:
-            yield o.start if isinstance(o, ConstantObstacle) else o.trigger.position
-
-    @property
-    def needs_origin(self) -> bool:
-        """True when some position is geodetic and neither file names an origin."""
-        return self.origin is None and any(p.is_geodetic for p in self._positions())
-
-    def resolve(self, origin_lat: float | None = None, origin_lon: float | None = None) -> ResolvedScenario:
-        """Place every position in local ENU metres. ``origin_lat/lon``: the vehicle's home, used
-        when neither the scenario nor its mission names an origin (a file's origin wins)."""
-        origin = self.origin
-        if origin is None and origin_lat is not None and origin_lon is not None:
-            origin = (float(origin_lat), float(origin_lon))
-        chk = _Checker(self.lines)
-        if origin is None and self.needs_origin:
-            chk.add("origin", "geodetic positions need an origin: expected an 'origin' in the scenario or "
-                              "its mission, or the vehicle's home position, got none")
-            raise ScenarioError(self.source, chk.issues)
-
-        def place(p: Position, path: str) -> tuple[float, float]:
-            x, y = p.to_enu(origin)
-            if math.hypot(x, y) > MAX_RANGE_M:
-                chk.add(path, f"expected within {MAX_RANGE_M:g} m of the origin, got {math.hypot(x, y):.0f} m away")
-            return float(x), float(y)
-
-        buoy_xy = [place(b.position, f"buoys[{i}].position") for i, b in enumerate(self.buoys)]
-        obstacles: list[ResolvedConstant | ResolvedEncounter] = []
-        for i, o in enumerate(self.obstacles):
-            if isinstance(o, ConstantObstacle):
-                obstacles.append(ResolvedConstant(o.id, place(o.start, f"obstacles[{i}].start"), o.course_enu_rad,
-                                                  o.speed_mps, o.radius_m))
-            else:
-                obstacles.append(ResolvedEncounter(
-                    o.id, o.encounter, place(o.trigger.position, f"obstacles[{i}].trigger"), o.trigger.radius_m,
-                    o.distance_m, o.speed_mps, o.course_offset_enu_rad, o.miss_m, o.radius_m,
-                    o.assumed_own_speed_mps))
-        if chk.issues:
-            raise ScenarioError(self.source, chk.issues)
-        xy = np.array(buoy_xy, dtype=float).reshape(-1, 2)
-        xy.setflags(write=False)
-        return ResolvedScenario(tuple(b.id for b in self.buoys), xy, self.buoy_radius_m, tuple(obstacles),
-                                self.radar, self.wind, self.duration_s, origin, self.source, self.mission_path)
 
 
 # ------------------------------------------------------------------ field checks
@@ -507,6 +287,67 @@ def _check_mission_ref(chk: _Checker, value: Any, base_dir: str) -> tuple[Missio
 
 
 # ------------------------------------------------------------------ parsing
+def _check_buoys(chk: _Checker, data: Mapping, source: str, lines: Mapping[str, int] | None,
+                 base_dir: str) -> tuple[Mission | None, str | None, tuple, bool]:
+    """``mission`` or ``buoys``: (mission, its path, the buoys, ok)."""
+    mission, mission_path, buoys, ok = None, None, (), True
+    if "mission" in data and "buoys" in data:
+        chk.add("buoys", "expected either mission (a mission file whose buoys the world shows) or buoys (a list "
+                         "in the mission-file format), not both")
+        ok = False
+    elif "mission" in data:
+        mission, mission_path = _check_mission_ref(chk, data["mission"], base_dir)
+        ok = mission is not None
+        buoys = mission.buoys if mission is not None else ()
+    elif "buoys" in data:
+        try:
+            buoys = parse_mission({"buoys": data["buoys"]}, source, lines=lines).buoys
+        except MissionError as exc:
+            chk.issues.extend(exc.issues)
+            ok = False
+    return mission, mission_path, buoys, ok
+
+
+def _check_origin(chk: _Checker, value: Any, mission: Mission | None) -> tuple[tuple[float, float] | None, bool]:
+    """The scenario's own ``origin``, which must agree with the mission's: (lat, lon) or None, ok."""
+    o = _check_position(chk, value, "origin", geodetic_only=True)
+    file_origin = (o.lat_deg, o.lon_deg) if o is not None else None
+    ok = o is not None
+    if o is not None and mission is not None and mission.origin is not None:
+        dx, dy = cv.geodetic_to_enu(*mission.origin, *file_origin)
+        if math.hypot(dx, dy) > 0.01:
+            chk.add("origin", f"expected the mission's origin ({mission.origin[0]}, {mission.origin[1]}) or no "
+                              f"origin (the runtime uses the mission's: both must share one frame), got "
+                              f"({file_origin[0]}, {file_origin[1]}), {math.hypot(dx, dy):.1f} m away")
+            ok = False
+    return file_origin, ok
+
+
+def _check_obstacles(chk: _Checker, raw_obstacles: Any) -> tuple[list[Obstacle], bool]:
+    """The ``obstacles`` list, each valid and with a unique id: (obstacles, ok)."""
+    obstacles: list[Obstacle] = []
+    if raw_obstacles is None:
+        raw_obstacles = []
+    if not isinstance(raw_obstacles, (list, tuple)):
+        chk.add("obstacles", f"expected a list of obstacle vessels, got {_describe(raw_obstacles)}")
+        return obstacles, False
+    ok = True
+    seen: dict[str, int] = {}
+    for i, raw in enumerate(raw_obstacles):
+        obstacle = _check_obstacle(chk, raw, f"obstacles[{i}]")
+        if obstacle is None:
+            ok = False
+            continue
+        if obstacle.id in seen:
+            chk.add(f"obstacles[{i}].id", f"expected a unique id, got {obstacle.id!r} again "
+                                          f"(first at obstacles[{seen[obstacle.id]}])")
+            ok = False
+            continue
+        seen[obstacle.id] = i
+        obstacles.append(obstacle)
+    return obstacles, ok
+
+
 def parse_scenario(data: Any, source: str = "<scenario>", *, lines: Mapping[str, int] | None = None,
                    base_dir: str | os.PathLike | None = None) -> Scenario:
     """Validate already-loaded YAML data and build a :class:`Scenario`.
@@ -524,62 +365,17 @@ def parse_scenario(data: Any, source: str = "<scenario>", *, lines: Mapping[str,
         base_dir = os.path.dirname(source) if not source.startswith("<") else os.getcwd()
     base_dir = os.fspath(base_dir) or "."
 
-    mission, mission_path, buoys, ok = None, None, (), True
-    if "mission" in data and "buoys" in data:
-        chk.add("buoys", "expected either mission (a mission file whose buoys the world shows) or buoys (a list "
-                         "in the mission-file format), not both")
-        ok = False
-    elif "mission" in data:
-        mission, mission_path = _check_mission_ref(chk, data["mission"], base_dir)
-        ok = mission is not None
-        buoys = mission.buoys if mission is not None else ()
-    elif "buoys" in data:
-        try:
-            buoys = parse_mission({"buoys": data["buoys"]}, source, lines=lines).buoys
-        except MissionError as exc:
-            chk.issues.extend(exc.issues)
-            ok = False
-
+    mission, mission_path, buoys, ok = _check_buoys(chk, data, source, lines, base_dir)
     file_origin = None
     if "origin" in data:
-        o = _check_position(chk, data["origin"], "origin", geodetic_only=True)
-        file_origin = (o.lat_deg, o.lon_deg) if o is not None else None
-        ok = ok and o is not None
-        if o is not None and mission is not None and mission.origin is not None:
-            dx, dy = cv.geodetic_to_enu(*mission.origin, *file_origin)
-            if math.hypot(dx, dy) > 0.01:
-                chk.add("origin", f"expected the mission's origin ({mission.origin[0]}, {mission.origin[1]}) or no "
-                                  f"origin (the runtime uses the mission's: both must share one frame), got "
-                                  f"({file_origin[0]}, {file_origin[1]}), {math.hypot(dx, dy):.1f} m away")
-                ok = False
-
+        file_origin, origin_ok = _check_origin(chk, data["origin"], mission)
+        ok = ok and origin_ok
     buoy_radius = BUOY_RADIUS_M
     if "buoy_radius_m" in data:
         buoy_radius = _range_number(chk, data["buoy_radius_m"], "buoy_radius_m", "metres", lo=0, lo_open=True,
                                     hi=MAX_RADIUS_M)
-
-    obstacles: list[Obstacle] = []
-    raw_obstacles = data.get("obstacles", [])
-    if raw_obstacles is None:
-        raw_obstacles = []
-    if not isinstance(raw_obstacles, (list, tuple)):
-        chk.add("obstacles", f"expected a list of obstacle vessels, got {_describe(raw_obstacles)}")
-        ok = False
-    else:
-        seen: dict[str, int] = {}
-        for i, raw in enumerate(raw_obstacles):
-            obstacle = _check_obstacle(chk, raw, f"obstacles[{i}]")
-            if obstacle is None:
-                ok = False
-                continue
-            if obstacle.id in seen:
-                chk.add(f"obstacles[{i}].id", f"expected a unique id, got {obstacle.id!r} again "
-                                              f"(first at obstacles[{seen[obstacle.id]}])")
-                ok = False
-                continue
-            seen[obstacle.id] = i
-            obstacles.append(obstacle)
-
+    obstacles, obstacles_ok = _check_obstacles(chk, data.get("obstacles", []))
+    ok = ok and obstacles_ok
     radar = _check_radar(chk, data["radar"]) if "radar" in data else RadarConfig()
     wind = _check_wind(chk, data["wind"]) if "wind" in data else Wind()
     duration = None
