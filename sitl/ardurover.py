@@ -6,7 +6,7 @@ ArduPilot is not on any package registry and this project ships none of it: poin
 and ``motorboat.parm``, comma-separated; by default looked for in that folder of the
 ArduPilot tree the binary was built in).
 
-Measured behaviour (DESIGN.md): MAVLink on TCP 5760 (SERIAL0; the simulation starts when a
+Measured behaviour (docs/interfaces.md): MAVLink on TCP 5760 (SERIAL0; the simulation starts when a
 client connects there), 5762 and 5763, bound to all interfaces — always connect to
 127.0.0.1; vehicle 1/1, HEARTBEAT type 11, first heartbeats in mode 16 (INITIALISING);
 GPS at ~10 s, EKF origin ~20 s, arming accepted ~33 s, EKF using GPS from ~42 s (of

@@ -26,7 +26,7 @@ into the same autopilot loop (:class:`Hull`):
       it replaces a chosen first-order time constant: linearised about the steady speed it
       is first order with ``τ = m/v_ss = 2/v_ss`` s (1.0 s at 2 m/s, 0.54 s at 3.7 m/s).
     * wind has no effect on this hull (the sail area is 0); waves and the tide of
-      ``motorboat.parm`` are not modelled (its tide line is malformed, DESIGN.md).
+      ``motorboat.parm`` are not modelled (its tide line is malformed, docs/interfaces.md).
 
     It is integrated with explicit sub-steps of at most 5 ms (the source integrates at
     its frame rate the same way).

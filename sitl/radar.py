@@ -3,7 +3,7 @@
 The radar is fixed to the hull: ``n_beams`` beams over 360°, beam ``i`` at body angle
 ``i·2π/n_beams`` counter-clockwise from the bow (beam 0 along the bow), each reading the
 distance to the first circle it meets within ``[0, range_max_m]``; a beam with no return
-reads ``range_max_m`` (DESIGN.md, Conventions). Obstacle vessels and buoys are circles.
+reads ``range_max_m`` (docs/interfaces.md). Obstacle vessels and buoys are circles.
 
 Semantics shared by :func:`cast_radar` and :func:`cast_radar_loop`:
 

@@ -31,7 +31,7 @@ The first-order lags are integrated exactly over each sub-step (so a zero time
 constant — ArduPilot's lag-free SITL boat — is allowed), positions with semi-implicit
 Euler on ``substeps`` sub-steps of the control period.
 
-Rudder δ ∈ [-π/2, π/2] rad, positive turns the bow to port (DESIGN.md). Throttle ∈ [0, 1].
+Rudder δ ∈ [-π/2, π/2] rad, positive turns the bow to port (docs/interfaces.md). Throttle ∈ [0, 1].
 """
 
 from __future__ import annotations
