@@ -264,3 +264,49 @@ def test_privileged_critic_switched_on_at_resume_trains_and_cannot_be_dropped(tm
     cfg_off = PPOConfig(**{**dataclasses.asdict(cfg), "privileged_critic": False, "total_steps": 512})
     with pytest.raises(ValueError, match="cannot be dropped"):
         ppo.train(cfg_off, tmp_path / "elsewhere", resume=out / "checkpoint.pt", progress=False)
+
+
+def test_every_config_field_has_a_flag_with_the_fields_default():
+    """usv-train's flags are generated from PPOConfig: one per field (the task is the positional
+    argument), each defaulting to the field's own default."""
+    from training import train_cli
+
+    actions = {a.dest: a for a in train_cli.build_parser()._actions}
+    assert actions["task"].choices == ("goal", "circle", "avoid") and not actions["task"].option_strings
+    for f in dataclasses.fields(PPOConfig):
+        if f.name == "task":
+            continue
+        assert f.name in actions, f"PPOConfig.{f.name} has no usv-train flag"
+        assert actions[f.name].option_strings, f.name
+        assert actions[f.name].default == f.default, f.name
+    assert actions["checkpoint_every"].default == PPOConfig().checkpoint_every == 20
+
+
+def test_flag_values_reach_the_config():
+    from training import train_cli
+
+    def config(*argv):
+        ap, args, given = train_cli.parse(list(argv))
+        return train_cli.resolve_config(ap, args, given, checkpoint=None)
+
+    cfg = config("goal", "--gamma", "0.95", "--no-anneal-lr", "--target-kl", "0.02", "--ent-coef", "0.01",
+                 "--actuation-delay-range", "0,0.15", "--steps", "5000", "--threads", "3", "--no-randomise")
+    assert cfg == PPOConfig(task="goal", gamma=0.95, anneal_lr=False, target_kl=0.02, ent_coef=0.01,
+                            actuation_delay_range_s=(0.0, 0.15), total_steps=5000, torch_threads=3,
+                            randomise_vessel=False)
+    # flags not given keep the task's own defaults (Table 2, avoidance column)
+    cfg = config("avoid", "--clip-value-loss", "--epochs", "4")
+    assert (cfg.clip_coef, cfg.num_steps, cfg.minibatch_size, cfg.total_steps, cfg.epochs) == (0.1, 64, 128, 800_000, 4)
+    assert config("circle", "--orbit-rudder-limit", "none").orbit_rudder_limit_fraction is None
+    assert config("circle").orbit_rudder_limit_fraction == 0.75
+    with pytest.raises(SystemExit):
+        config("goal", "--epochs", "0")
+
+
+def test_resume_refuses_to_change_a_kept_hyperparameter(tmp_path, capsys):
+    out = tmp_path / "avoid"
+    base = ["avoid", "--n-envs", "2", "--image-size", "16", "--out", str(out), "--quiet", "--threads", "1"]
+    assert train_main([*base, "--steps", "128"]) == 0
+    with pytest.raises(SystemExit):
+        train_main([*base, "--steps", "256", "--resume", "--gamma", "0.9"])
+    assert "--gamma cannot change on --resume" in capsys.readouterr().err

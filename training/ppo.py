@@ -1,8 +1,10 @@
 """PPO with a Beta policy, every step in order (after CleanRL's ``ppo_continuous_action.py``).
 
-Paper §2.3 (clipped objective, eq. 7), GAE (eq. 6) and Table 2 (hyperparameters).
-One call of :func:`train` runs: rollout → bootstrap truncated episodes → GAE →
-``epochs`` passes of minibatch clipped-surrogate updates → log → checkpoint.
+Paper §2.3 (clipped objective, eq. 7), GAE (eq. 6) and Table 2 (hyperparameters, declared
+once in :class:`training.config.PPOConfig`). One call of :func:`train` runs, per update:
+:func:`anneal_learning_rate` → :func:`collect_rollout` (truncated episodes bootstrapped) →
+:func:`advantages_and_returns` (GAE) → :func:`update_policy` (``epochs`` passes of minibatch
+clipped-surrogate steps) → :func:`log_update` → :func:`maybe_checkpoint`.
 """
 
 from __future__ import annotations
@@ -20,91 +22,13 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from tqdm import tqdm
 
+from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
 from training import networks as N
-
-
-@dataclass
-class PPOConfig:
-    """Every hyperparameter of a run. Defaults are the paper's Table 2, navigation column."""
-
-    task: str = "circle"
-    total_steps: int = 2_000_000
-    seed: int = 1
-    n_envs: int = 16
-    num_steps: int = 128
-    """Rollout length per env; n_envs × num_steps is the experience buffer (2048 / 1024)."""
-    epochs: int = 10
-    minibatch_size: int = 256
-    learning_rate: float = 2e-4
-    anneal_lr: bool = True
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_coef: float = 0.2
-    """ε: 0.2 for navigation, 0.1 for avoidance."""
-    clip_value_loss: bool = True
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    target_kl: float | None = None
-    normalise_obs: bool = True
-    normalise_reward: bool = True
-    """Scale rewards by the running std of the discounted return (terminal rewards are ±1000)."""
-    randomise_vessel: bool = True
-    orbit_radius_range_m: tuple[float, float] | None = None
-    """Circle only: draw each episode's orbit radius from this range (None: R_r = 5 m)."""
-    orbit_radius_nominal_fraction: float = 0.0
-    """Circle only, with a range: the share of episodes that use R_r = 5 m instead of the range."""
-    orbit_rudder_limit_fraction: float | None = None
-    """Circle only: redraw hulls whose orbit takes more than this share of full rudder
-    (:data:`training.nav_env.ORBIT_RUDDER_LIMIT_FRACTION`; ``for_task("circle")`` sets it,
-    None keeps every draw, as runs before it did)."""
-    actuation_delay_range_s: tuple[float, float] | None = None
-    """Navigation: per episode the previous rudder holds U(lo, hi) s into each step, so the policy
-    learns to fly with the link and loop latency of a real boat (None: no delay, as the paper)."""
-    image_size_px: int = 64
-    """Avoidance only: side of the radar image the network sees."""
-    encounter_weights: tuple[float, float, float, float] | None = None
-    """Avoidance only: relative draw frequency of overtaking, head-on, right-crossing and
-    left-crossing encounters (None: equally often). A training curriculum; ``usv-eval``
-    always draws them equally."""
-    slow_hull_fraction: float = 0.0
-    """Avoidance only: share of training encounters drawn on slow-turning hulls
-    (:data:`training.avoid_env.SLOW_HULL_RANGES`). A curriculum; ``usv-eval`` draws the full ranges."""
-    short_contact_fraction: float = 0.0
-    """Avoidance only: share of training encounters redrawn until the time to contact at first
-    sight is under :data:`training.avoid_env.SHORT_CONTACT_S`. A curriculum; ``usv-eval`` does not."""
-    privileged_critic: bool = False
-    """Avoidance only: an asymmetric critic that also reads simulator truth
-    (:meth:`training.avoid_env.AvoidVecEnv.critic_state`: the obstacle's offset and relative
-    velocity, the hull's turn response, the time to contact), meant to sharpen the advantages
-    of an encounter's first frames (not shown by a run yet); the actor, the only part
-    exported, sees what it saw."""
-    device: str = "cpu"
-    torch_threads: int = 2
-    checkpoint_every: int = 20
-    """Updates between checkpoints."""
-    snapshot_every_steps: int = 0
-    """Also keep ``checkpoint_<steps>.pt`` about every this many steps (0: only the latest),
-    so that the best of a long run can be picked by ``usv-eval`` afterwards."""
-
-    @classmethod
-    def for_task(cls, task: str, **overrides) -> "PPOConfig":
-        base = dict(task=task)
-        if task == "avoid":  # Table 2, avoidance column
-            base.update(clip_coef=0.1, n_envs=16, num_steps=64, total_steps=800_000, minibatch_size=128)
-        if task == "goal":
-            base.update(total_steps=1_000_000)
-        if task == "circle":
-            from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION
-
-            base.update(orbit_rudder_limit_fraction=ORBIT_RUDDER_LIMIT_FRACTION)
-        base.update(overrides)
-        return cls(**base)
-
-    @property
-    def buffer_size(self) -> int:
-        return self.n_envs * self.num_steps
+from training.avoid_env import CRITIC_STATE_DIM
+from training.config import TASK_DEFAULTS, TASKS, PPOConfig  # noqa: F401  (re-exported: training.ppo.PPOConfig)
+from training.envs import make_vec_env
 
 
 class RunningMeanStd:
@@ -149,9 +73,7 @@ def compute_gae(rewards, values, dones, next_value, gamma: float, lam: float):
 
 
 def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None):
-    from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
-    from training.envs import make_vec_env
-
+    """The batched training environment of ``cfg`` (its task's options only)."""
     rand = VesselRandomisation() if cfg.randomise_vessel else NO_RANDOMISATION
     extra = {}
     if cfg.task == "circle" and cfg.orbit_radius_range_m is not None:
@@ -181,8 +103,6 @@ def make_model(cfg: PPOConfig, obs_example: dict[str, np.ndarray]) -> nn.Module:
 
 
 def critic_state_dim(cfg: PPOConfig) -> int:
-    from training.avoid_env import CRITIC_STATE_DIM
-
     return CRITIC_STATE_DIM if cfg.task == "avoid" and cfg.privileged_critic else 0
 
 
@@ -218,6 +138,252 @@ def load_policy(path: str | Path, device: str = "cpu") -> tuple[nn.Module, PPOCo
     return model, cfg, ckpt
 
 
+# ============================================================================ the loop
+@dataclass
+class Learner:
+    """What the updates change: the network, its optimizer, the normalisation statistics, the
+    step and update counts and the provenance carried in every checkpoint (``extra``)."""
+
+    model: nn.Module
+    optimizer: torch.optim.Optimizer
+    obs_rms: RunningMeanStd
+    ret_rms: RunningMeanStd
+    global_step: int = 0
+    update: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class EpisodeTracker:
+    """Per-env running sums between resets: the discounted return (reward scaling) and the raw
+    return and length (logging), and the last finished episodes for the log window."""
+
+    running_return: np.ndarray
+    episode_return: np.ndarray
+    episode_len: np.ndarray
+    recent: dict = field(default_factory=lambda: {"return": [], "success": [], "length": []})
+
+    @classmethod
+    def zeros(cls, n: int) -> "EpisodeTracker":
+        return cls(np.zeros(n), np.zeros(n), np.zeros(n, dtype=int))
+
+
+@dataclass
+class Rollout:
+    """One update's experience, [T, N] (observations as numpy, the rest as tensors)."""
+
+    obs: dict[str, np.ndarray]
+    action: torch.Tensor
+    logprob: torch.Tensor
+    reward: torch.Tensor
+    done: torch.Tensor
+    value: torch.Tensor
+
+
+def resume_learner(learner: Learner, cfg: PPOConfig, path: Path, metrics_path: Path) -> None:
+    """Load the checkpoint at ``path`` into ``learner``; a resume keeps what the checkpoint's
+    ``extra`` held and appends itself to ``extra["resumes"]``."""
+    ckpt = torch.load(path, map_location=cfg.device, weights_only=False)
+    extra = dict(ckpt.get("extra") or {})
+    extra["resumes"] = list(extra.get("resumes", [])) + [
+        {"from_global_step": int(ckpt["global_step"]), "config": dataclasses.asdict(cfg)}]
+    model_state, optimizer_state = ckpt["model"], ckpt["optimizer"]
+    saved_privileged = bool(ckpt["config"].get("privileged_critic", False))
+    if cfg.task == "avoid" and cfg.privileged_critic and not saved_privileged:
+        # a symmetric critic grows the new inputs with zero weights: the same values to start
+        names = [name for name, _ in learner.model.named_parameters()]
+        model_state, optimizer_state = N.widen_critic_inputs(model_state, optimizer_state, names,
+                                                             critic_state_dim(cfg))
+    elif saved_privileged and not cfg.privileged_critic:
+        raise ValueError("the checkpoint's critic reads the privileged critic state; it cannot be dropped on resume")
+    learner.model.load_state_dict(model_state)
+    learner.optimizer.load_state_dict(optimizer_state)
+    learner.obs_rms.load_state_dict(ckpt["obs_rms"])
+    learner.ret_rms.load_state_dict(ckpt["ret_rms"])
+    learner.global_step, learner.update, learner.extra = ckpt["global_step"], ckpt["update"], extra
+    drop_rows_after(metrics_path, learner.global_step)
+
+
+def drop_rows_after(metrics_path: Path, global_step: int) -> None:
+    """Rows logged after the checkpoint are replayed on resume: drop them from ``metrics.csv``."""
+    if not metrics_path.exists():
+        return
+    with open(metrics_path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    kept = [r for r in rows if int(r["global_step"]) <= global_step]
+    if len(kept) < len(rows):
+        with open(metrics_path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(kept)
+
+
+def anneal_learning_rate(cfg: PPOConfig, learner: Learner) -> None:
+    """Linear in the steps taken (the same as in updates while the buffer is unchanged)."""
+    if cfg.anneal_lr:
+        for g in learner.optimizer.param_groups:
+            g["lr"] = cfg.learning_rate * max(0.0, 1.0 - learner.global_step / cfg.total_steps)
+
+
+def sync_normalisation(cfg: PPOConfig, learner: Learner) -> None:
+    """Copy the running observation statistics into the model's input normalisation."""
+    if cfg.normalise_obs:
+        rms, norm = learner.obs_rms, learner.model.norm
+        norm.mean.copy_(torch.as_tensor(rms.mean, dtype=torch.float32))
+        norm.std.copy_(torch.as_tensor(np.sqrt(rms.var) + 1e-8, dtype=torch.float32))
+
+
+def scale_rewards(cfg: PPOConfig, learner: Learner, tracker: EpisodeTracker, reward, done) -> np.ndarray:
+    """Rewards divided by the running std of the discounted return (when ``normalise_reward``)."""
+    if not cfg.normalise_reward:
+        return reward.astype(float)
+    tracker.running_return = tracker.running_return * cfg.gamma + reward
+    learner.ret_rms.update(tracker.running_return)
+    scaled = reward / math.sqrt(learner.ret_rms.var + 1e-8)
+    tracker.running_return[done] = 0.0
+    return scaled
+
+
+def bootstrap_truncated(cfg: PPOConfig, model, scaled, truncated, info, device) -> np.ndarray:
+    """Truncated episodes bootstrap from the value of the state they were cut in: + γ·V(s_T)."""
+    if not truncated.any():
+        return scaled
+    final = as_dict(info["final_obs"])
+    idx = np.flatnonzero(truncated)
+    with torch.no_grad():
+        v_final = model.value(to_tensors({k: v[idx] for k, v in final.items()}, device)).cpu().numpy()
+    scaled = scaled.copy()
+    scaled[idx] += cfg.gamma * v_final
+    return scaled
+
+
+def collect_rollout(cfg: PPOConfig, env, obs: dict, learner: Learner, tracker: EpisodeTracker,
+                    device) -> tuple[Rollout, dict]:
+    """``num_steps`` steps of every env under the current policy; the rollout and the next observation."""
+    T, n, model = cfg.num_steps, cfg.n_envs, learner.model
+    zeros = lambda: torch.zeros((T, n), device=device)  # noqa: E731
+    ro = Rollout({k: np.zeros((T, n, *v.shape[1:]), dtype=v.dtype) for k, v in obs.items()},
+                 zeros(), zeros(), zeros(), zeros(), zeros())
+    for t in range(T):
+        if cfg.normalise_obs:
+            learner.obs_rms.update(obs[VECTOR_KEY[cfg.task]])
+        for k in obs:
+            ro.obs[k][t] = obs[k]
+        with torch.no_grad():
+            value, dist = model.value_and_distribution(to_tensors(obs, device))
+            action = dist.sample().clamp(1e-6, 1 - 1e-6)
+            ro.logprob[t] = dist.log_prob(action)
+        ro.value[t], ro.action[t] = value, action
+        next_obs, reward, terminated, truncated, info = env.step(N.unit_to_rudder(action).cpu().numpy())
+        done = terminated | truncated
+        tracker.episode_return += reward
+        tracker.episode_len += 1
+        scaled = scale_rewards(cfg, learner, tracker, reward, done)
+        scaled = bootstrap_truncated(cfg, model, scaled, truncated, info, device)
+        ro.reward[t] = torch.as_tensor(scaled, dtype=torch.float32, device=device)
+        ro.done[t] = torch.as_tensor(done, dtype=torch.float32, device=device)
+        for i in np.flatnonzero(done):
+            tracker.recent["return"].append(tracker.episode_return[i])
+            tracker.recent["success"].append(bool(info["success"][i]))
+            tracker.recent["length"].append(int(tracker.episode_len[i]))
+        tracker.episode_return[done], tracker.episode_len[done] = 0.0, 0
+        obs = as_dict(next_obs)
+    learner.global_step += cfg.buffer_size
+    return ro, obs
+
+
+def advantages_and_returns(cfg: PPOConfig, model, ro: Rollout, next_obs: dict, device):
+    """GAE advantages (eq. 6) and the value targets A + V."""
+    with torch.no_grad():
+        next_value = model.value(to_tensors(next_obs, device))
+        advantages = compute_gae(ro.reward, ro.value, ro.done, next_value, cfg.gamma, cfg.gae_lambda)
+    return advantages, advantages + ro.value
+
+
+def clipped_losses(cfg: PPOConfig, model, mb_obs, action, logprob, adv, ret, old_value):
+    """The clipped surrogate (eq. 7), the (clipped) value loss, the entropy and the KL estimate."""
+    new_value, dist = model.value_and_distribution(mb_obs)
+    log_ratio = dist.log_prob(action) - logprob
+    ratio = log_ratio.exp()
+    with torch.no_grad():
+        approx_kl = ((ratio - 1) - log_ratio).mean()
+        clipfrac = ((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item()
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+    if cfg.clip_value_loss:
+        v_clipped = old_value + (new_value - old_value).clamp(-cfg.clip_coef, cfg.clip_coef)
+        v_loss = 0.5 * torch.max((new_value - ret) ** 2, (v_clipped - ret) ** 2).mean()
+    else:
+        v_loss = 0.5 * ((new_value - ret) ** 2).mean()
+    return pg_loss, v_loss, dist.entropy().mean(), approx_kl, clipfrac
+
+
+def update_policy(cfg: PPOConfig, learner: Learner, ro: Rollout, advantages, returns, np_rng, device) -> dict:
+    """``epochs`` passes of minibatch clipped-surrogate steps over the rollout; the last step's figures."""
+    model, optimizer, size = learner.model, learner.optimizer, cfg.buffer_size
+    flat_obs = {k: torch.as_tensor(v.reshape(size, *v.shape[2:]), device=device) for k, v in ro.obs.items()}
+    b_action, b_logprob, b_val = ro.action.reshape(-1), ro.logprob.reshape(-1), ro.value.reshape(-1)
+    b_adv, b_ret = advantages.reshape(-1), returns.reshape(-1)
+    clipfracs, approx_kl = [], torch.tensor(0.0)
+    for _epoch in range(cfg.epochs):
+        perm = torch.as_tensor(np_rng.permutation(size), device=device)
+        for start in range(0, size, cfg.minibatch_size):
+            mb = perm[start:start + cfg.minibatch_size]
+            pg_loss, v_loss, entropy, approx_kl, clipfrac = clipped_losses(
+                cfg, model, {k: v[mb] for k, v in flat_obs.items()}, b_action[mb], b_logprob[mb], b_adv[mb],
+                b_ret[mb], b_val[mb])
+            clipfracs.append(clipfrac)
+            loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+            optimizer.step()
+        if cfg.target_kl is not None and approx_kl > cfg.target_kl:
+            break
+    return {"policy_loss": pg_loss.item(), "value_loss": v_loss.item(), "entropy": entropy.item(),
+            "approx_kl": approx_kl.item(), "clipfrac": float(np.mean(clipfracs))}
+
+
+def log_update(metrics_path: Path, learner: Learner, tracker: EpisodeTracker, losses: dict, sps: float) -> dict:
+    """Append the update's row (the last 100 episodes' figures, the losses) to ``metrics.csv``."""
+    window = tracker.recent = {k: v[-100:] for k, v in tracker.recent.items()}
+
+    def mean(key):
+        return float(np.mean(window[key])) if window[key] else float("nan")
+
+    row = {"update": learner.update, "global_step": learner.global_step, "steps_per_s": round(sps, 1),
+           "mean_return": mean("return"), "success_rate": mean("success"), "mean_length": mean("length"),
+           **losses, "lr": learner.optimizer.param_groups[0]["lr"]}
+    new_file = not metrics_path.exists()
+    with open(metrics_path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new_file:
+            w.writeheader()
+        w.writerow(row)
+    return row
+
+
+def maybe_checkpoint(cfg: PPOConfig, learner: Learner, out_dir: Path, num_updates: int, last_step: int) -> int:
+    """Every ``checkpoint_every`` updates and after the last: ``checkpoint.pt`` (and a
+    ``checkpoint_<steps>.pt`` snapshot when a ``snapshot_every_steps`` boundary was crossed).
+    Returns the step of the last checkpoint."""
+    if learner.update % cfg.checkpoint_every and learner.update != num_updates:
+        return last_step
+    sync_normalisation(cfg, learner)  # the saved model carries the statistics it will be deployed with
+    path, step = out_dir / "checkpoint.pt", learner.global_step
+    save_checkpoint(path, cfg, learner.model, learner.optimizer, learner.obs_rms, learner.ret_rms, step,
+                    learner.update, learner.extra)
+    every = cfg.snapshot_every_steps
+    if every and step // every > last_step // every:
+        shutil.copyfile(path, out_dir / f"checkpoint_{step}.pt")
+    return step
+
+
+def progress_bar(cfg: PPOConfig, learner: Learner, num_updates: int):
+    return tqdm(total=learner.global_step + (num_updates - learner.update) * cfg.buffer_size,
+                initial=learner.global_step, unit="step", dynamic_ncols=True, desc=f"train {cfg.task}")
+
+
 def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None, progress: bool = True,
           log_fn=None) -> Path:
     """Train one policy; returns the path of the final checkpoint (``out_dir/checkpoint.pt``)."""
@@ -227,208 +393,41 @@ def train(cfg: PPOConfig, out_dir: str | Path, resume: str | Path | None = None,
     device = torch.device(cfg.device)
     torch.manual_seed(cfg.seed)
     np_rng = np.random.default_rng(cfg.seed)
-
     env = make_env(cfg)
-    obs, _ = env.reset(seed=cfg.seed)
-    obs = as_dict(obs)
+    obs = as_dict(env.reset(seed=cfg.seed)[0])
     model = make_model(cfg, obs).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
-    vec_key = VECTOR_KEY[cfg.task]
-    obs_rms, ret_rms = RunningMeanStd(obs[vec_key].shape[-1:]), RunningMeanStd()
-    global_step, start_update = 0, 0
-    # provenance carried in every checkpoint (usv-distill's "distillation" record, say): a resume
-    # keeps what its checkpoint held and appends itself to extra["resumes"]
-    extra: dict = {}
-
+    learner = Learner(model, torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5),
+                      RunningMeanStd(obs[VECTOR_KEY[cfg.task]].shape[-1:]), RunningMeanStd())
     metrics_path = out_dir / "metrics.csv"
     if resume:
-        ckpt = torch.load(resume, map_location=device, weights_only=False)
-        extra = dict(ckpt.get("extra") or {})
-        extra["resumes"] = list(extra.get("resumes", [])) + [
-            {"from_global_step": int(ckpt["global_step"]), "config": dataclasses.asdict(cfg)}]
-        model_state, optimizer_state = ckpt["model"], ckpt["optimizer"]
-        saved_privileged = bool(ckpt["config"].get("privileged_critic", False))
-        if cfg.task == "avoid" and cfg.privileged_critic and not saved_privileged:
-            # a symmetric critic grows the new inputs with zero weights: the same values to start
-            names = [name for name, _ in model.named_parameters()]
-            model_state, optimizer_state = N.widen_critic_inputs(model_state, optimizer_state, names,
-                                                                 critic_state_dim(cfg))
-        elif saved_privileged and not cfg.privileged_critic:
-            raise ValueError("the checkpoint's critic reads the privileged critic state; it cannot be dropped on resume")
-        model.load_state_dict(model_state)
-        optimizer.load_state_dict(optimizer_state)
-        obs_rms.load_state_dict(ckpt["obs_rms"])
-        ret_rms.load_state_dict(ckpt["ret_rms"])
-        global_step, start_update = ckpt["global_step"], ckpt["update"]
-        if metrics_path.exists():  # rows logged after the checkpoint are replayed: drop them
-            with open(metrics_path, newline="") as f:
-                rows = list(csv.DictReader(f))
-            kept = [r for r in rows if int(r["global_step"]) <= global_step]
-            if len(kept) < len(rows):
-                with open(metrics_path, "w", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=list(rows[0]))
-                    w.writeheader()
-                    w.writerows(kept)
-        # Episodes restart from a seed derived from the update index, so a resumed run
-        # does not replay the episodes it has already seen.
-        obs, _ = env.reset(seed=cfg.seed + 1_000_003 * start_update)
-        obs = as_dict(obs)
+        resume_learner(learner, cfg, Path(resume), metrics_path)
+        # episodes restart from a seed derived from the update index: no replay of seen episodes
+        obs = as_dict(env.reset(seed=cfg.seed + 1_000_003 * learner.update)[0])
     else:
         metrics_path.unlink(missing_ok=True)
     with open(out_dir / "config.json", "w") as f:  # the settings the run continues with
         json.dump(dataclasses.asdict(cfg), f, indent=2)
-    # A resumed run may change its buffer (n_envs × num_steps): count the updates still to do
-    # from the steps left, so the step budget, not the update count, ends the run.
-    num_updates = start_update + max(0, math.ceil((cfg.total_steps - global_step) / cfg.buffer_size))
-
-    n, T = cfg.n_envs, cfg.num_steps
-    buf_obs = {k: np.zeros((T, n, *v.shape[1:]), dtype=v.dtype) for k, v in obs.items()}
-    buf_action = torch.zeros((T, n), device=device)
-    buf_logprob = torch.zeros((T, n), device=device)
-    buf_reward = torch.zeros((T, n), device=device)
-    buf_done = torch.zeros((T, n), device=device)
-    buf_value = torch.zeros((T, n), device=device)
-
-    running_return = np.zeros(n)        # discounted, for reward scaling
-    episode_return = np.zeros(n)        # raw, for logging
-    episode_len = np.zeros(n, dtype=int)
-    recent = {"return": [], "success": [], "length": []}
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=global_step + (num_updates - start_update) * cfg.buffer_size, initial=global_step,
-                   unit="step", dynamic_ncols=True, desc=f"train {cfg.task}")
-    t_start, steps_at_start = time.time(), global_step
-    last_checkpoint_step = global_step
-
-    for update in range(start_update, num_updates):
-        # 0. learning-rate schedule and the normalisation the policy sees this round
-        if cfg.anneal_lr:  # linear in the steps taken (the same as in updates while the buffer is unchanged)
-            for g in optimizer.param_groups:
-                g["lr"] = cfg.learning_rate * max(0.0, 1.0 - global_step / cfg.total_steps)
-        if cfg.normalise_obs:
-            model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
-            model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))
-
-        # 1. rollout
-        for t in range(T):
-            if cfg.normalise_obs:
-                obs_rms.update(obs[vec_key])
-            for k in obs:
-                buf_obs[k][t] = obs[k]
-            with torch.no_grad():
-                value, dist = model.value_and_distribution(to_tensors(obs, device))
-                action = dist.sample().clamp(1e-6, 1 - 1e-6)
-                buf_logprob[t] = dist.log_prob(action)
-            buf_value[t], buf_action[t] = value, action
-            rudder = N.unit_to_rudder(action).cpu().numpy()
-            next_obs, reward, terminated, truncated, info = env.step(rudder)
-            next_obs = as_dict(next_obs)
-            done = terminated | truncated
-
-            episode_return += reward
-            episode_len += 1
-            if cfg.normalise_reward:
-                running_return = running_return * cfg.gamma + reward
-                ret_rms.update(running_return)
-                scaled = reward / math.sqrt(ret_rms.var + 1e-8)
-                running_return[done] = 0.0
-            else:
-                scaled = reward.astype(float)
-            # 2. truncated episodes bootstrap from the value of the state they were cut in
-            if truncated.any():
-                final = as_dict(info["final_obs"])
-                idx = np.flatnonzero(truncated)
-                with torch.no_grad():
-                    v_final = model.value(to_tensors({k: v[idx] for k, v in final.items()}, device)).cpu().numpy()
-                scaled = scaled.copy()
-                scaled[idx] += cfg.gamma * v_final
-            buf_reward[t] = torch.as_tensor(scaled, dtype=torch.float32, device=device)
-            buf_done[t] = torch.as_tensor(done, dtype=torch.float32, device=device)
-            for i in np.flatnonzero(done):
-                recent["return"].append(episode_return[i])
-                recent["success"].append(bool(info["success"][i]))
-                recent["length"].append(int(episode_len[i]))
-            episode_return[done], episode_len[done] = 0.0, 0
-            obs = next_obs
-        global_step += cfg.buffer_size
-
-        # 3. generalised advantage estimation (eq. 6)
-        with torch.no_grad():
-            next_value = model.value(to_tensors(obs, device))
-            advantages = compute_gae(buf_reward, buf_value, buf_done, next_value, cfg.gamma, cfg.gae_lambda)
-            returns = advantages + buf_value
-
-        # 4. clipped-surrogate updates (eq. 7)
-        flat_obs = {k: torch.as_tensor(v.reshape(T * n, *v.shape[2:]), device=device) for k, v in buf_obs.items()}
-        b_action, b_logprob = buf_action.reshape(-1), buf_logprob.reshape(-1)
-        b_adv, b_ret, b_val = advantages.reshape(-1), returns.reshape(-1), buf_value.reshape(-1)
-        clipfracs, approx_kl = [], torch.tensor(0.0)
-        for _epoch in range(cfg.epochs):
-            perm = torch.as_tensor(np_rng.permutation(T * n), device=device)
-            for start in range(0, T * n, cfg.minibatch_size):
-                mb = perm[start:start + cfg.minibatch_size]
-                new_value, dist = model.value_and_distribution({k: v[mb] for k, v in flat_obs.items()})
-                new_logprob = dist.log_prob(b_action[mb])
-                log_ratio = new_logprob - b_logprob[mb]
-                ratio = log_ratio.exp()
-                with torch.no_grad():
-                    approx_kl = ((ratio - 1) - log_ratio).mean()
-                    clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
-                adv = b_adv[mb]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-                if cfg.clip_value_loss:
-                    v_clipped = b_val[mb] + (new_value - b_val[mb]).clamp(-cfg.clip_coef, cfg.clip_coef)
-                    v_loss = 0.5 * torch.max((new_value - b_ret[mb]) ** 2, (v_clipped - b_ret[mb]) ** 2).mean()
-                else:
-                    v_loss = 0.5 * ((new_value - b_ret[mb]) ** 2).mean()
-                entropy = dist.entropy().mean()
-                loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
-                optimizer.zero_grad()
-                loss.backward()
-                nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
-                optimizer.step()
-            if cfg.target_kl is not None and approx_kl > cfg.target_kl:
-                break
-
-        # 5. log
-        window = {k: v[-100:] for k, v in recent.items()}
-        recent = window
-        sps = (global_step - steps_at_start) / max(time.time() - t_start, 1e-9)
-        row = {
-            "update": update + 1, "global_step": global_step, "steps_per_s": round(sps, 1),
-            "mean_return": float(np.mean(window["return"])) if window["return"] else float("nan"),
-            "success_rate": float(np.mean(window["success"])) if window["success"] else float("nan"),
-            "mean_length": float(np.mean(window["length"])) if window["length"] else float("nan"),
-            "policy_loss": pg_loss.item(), "value_loss": v_loss.item(), "entropy": entropy.item(),
-            "approx_kl": approx_kl.item(), "clipfrac": float(np.mean(clipfracs)),
-            "lr": optimizer.param_groups[0]["lr"],
-        }
-        new_file = not metrics_path.exists()
-        with open(metrics_path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
-            if new_file:
-                w.writeheader()
-            w.writerow(row)
+    # a resumed run may change its buffer: the step budget, not the update count, ends the run
+    num_updates = learner.update + max(0, math.ceil((cfg.total_steps - learner.global_step) / cfg.buffer_size))
+    tracker = EpisodeTracker.zeros(cfg.n_envs)
+    bar = progress_bar(cfg, learner, num_updates) if progress else None
+    t_start, steps_at_start = time.time(), learner.global_step
+    last_checkpoint_step = learner.global_step
+    while learner.update < num_updates:
+        anneal_learning_rate(cfg, learner)
+        sync_normalisation(cfg, learner)
+        ro, obs = collect_rollout(cfg, env, obs, learner, tracker, device)
+        advantages, returns = advantages_and_returns(cfg, model, ro, obs, device)
+        losses = update_policy(cfg, learner, ro, advantages, returns, np_rng, device)
+        learner.update += 1
+        sps = (learner.global_step - steps_at_start) / max(time.time() - t_start, 1e-9)
+        row = log_update(metrics_path, learner, tracker, losses, sps)
         if log_fn:
             log_fn(row)
         if bar is not None:
             bar.update(cfg.buffer_size)
             bar.set_postfix(sps=f"{sps:.0f}", ret=f"{row['mean_return']:.0f}", succ=f"{row['success_rate']:.2f}")
-
-        # 6. checkpoint
-        if (update + 1) % cfg.checkpoint_every == 0 or update + 1 == num_updates:
-            if cfg.normalise_obs:  # the saved model carries the statistics it will be deployed with
-                model.norm.mean.copy_(torch.as_tensor(obs_rms.mean, dtype=torch.float32))
-                model.norm.std.copy_(torch.as_tensor(np.sqrt(obs_rms.var) + 1e-8, dtype=torch.float32))
-            save_checkpoint(out_dir / "checkpoint.pt", cfg, model, optimizer, obs_rms, ret_rms, global_step, update + 1,
-                            extra)
-            if cfg.snapshot_every_steps and (global_step // cfg.snapshot_every_steps
-                                             > last_checkpoint_step // cfg.snapshot_every_steps):
-                shutil.copyfile(out_dir / "checkpoint.pt", out_dir / f"checkpoint_{global_step}.pt")
-            last_checkpoint_step = global_step
+        last_checkpoint_step = maybe_checkpoint(cfg, learner, out_dir, num_updates, last_checkpoint_step)
     if bar is not None:
         bar.close()
     return out_dir / "checkpoint.pt"

@@ -1,10 +1,19 @@
 """``usv-train {goal,circle,avoid}``: train one policy with PPO, resumably.
 
-Writes into ``--out`` (default ``runs/<task>``): ``config.json``, ``metrics.csv`` (one row
-per PPO update), ``checkpoint.pt`` (every ``--checkpoint-every`` updates and at the end),
-``reward_curve.png`` (like the paper's Figure 16) and TensorBoard events when tensorboard
-is installed. A run that finds a checkpoint in its folder refuses to overwrite it unless
-told ``--resume`` (continue) or ``--restart`` (start over).
+Writes into ``--out`` (default ``runs/<task>``): ``config.json``, ``history.jsonl`` (every
+invocation of the run with its config), ``metrics.csv`` (one row per PPO update),
+``checkpoint.pt`` (every ``--checkpoint-every`` updates and at the end), ``reward_curve.png``
+(like the paper's Figure 16) and TensorBoard events when tensorboard is installed. A run
+that finds a checkpoint in its folder refuses to overwrite it unless told ``--resume``
+(continue) or ``--restart`` (start over).
+
+The hyperparameter flags are generated from :class:`training.config.PPOConfig`, one per
+field: its flag (``--<field-name>`` unless the field names another), type, default and
+help; booleans take ``--flag`` / ``--no-flag``. A flag not given takes the task's default
+(:data:`training.config.TASK_DEFAULTS`). On ``--resume`` the checkpoint's config is
+continued: the flags the field marks ``resume="given"`` may change it, run settings
+(``resume="current"``: device, threads, checkpoint interval) take this invocation's value,
+and the other hyperparameters are refused if given with a different value.
 """
 
 from __future__ import annotations
@@ -12,21 +21,124 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import json
 import sys
+import time
+import typing
 from pathlib import Path
 
-from training.nav_env import parse_orbit_rudder_limit
-from training.ppo import PPOConfig, train
+import matplotlib
+import numpy as np
+import torch
+
+from training.config import TASK_DEFAULTS, TASKS, PPOConfig, cli_flag
+from training.ppo import train
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+FIELDS = {f.name: f for f in dataclasses.fields(PPOConfig)}
+TYPES = typing.get_type_hints(PPOConfig)
+UNSET = object()
+"""What a hyperparameter flag holds after parsing when it was not given."""
+
+
+def numbers(text: str) -> tuple[float, ...]:
+    """``"3,12"`` → (3.0, 12.0)."""
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def value_parser(name: str):
+    """Text → value of field ``name``: the field's own ``parse``, else from its type (a tuple:
+    comma-separated numbers; an optional one also takes ``none``)."""
+    if FIELDS[name].metadata.get("parse"):
+        return FIELDS[name].metadata["parse"]
+    tp = TYPES[name]
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    optional = type(None) in typing.get_args(tp)
+    base = args[0] if optional else tp
+    parse = numbers if typing.get_origin(base) is tuple else base
+
+    def parse_optional(text: str):
+        return None if text.strip().lower() == "none" else parse(text)
+    parse_optional.__name__ = getattr(parse, "__name__", "value")   # argparse names it in its errors
+    return parse_optional if optional else parse
+
+
+def default_text(name: str) -> str:
+    """``default X`` and the tasks that default otherwise."""
+    f = FIELDS[name]
+    per_task = [f"{task} {TASK_DEFAULTS[task][name]}" for task in TASKS if name in TASK_DEFAULTS[task]]
+    return f"default {f.default}" + (f"; {', '.join(per_task)}" if per_task else "")
+
+
+def add_field_flag(group, name: str) -> None:
+    """One flag for field ``name``: its default is the field's (a resume tells given flags apart
+    by :data:`UNSET`, :func:`parse`)."""
+    f, meta = FIELDS[name], FIELDS[name].metadata
+    resume = {"given": "; may change on --resume", "current": "; this invocation's value also on --resume",
+              "keep": ""}[meta["resume"]]
+    help_text = f"{meta['help']} ({default_text(name)}{resume})".replace("%", "%%")
+    if TYPES[name] is bool:
+        group.add_argument(cli_flag(name), dest=name, action=argparse.BooleanOptionalAction, default=f.default,
+                           help=help_text)
+    else:
+        group.add_argument(cli_flag(name), dest=name, type=value_parser(name), default=f.default,
+                           metavar=meta.get("metavar") or cli_flag(name)[2:].upper().replace("-", "_"), help=help_text)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="usv-train", description="Train a goal, circle or avoidance policy with PPO.")
+    ap.add_argument("task", choices=TASKS, help=FIELDS["task"].metadata["help"])
+    ap.add_argument("--out", type=Path, help="run folder (default runs/<task>)")
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--resume", action="store_true", help="continue from the folder's checkpoint")
+    group.add_argument("--restart", action="store_true", help="discard the folder's checkpoint and start over")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    hyper = ap.add_argument_group("hyperparameters and run settings (training.config.PPOConfig)")
+    for name in FIELDS:
+        if name != "task":
+            add_field_flag(hyper, name)
+    return ap
+
+
+def parse(argv=None) -> tuple[argparse.ArgumentParser, argparse.Namespace, dict]:
+    """The parser, the parsed arguments and the fields whose flags were given (checked)."""
+    ap = build_parser()
+    names = [n for n in FIELDS if n != "task"]
+    args = ap.parse_args(argv, namespace=argparse.Namespace(**{n: UNSET for n in names}))
+    given = {n: getattr(args, n) for n in names if getattr(args, n) is not UNSET}
+    for name, value in given.items():
+        check = FIELDS[name].metadata.get("check")
+        complaint = check(value) if check else None
+        if complaint:
+            ap.error(f"{cli_flag(name)} {complaint} got {value}")
+    return ap, args, given
+
+
+def resolve_config(ap, args, given: dict, checkpoint: Path) -> PPOConfig:
+    """A new run: the task's defaults and the given flags. A resume: the checkpoint's config,
+    changed as each field's ``resume`` mode allows (module docstring)."""
+    if not args.resume:
+        return PPOConfig.for_task(args.task, **given)
+    saved = dict(torch.load(checkpoint, map_location="cpu", weights_only=False)["config"])
+    if saved.get("task") != args.task:
+        ap.error(f"{checkpoint} is a {saved.get('task')!r} run, not {args.task!r}")
+    for name, value in given.items():
+        if FIELDS[name].metadata["resume"] == "keep" and value != saved.get(name):
+            ap.error(f"{cli_flag(name)} cannot change on --resume (the checkpoint's run has {saved.get(name)!r})")
+        saved[name] = value
+    for name, f in FIELDS.items():
+        if f.metadata["resume"] == "current" and name not in given:
+            saved[name] = f.default
+    return PPOConfig(**saved)
 
 
 def plot_training_curves(metrics_csv: Path, png: Path, window: int = 200) -> None:
     """Mean episodic return (moving average over ``window`` updates, §4.1) and success rate."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
     with open(metrics_csv) as f:
         rows = list(csv.DictReader(f))
     if not rows:
@@ -65,7 +177,7 @@ def plot_training_curves(metrics_csv: Path, png: Path, window: int = 200) -> Non
 def _tensorboard_logger(out_dir: Path):
     try:
         from torch.utils.tensorboard import SummaryWriter
-    except Exception:  # tensorboard not installed: CSV and PNG only
+    except Exception:  # tensorboard is optional: CSV and PNG only
         return None, None
     writer = SummaryWriter(str(out_dir / "tb"))
 
@@ -76,134 +188,41 @@ def _tensorboard_logger(out_dir: Path):
     return log, writer
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="usv-train", description="Train a goal, circle or avoidance policy with PPO.")
-    ap.add_argument("task", choices=("goal", "circle", "avoid"))
-    ap.add_argument("--steps", type=int, help="total environment steps (default: per task)")
-    ap.add_argument("--seed", type=int, help="default 1; on --resume the run's own seed unless given "
-                    "(a new seed gives the resumed run other episodes and action noise)")
-    ap.add_argument("--out", type=Path, help="run folder (default runs/<task>)")
-    group = ap.add_mutually_exclusive_group()
-    group.add_argument("--resume", action="store_true", help="continue from the folder's checkpoint")
-    group.add_argument("--restart", action="store_true", help="discard the folder's checkpoint and start over")
-    ap.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
-    ap.add_argument("--n-envs", type=int, help="parallel environments; may change on --resume")
-    ap.add_argument("--num-steps", type=int, help="rollout steps per environment and update (buffer = n-envs × "
-                    "num-steps: 2048 / 1024, Table 2); may change on --resume")
-    ap.add_argument("--minibatch-size", type=int, help="samples per gradient step; may change on --resume")
-    ap.add_argument("--image-size", type=int, default=64, help="avoidance: radar image side in pixels (default 64)")
-    ap.add_argument("--orbit-radius-range", type=lambda t: tuple(float(v) for v in t.split(",")),
-                    help="circle: draw each episode's orbit radius from LO,HI metres (default: 5 m as the paper)")
-    ap.add_argument("--orbit-radius-nominal-fraction", type=float,
-                    help="circle, with --orbit-radius-range: share of episodes at R_r = 5 m (default 0)")
-    ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, metavar="FRACTION|none",
-                    default=argparse.SUPPRESS,
-                    help="circle: redraw hulls whose orbit takes more than FRACTION of full rudder "
-                    "(default 0.75; none keeps every draw); may change on --resume")
-    ap.add_argument("--actuation-delay-range", type=lambda t: tuple(float(v) for v in t.split(",")),
-                    metavar="LO,HI", help="goal/circle: per-episode actuation delay U(LO, HI) seconds (default none)")
-    ap.add_argument("--snapshot-every", type=int, metavar="STEPS",
-                    help="also keep checkpoint_<steps>.pt about every STEPS steps (default: latest only)")
-    ap.add_argument("--encounter-weights", type=lambda t: tuple(float(v) for v in t.split(",")),
-                    metavar="OT,HO,RC,LC",
-                    help="avoid: relative frequency of overtaking, head-on, right- and left-crossing "
-                    "encounters in training (default equal); may change on --resume")
-    ap.add_argument("--slow-hull-fraction", type=float, metavar="F",
-                    help="avoid: share of training encounters on slow-turning hulls (K 0.2-0.4, T 0.75-1.5 s; "
-                    "default 0); may change on --resume")
-    ap.add_argument("--short-contact-fraction", type=float, metavar="F",
-                    help="avoid: share of training encounters redrawn until the time to contact at first sight "
-                    "is under 3 s (default 0); may change on --resume")
-    ap.add_argument("--privileged-critic", action="store_true", default=None,
-                    help="avoid: the critic also reads simulator truth (obstacle offset and relative velocity, "
-                    "hull response, time to contact); the exported actor does not. May be switched on at --resume")
-    ap.add_argument("--learning-rate", type=float, metavar="LR",
-                    help="Adam step size before annealing (default 2e-4, Table 2); may change on --resume")
-    ap.add_argument("--no-randomise", action="store_true", help="train on the nominal hull only")
-    ap.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints (default 10)")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = ap.parse_args(argv)
+def folder_problem(args, checkpoint: Path) -> str | None:
+    """Why the run folder cannot be used as asked (None: it can)."""
+    if checkpoint.exists() and not (args.resume or args.restart):
+        return f"{checkpoint} exists; pass --resume to continue it or --restart to start over"
+    if args.resume and not checkpoint.exists():
+        return f"--resume given but {checkpoint} does not exist"
+    return None
 
+
+def write_history(out: Path, args, argv, cfg: PPOConfig) -> None:
+    """Provenance: every invocation of the run, in order (a resumed run may change its settings)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "history.jsonl", "w" if args.restart or not args.resume else "a") as f:
+        f.write(json.dumps({"utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                            "argv": ["usv-train", *(sys.argv[1:] if argv is None else argv)],
+                            "config": dataclasses.asdict(cfg)}) + "\n")
+
+
+def main(argv=None) -> int:
+    ap, args, given = parse(argv)
     out = args.out or Path("runs") / args.task
     ckpt = out / "checkpoint.pt"
-    if ckpt.exists() and not (args.resume or args.restart):
-        print(f"usv-train: {ckpt} exists; pass --resume to continue it or --restart to start over", file=sys.stderr)
+    problem = folder_problem(args, ckpt)
+    if problem:
+        print(f"usv-train: {problem}", file=sys.stderr)
         return 2
-    if args.resume and not ckpt.exists():
-        print(f"usv-train: --resume given but {ckpt} does not exist", file=sys.stderr)
+    cfg = resolve_config(ap, args, given, ckpt)
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        print("usv-train: --device cuda asked for, but torch sees no CUDA device", file=sys.stderr)
         return 2
-    if args.device.startswith("cuda"):
-        import torch
-        if not torch.cuda.is_available():
-            print("usv-train: --device cuda asked for, but torch sees no CUDA device", file=sys.stderr)
-            return 2
-
-    overrides = dict(seed=1 if args.seed is None else args.seed, device=args.device, torch_threads=args.threads, image_size_px=args.image_size,
-                     randomise_vessel=not args.no_randomise, checkpoint_every=args.checkpoint_every)
-    if args.snapshot_every is not None:
-        overrides["snapshot_every_steps"] = args.snapshot_every
-    if args.actuation_delay_range:
-        overrides["actuation_delay_range_s"] = args.actuation_delay_range
-    if args.orbit_radius_nominal_fraction is not None:
-        overrides["orbit_radius_nominal_fraction"] = args.orbit_radius_nominal_fraction
-    if args.steps:
-        overrides["total_steps"] = args.steps
-    for name in ("n_envs", "num_steps", "minibatch_size"):
-        value = getattr(args, name)
-        if value is not None:
-            if value < 1:
-                ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
-            overrides[name] = value
-    if args.encounter_weights is not None:
-        w = args.encounter_weights
-        if len(w) != 4 or min(w) < 0 or not sum(w) > 0:
-            ap.error(f"--encounter-weights needs four non-negative numbers, not all zero; got {w}")
-        overrides["encounter_weights"] = w
-    if args.slow_hull_fraction is not None:
-        if not 0.0 <= args.slow_hull_fraction <= 1.0:
-            ap.error(f"--slow-hull-fraction must lie in [0, 1], got {args.slow_hull_fraction}")
-        overrides["slow_hull_fraction"] = args.slow_hull_fraction
-    if args.short_contact_fraction is not None:
-        if not 0.0 <= args.short_contact_fraction <= 1.0:
-            ap.error(f"--short-contact-fraction must lie in [0, 1], got {args.short_contact_fraction}")
-        overrides["short_contact_fraction"] = args.short_contact_fraction
-    if args.privileged_critic:
-        overrides["privileged_critic"] = True
-    if args.learning_rate is not None:
-        if not args.learning_rate > 0:
-            ap.error(f"--learning-rate must be positive, got {args.learning_rate}")
-        overrides["learning_rate"] = args.learning_rate
-    if args.orbit_radius_range:
-        overrides["orbit_radius_range_m"] = args.orbit_radius_range
-    if hasattr(args, "orbit_rudder_limit"):          # given (its default is SUPPRESS: None means "none")
-        overrides["orbit_rudder_limit_fraction"] = args.orbit_rudder_limit
-    cfg = PPOConfig.for_task(args.task, **overrides)
-    if args.resume:  # the checkpoint's own hyperparameters win over defaults; the step budget may grow
-        import torch
-
-        saved = dict(torch.load(ckpt, map_location="cpu", weights_only=False)["config"])
-        saved.update({k: v for k, v in overrides.items()
-                      if k in ("total_steps", "device", "torch_threads", "checkpoint_every", "orbit_radius_range_m",
-                               "orbit_radius_nominal_fraction", "snapshot_every_steps", "actuation_delay_range_s",
-                               "learning_rate", "encounter_weights", "orbit_rudder_limit_fraction",
-                               "slow_hull_fraction", "short_contact_fraction", "privileged_critic", "n_envs", "num_steps", "minibatch_size")})
-        if args.seed is not None:
-            saved["seed"] = args.seed
-        cfg = PPOConfig(**saved)
-
     if cfg.buffer_size % cfg.minibatch_size:
         ap.error(f"the buffer of {cfg.n_envs} envs × {cfg.num_steps} steps = {cfg.buffer_size} is not a multiple of "
                  f"--minibatch-size {cfg.minibatch_size} (a short last minibatch would skew the update)")
     log_fn, writer = _tensorboard_logger(out)
-    out.mkdir(parents=True, exist_ok=True)
-    # provenance: every invocation of the run, in order (a resumed run may change its settings)
-    import json as _json
-    import time as _time
-    with open(out / "history.jsonl", "w" if args.restart or not args.resume else "a") as f:
-        f.write(_json.dumps({"utc": _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime()),
-                             "argv": ["usv-train", *(sys.argv[1:] if argv is None else argv)],
-                             "config": dataclasses.asdict(cfg)}) + "\n")
+    write_history(out, args, argv, cfg)
     try:
         path = train(cfg, out, resume=ckpt if args.resume else None, progress=not args.quiet, log_fn=log_fn)
     except KeyboardInterrupt:
