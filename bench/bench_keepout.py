@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from runtime import constants as C  # noqa: E402
-from runtime.app import steering_lag_s  # noqa: E402
+from runtime.control import ControlConfig  # noqa: E402
 from runtime.decide import DecideConfig, MissionPlan  # noqa: E402
 from runtime.mission import load_mission  # noqa: E402
 from runtime.plot import mission_chart  # noqa: E402
@@ -90,7 +90,8 @@ def main(argv=None) -> int:
     except ValueError as e:
         ap.error(str(e))
     params = V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0).replace(**overrides)
-    lag_s = steering_lag_s(args)
+    hull_lag_s = C.STEERING_LAG_S if args.steering_lag is None else args.steering_lag
+    lag_s = ControlConfig(rudder_filter_s=args.rudder_filter or 0.0, steering_lag_s=hull_lag_s).keep_out_lag_s
     plan = mission_plan(args.mission)
     policies = load_policies()
     size = policies["avoid"].image_size_px
@@ -103,13 +104,14 @@ def main(argv=None) -> int:
           + f", rudder filter {args.rudder_filter or 0:g} s, keep-out lag {lag_s:g} s", flush=True)
     for kind in kinds:
         for way, flags in WAYS.items():
-            cfg = DecideConfig(image_size_px=size, keep_out_lag_s=lag_s, **flags)
+            cfg = DecideConfig(image_size_px=size, **flags)
             rows = []
             for i, t_s in enumerate(times):
                 faults = (RadarFaults.parse(args.radar_faults.replace("{seed}", str(i + 1)))
                           if args.radar_faults else None)
                 f = fly(plan, policies, cfg, encounter=Encounter(float(t_s), kind), radar_faults=faults,
-                        params=params, rudder_filter_s=args.rudder_filter or 0.0)
+                        params=params, rudder_filter_s=args.rudder_filter or 0.0,
+                        steering_lag_s=hull_lag_s)
                 rows.append({"t_spawn_s": float(t_s), "completed": f.completed, "mission_time_s": f.mission_time_s,
                              "closest_buoy_m": min(f.closest_buoy_m.values()), "closest_vessel_m": f.closest_vessel_m,
                              "keep_out_turns": f.keep_out_turns, "mirrored": f.mirrored_avoidances})
@@ -131,19 +133,19 @@ def main(argv=None) -> int:
         args.json.write_text(json.dumps({f"{k}|{w}": r for (k, w), r in results.items()}, indent=1))
         print(f"wrote {args.json}")
     if args.png:
-        write_chart(plan, policies, size, args.example, args.png, params, args.rudder_filter or 0.0, lag_s)
+        write_chart(plan, policies, size, args.example, args.png, params, args.rudder_filter or 0.0, hull_lag_s)
         print(f"wrote {args.png}")
     return 0
 
 
-def write_chart(plan, policies, size, t_spawn, png: Path, params, rudder_filter_s: float, lag_s: float) -> None:
+def write_chart(plan, policies, size, t_spawn, png: Path, params, rudder_filter_s: float, steering_lag_s: float) -> None:
     """The charted encounter flown the three ways, zoomed on the first buoy, side by side."""
     import cv2
     panels = []
     centre = np.asarray(plan.buoy_xy[0], float)
     for way, flags in WAYS.items():
-        f = fly(plan, policies, DecideConfig(image_size_px=size, keep_out_lag_s=lag_s, **flags),
-                encounter=Encounter(t_spawn, "head_on"), params=params, rudder_filter_s=rudder_filter_s)
+        f = fly(plan, policies, DecideConfig(image_size_px=size, **flags), encounter=Encounter(t_spawn, "head_on"),
+                params=params, rudder_filter_s=rudder_filter_s, steering_lag_s=steering_lag_s)
         near = [(x, y, m) for t, x, y, m in f.track if t_spawn - 5 <= t <= t_spawn + 30]
         vessel = np.array([p for p in f.vessel_track if np.hypot(*(np.asarray(p) - centre)) < 25.0]).reshape(-1, 2)
         vessel_m = "never spawned" if f.closest_vessel_m is None else f"{f.closest_vessel_m:.2f} m"

@@ -44,3 +44,8 @@ a unit (m) next to it; it is a dimensionless ratio."""
 
 RADAR_IMAGE_SIZE_PX = 256
 """Side of the encoded radar image (§3.3.3)."""
+
+STEERING_LAG_S = 0.8
+"""The steering lag the runtime assumes for the boat it steers unless told otherwise: the
+yaw time constant (Nomoto T) of the training hull. The keep-out checks the course as it
+will be after this lag (:class:`runtime.control.ControlConfig`)."""

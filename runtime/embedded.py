@@ -7,7 +7,7 @@ runtime in this process, then stops them and writes the mission chart (the paper
 Figure 21: track coloured by active module) and the figures of the run.
 
 The simulators are other processes, not imports: the deployable runtime never imports
-the simulator package (DESIGN.md, direction of imports).
+the simulator package (docs/interfaces.md, direction of imports).
 """
 
 from __future__ import annotations
@@ -21,12 +21,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from runtime import constants as C
+from runtime.plot import mission_chart
+from runtime.runner import fly
+from runtime.settings import EXIT_BAD_INPUT, RunSettings
 
 DEFAULT_SPEEDUP = 5.0
 
@@ -200,45 +204,46 @@ class EmbeddedWorld:
         return json.loads(self.record_path.read_text()) if self.record_path.exists() else {}
 
 
-def run_embedded(args, mission, policies) -> int:
-    from runtime.app import fly
-    from runtime.plot import mission_chart
+def embedded_settings(settings: RunSettings, args, sim: EmbeddedWorld, log_path: Path) -> RunSettings:
+    """The run's settings for the embedded world: its link and radar endpoint, armed, the log
+    in the output folder, and the hull preset's steering shaping unless given on the command line."""
+    hull = {}
+    if sim.hull == "ardurover":
+        if args.rudder_filter is None:
+            hull["rudder_filter_s"] = 0.6   # the lag-free SITL motorboat needs the steering actuator lag
+        if args.steering_lag is None:
+            hull["steering_lag_s"] = 0.0    # no hull lag: the keep-out allows for the rudder filter alone
+    return replace(settings, link=sim.link, zenoh_connect=(*settings.zenoh_connect, sim.zenoh_endpoint), arm=True,
+                   log=log_path, **hull)
 
-    out_dir = Path(getattr(args, "out_dir", None) or "out")
+
+def run_embedded(settings: RunSettings, args, mission, policies) -> int:
+    """Fly ``mission`` in the embedded simulator; ``args``: the simulator's flags of ``usv-runtime``."""
+    out_dir = Path(args.out_dir or "out")
     out_dir.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="usv-embedded-"))
-    scenario = Path(args.scenario) if getattr(args, "scenario", None) else default_scenario(args.mission, work)
-    speedup = float(getattr(args, "speedup", None) or DEFAULT_SPEEDUP)
-    link_faults, radar_faults = getattr(args, "link_faults", "") or "", getattr(args, "radar_faults", "") or ""
+    scenario = Path(args.scenario) if args.scenario else default_scenario(Path(args.mission), work)
+    speedup = float(args.speedup or DEFAULT_SPEEDUP)
+    link_faults, radar_faults = args.link_faults or "", args.radar_faults or ""
     for spec, module in ((link_faults, "sitl.fault_proxy"), (radar_faults, "sitl.radar_faults")):
         problem = check_fault_spec(module, spec) if spec else None
         if problem:
             print(f"usv-runtime: {problem}", file=sys.stderr)
-            from runtime.app import EXIT_BAD_INPUT
             return EXIT_BAD_INPUT
-    log_path = args.log or out_dir / "mission-log.jsonl"
-    if args.log is None and log_path.exists():
+    log_path = settings.log or out_dir / "mission-log.jsonl"
+    if settings.log is None and log_path.exists():
         log_path.unlink()
-    args.log = log_path
-    sim = EmbeddedWorld(scenario, work, speedup, getattr(args, "hull", None) or "ours", link_faults, radar_faults)
-    record_path = sim.record_path
+    sim = EmbeddedWorld(scenario, work, speedup, args.hull or "ours", link_faults, radar_faults)
     faults = "; ".join(f for f in (link_faults and f"link faults {link_faults}",
                                    radar_faults and f"radar faults {radar_faults}") if f)
     print(f"usv-runtime: embedded simulator at {speedup:g}x: mock autopilot -> udp 127.0.0.1:{sim.p_runtime}"
           f"{' via the fault proxy' if link_faults else ''}, world {scenario} -> zenoh {sim.zenoh_endpoint}"
           + (f" ({faults})" if faults else ""))
     sim.start()
-    args.link = sim.link
-    args.zenoh_connect = list(args.zenoh_connect) + [sim.zenoh_endpoint]
-    args.arm = True
-    if getattr(args, "hull", None) == "ardurover" and args.rudder_filter is None:
-        args.rudder_filter = 0.6  # the lag-free SITL motorboat needs the steering actuator lag (runtime/actuation.py)
-    if getattr(args, "hull", None) == "ardurover" and getattr(args, "steering_lag", None) is None:
-        args.steering_lag = 0.0   # no hull lag: the keep-out allows for the rudder filter alone
     t0 = time.monotonic()
     runner_box = {}
     try:
-        code = fly(args, mission, policies, None, runner_box=runner_box)
+        code = fly(embedded_settings(settings, args, sim, log_path), mission, policies, runner_box=runner_box)
     finally:
         sim.stop()
     wall = time.monotonic() - t0
@@ -247,10 +252,17 @@ def run_embedded(args, mission, policies) -> int:
         if proxy_lines:
             print(f"usv-runtime: fault proxy: {proxy_lines[-1].partition(': ')[2]}")
     runner = runner_box.get("runner")
-    record = json.loads(record_path.read_text()) if record_path.exists() else {}
     if runner is None or not runner.track:
         print(f"usv-runtime: the embedded run produced no track (exit {code}); simulator logs in {work}")
         return code
+    report_mission(runner, sim.record(), code, out_dir, log_path, Path(args.mission), speedup, wall)
+    return code
+
+
+def report_mission(runner, record: dict, code: int, out_dir: Path, log_path: Path, mission_path: Path,
+                   speedup: float, wall: float) -> None:
+    """The mission chart (the paper's Figure 21: track coloured by module), the figures file and
+    their summary lines, from the runner's track and the world simulator's truth."""
     plan = runner.plan
     obstacles = [near_own_track(o.get("track", []), runtime_track=runner.track) for o in record.get("obstacles", [])]
     closest = {o.get("id"): (o.get("closest_approach") or {}).get("surface_m") for o in record.get("obstacles", [])}
@@ -259,9 +271,10 @@ def run_embedded(args, mission, policies) -> int:
     # training's collision rule)
     contacts = sorted(k for k, v in {**closest, **closest_buoy}.items() if v is not None and v < C.SAFETY_RADIUS_M)
     xt = orbit_cross_track(runner.track, plan.buoy_xy, plan.orbit_radius_m)
-    switches = [s for s in runner.summary.get("switches", [])] if runner.summary else []
+    switches = list(runner.summary.get("switches", [])) if runner.summary else []
     keep_out_turns = runner.summary.get("keep_out_turns", 0) if runner.summary else 0
-    lines = [f"exit {code}; mission time {runner.track[-1][2] - runner.track[0][2]:.1f} s (vehicle clock, {speedup:g}x, "
+    mission_time_s = runner.track[-1][2] - runner.track[0][2]
+    lines = [f"exit {code}; mission time {mission_time_s:.1f} s (vehicle clock, {speedup:g}x, "
              f"{wall:.0f} s wall); module switches {max(len(switches) - 1, 0)}; keep-out turns {keep_out_turns}",
              "closest approach (surface to own-ship centre): "
              + ", ".join(f"{k} {v:.2f} m" if v is not None else f"{k} never spawned" for k, v in closest.items())
@@ -270,10 +283,10 @@ def run_embedded(args, mission, policies) -> int:
     chart = mission_chart([(x, y, m) for x, y, _t, m in runner.track],
                           [(bid, *xy, r) for bid, xy, r in zip(plan.buoy_ids, plan.buoy_xy, plan.orbit_radius_m)],
                           plan.home_xy, obstacles=obstacles,
-                          title=f"usv-runtime, embedded simulator: {Path(args.mission).name}", lines=lines)
+                          title=f"usv-runtime, embedded simulator: {mission_path.name}", lines=lines)
     png = out_dir / "mission.png"
     chart.save(png)
-    figures = {"exit_code": code, "mission_time_s": runner.track[-1][2] - runner.track[0][2], "wall_s": wall,
+    figures = {"exit_code": code, "mission_time_s": mission_time_s, "wall_s": wall,
                "speedup": speedup, "module_switches": max(len(switches) - 1, 0), "switches": switches,
                "keep_out_turns": keep_out_turns,
                "closest_approach_m": closest, "closest_buoy_m": closest_buoy, "contacts": contacts,
@@ -282,4 +295,3 @@ def run_embedded(args, mission, policies) -> int:
     for line in lines:
         print(f"usv-runtime: {line}")
     print(f"usv-runtime: wrote {png}, {log_path} and {out_dir / 'mission-figures.json'}")
-    return code

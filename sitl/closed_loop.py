@@ -1,20 +1,19 @@
-"""A mission flown in one process: the runtime's decide unit and ONNX policies against our
+"""A mission flown in one process: the runtime's control step and ONNX policies against our
 vessel model and the ray-cast radar, with no sockets and no clock (deterministic).
 
-What ``usv-runtime`` does each control tick, without the shell: the world is stepped one
-control period (:data:`sitl.vessel.CONTROL_PERIOD_S`), the radar is cast from the true
-pose, :class:`runtime.decide.DecideAndEncode` picks the module, the policy's rudder (or
-the unit's keep-out override) goes to the hull. Used by ``bench/bench_keepout.py`` to
-sweep encounters across an orbit, and by tests of the decide unit's behaviour in a whole
-mission. The over-the-sockets chain is what ``usv-runtime``'s embedded simulator and the
-SITL tests prove; this loop trades that for speed and repeatability.
+Each control period (:data:`sitl.vessel.CONTROL_PERIOD_S`) the radar is cast from the true
+pose, :class:`runtime.control.ControlStep` — the same step ``usv-runtime`` runs — turns pose
+and scan into a rudder and a throttle demand, and the hull is stepped with them. Used by
+``bench/bench_keepout.py`` to sweep encounters across an orbit, and by tests of the decide
+unit's behaviour in a whole mission. The over-the-sockets chain is what ``usv-runtime``'s
+embedded simulator and the SITL tests prove; this loop trades that for speed and
+repeatability.
 
 Radar faults (``radar_faults``, :class:`sitl.radar_faults.RadarFaults`, the world
 simulator's model) are drawn per scan at 10 Hz, two scans per tick; the tick gets the
-newest scan that arrived, as the runtime does. The runtime's rules at that edge are
-repeated here: a scan with every beam NaN is refused (malformed), and a scan older than
-1 s makes the tick *blind* — throttle neutral, rudder amidships unless the unit's keep-out
-turns the boat off a known buoy, no module run.
+newest scan that arrived, as the runtime does, and a scan with every beam NaN is refused
+as the runtime's radar input refuses it (malformed). The control step's stale-radar rule
+does the rest.
 """
 
 from __future__ import annotations
@@ -25,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from runtime import constants as C
-from runtime.actuation import RudderFilter
-from runtime.decide import BoatState, DecideAndEncode, DecideConfig, MissionPlan, RadarScan
+from runtime.control import ControlConfig, ControlStep, Outcome
+from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
 from sitl import vessel as V
 from sitl.radar import beam_angles, cast_radar
 from sitl.radar_faults import RadarFaultModel, RadarFaults
@@ -66,17 +65,18 @@ class Flight:
 def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *,
         encounter: Encounter | None = None, params: V.VesselParams | None = None,
         start_xy=(0.0, 0.0), start_heading_rad: float = math.pi / 2, n_beams: int = C.RADAR_BEAMS,
-        radar_faults: RadarFaults | None = None, rudder_filter_s: float = 0.0, max_time_s: float = 400.0) -> Flight:
-    """Fly ``plan`` from ``start_xy`` until the unit says the mission is complete or
+        radar_faults: RadarFaults | None = None, rudder_filter_s: float = 0.0,
+        steering_lag_s: float = C.STEERING_LAG_S, max_time_s: float = 400.0) -> Flight:
+    """Fly ``plan`` from ``start_xy`` until the control step says the mission is complete or
     ``max_time_s`` (vehicle time) passes. ``policies``: :func:`runtime.policy.load_policies`.
     ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2).
-    ``rudder_filter_s``: the shell's ``--rudder-filter`` (the config's keep-out lag is the
-    caller's to set to match, as the shell does)."""
+    ``rudder_filter_s``, ``steering_lag_s``: as ``usv-runtime``'s ``--rudder-filter`` and
+    ``--steering-lag``."""
     params = params or V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0)
-    config = config or DecideConfig(image_size_px=policies["avoid"].image_size_px)
     state = V.make_state(x=start_xy[0], y=start_xy[1], psi=start_heading_rad, u=params.hull_speed_mps, n=1)
-    decide = DecideAndEncode(plan, config)
-    rudder_filter = RudderFilter(rudder_filter_s, V.CONTROL_PERIOD_S)
+    step = ControlStep(plan, policies, config, ControlConfig(period_s=V.CONTROL_PERIOD_S,
+                                                             rudder_filter_s=rudder_filter_s,
+                                                             steering_lag_s=steering_lag_s))
     static = buoys(np.asarray(plan.buoy_xy, float)[None])
     vessel = None
     closest_buoy = np.full(len(plan.buoy_ids), math.inf)
@@ -87,11 +87,7 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
     t, completed = 0.0, False
     while t < max_time_s:
         if encounter is not None and vessel is None and t >= encounter.t_s:
-            heading = float(state[0, V.PSI])
-            course = encounter_course(encounter.kind, heading)
-            centre = collision_course_start(state[0, :2], heading, encounter.assumed_own_speed_mps, course,
-                                            encounter.speed_mps, encounter.distance_m)
-            vessel = obstacle_vessels(centre[None, None], np.array([[course]]), np.array([[encounter.speed_mps]]))
+            vessel = _spawn(encounter, state)
         objects = static if vessel is None else static.concat(vessel)
         vx, vy = V.world_velocity(state, params)
         boat = BoatState(t, float(state[0, V.X]), float(state[0, V.Y]), float(state[0, V.PSI]),
@@ -101,32 +97,30 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
             closest_vessel = min(closest_vessel, float(vessel.clearance_m(state[:, :2])[0]))
             vessel_track.append(tuple(map(float, vessel.centers_xy[0, 0])))
         scan = _newest_scan(scan, faults, t, state, objects, n_beams)
-        module, rudder, throttle = "blind", 0.0, 0.0        # the runtime's stale-radar rule: coast to a stop,
-        if scan is None or t - scan.stamp_s > 1.0:          # turning away from a known buoy if the course runs into one
-            away, _ = decide.keep_out(boat, "blind", [])
-            rudder = away if away is not None else 0.0
-        else:
-            was_avoiding = decide.avoiding
-            cmd = decide.update(boat, scan)
-            events += [(t, e) for e in cmd.events]
-            if decide.avoiding and not was_avoiding and decide.avoid_mirrored:
-                mirrored += 1
-            if cmd.module == "stop":
-                completed = True
-                break
-            module, throttle = cmd.module, 1.0
-            if cmd.rudder_override is not None:
-                rudder = cmd.rudder_override
-            else:
-                rudder = cmd.rudder_sign * float(policies[cmd.module].run(cmd.inputs).reshape(-1)[0])
-        track.append((t, boat.x_m, boat.y_m, module))
-        state = V.step(state, params, rudder_filter(rudder), throttle=throttle)
+        was_avoiding = step.decide.state.avoiding
+        act = step(t, boat, scan)
+        events += [(t, e) for e in act.events]
+        mirrored += int(step.decide.state.avoiding and not was_avoiding and step.decide.state.avoid_mirrored)
+        if act.outcome is Outcome.COMPLETE:
+            completed = True
+            break
+        track.append((t, boat.x_m, boat.y_m, act.module))
+        state = V.step(state, params, act.rudder_rad, throttle=act.throttle)
         if vessel is not None:
             vessel = vessel.advanced(V.CONTROL_PERIOD_S)
         t += V.CONTROL_PERIOD_S
     return Flight(completed, t, dict(zip(plan.buoy_ids, map(float, closest_buoy))),
-                  None if vessel is None else closest_vessel, decide.keep_out_turns, mirrored, events, track,
+                  None if vessel is None else closest_vessel, step.decide.keep_out_turns, mirrored, events, track,
                   vessel_track)
+
+
+def _spawn(encounter: Encounter, state):
+    """The encounter's vessel, on a collision course for the own ship's heading now."""
+    heading = float(state[0, V.PSI])
+    course = encounter_course(encounter.kind, heading)
+    centre = collision_course_start(state[0, :2], heading, encounter.assumed_own_speed_mps, course,
+                                    encounter.speed_mps, encounter.distance_m)
+    return obstacle_vessels(centre[None, None], np.array([[course]]), np.array([[encounter.speed_mps]]))
 
 
 def _newest_scan(previous: RadarScan | None, faults: RadarFaultModel | None, t_s: float, state, objects,

@@ -1,4 +1,4 @@
-"""Decide-and-encode (runtime/decide.py) on synthetic boats and scans (no sockets, no policies).
+"""Decide-and-encode (runtime/decide/) on synthetic boats and scans (no sockets, no policies).
 
 Scans come from the simulator's ray caster (sitl/radar.py), an implementation independent
 of the unit under test.
@@ -44,7 +44,7 @@ def test_circles_each_buoy_then_goes_home_then_stops():
     omega = 2.0 / 5.0
     modules, t = [], 0.0
     # one lap around B1 (with the buoy itself in the radar: masked, so no avoidance)
-    while u.buoy_index == 0 and t < 40:
+    while u.state.buoy_index == 0 and t < 40:
         b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
         cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(0.0, 50.0, C.BUOY_RADIUS_M)]))
         modules.append(cmd.module)
@@ -54,7 +54,7 @@ def test_circles_each_buoy_then_goes_home_then_stops():
     assert cmd.buoy_index == 1 and any("B1 inspected" in e for e in cmd.events)
     # second buoy
     t0 = t
-    while u.buoy_index == 1 and t < t0 + 40:
+    while u.state.buoy_index == 1 and t < t0 + 40:
         b = orbit_boat(t - t0, (40.0, 80.0), 5.0, -omega)   # clockwise this time
         cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(40.0, 80.0, 0.8)]))
         t += 0.2
@@ -64,8 +64,9 @@ def test_circles_each_buoy_then_goes_home_then_stops():
     cmd = u.update(b, scan_at(t, (3.0, 4.0), 0.0, []))
     assert cmd.module == "goal" and cmd.inputs["obs"][0, 1] == pytest.approx(5.0)
     cmd = u.update(BoatState(t + 0.2, 0.3, 0.2, 0.0, -1.0, 0.0, 0.0), None)
-    assert cmd.module == "stop" and cmd.phase == "done"
-    assert [s[2] for s in u.switches] == ["circle", "goal", "stop"]
+    assert cmd.module == "hold" and cmd.phase == "done"
+    assert cmd.mission_complete and cmd.safety_stop is None
+    assert [s[2] for s in u.state.switches] == ["circle", "goal", "hold"]
 
 
 def test_circle_observation_matches_hand_geometry():
@@ -109,9 +110,9 @@ def test_obstacle_appearing_mid_orbit_triggers_avoidance_and_orbit_resumes():
             # the transform at the lock: at the origin, heading "north" in the local frame
             np.testing.assert_allclose(cmd.inputs["motion"][0, :3], [0.0, 0.0, math.pi / 2], atol=1e-5)
             assert cmd.inputs["radar_image"].shape == (1, 1, 64, 64)
-            assert u.reference == pytest.approx((b.x_m, b.y_m, b.heading_rad))
+            assert u.state.reference == pytest.approx((b.x_m, b.y_m, b.heading_rad))
         t += 0.2
-    assert locked is not None and cmd.module == "avoid" and u.switches[-1][2] == "avoid"
+    assert locked is not None and cmd.module == "avoid" and u.state.switches[-1][2] == "avoid"
     # clear radar: back to circling the same buoy
     b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
     cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, []))
@@ -134,7 +135,7 @@ def test_opening_returns_do_not_trigger_but_imminent_ones_do():
 
 def test_obstacle_during_return_home_and_the_inspected_buoy_stays_an_obstacle():
     u = unit(buoys=(), home=(0.0, 0.0))
-    assert u.phase == "home"
+    assert u.state.phase == "home"
     # heading home (south) towards an already inspected buoy 8 m ahead, closing at 2 m/s
     for k in range(8):
         t = 0.2 * k
@@ -142,7 +143,7 @@ def test_obstacle_during_return_home_and_the_inspected_buoy_stays_an_obstacle():
                        scan_at(t, (0.0, 40.0 - 0.4 * k), -math.pi / 2, [(0.0, 31.2, 0.8)]))
     assert cmd.module == "avoid"
     # local frame: θ_ref = −π/2 (south); the image is drawn with south up
-    x_ref, y_ref, theta_ref = u.reference
+    x_ref, y_ref, theta_ref = u.state.reference
     assert theta_ref == pytest.approx(-math.pi / 2)
     cmd = u.update(BoatState(2.0, 5.0, 30.0, -math.pi / 2, 0.0, -2.0, 0.0), scan_at(2.0, (5.0, 30.0), -math.pi / 2, []))
     assert cmd.module == "goal"
@@ -166,7 +167,8 @@ def test_radar_blind_during_avoidance_stops():
     cmd = u.update(BoatState(0.2, 0.0, 0.4, math.pi / 2, 0.0, 2.0, 0.0), scan_at(0.2, (0.0, 0.4), math.pi / 2, [(0.0, 3.0, 0.75)]))
     assert cmd.module == "avoid"
     cmd = u.update(BoatState(0.4, 0.0, 0.8, math.pi / 2, 0.0, 2.0, 0.0), None)
-    assert cmd.module == "stop"
+    assert cmd.module == "hold" and cmd.safety_stop == "radar blind during avoidance"
+    assert not cmd.mission_complete   # a safety stop is never the mission's end
 
 
 def test_orbit_entry_point_geometry_by_hand():
@@ -184,7 +186,7 @@ def test_orbit_entry_point_geometry_by_hand():
 def test_requested_direction_flies_to_the_entry_then_counts_only_that_sense():
     u = DecideAndEncode(MissionPlan.of([(0.0, 30.0)], (0.0, 0.0), directions=("cw",)), DecideConfig(image_size_px=64))
     cmd = u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), None)
-    assert cmd.module == "goal" and "cw entry" in u.switches[-1][3]
+    assert cmd.module == "goal" and "cw entry" in u.state.switches[-1][3]
     entry = np.array([-5 * math.sin(math.acos(5 / 30)), 30 - 5 * math.cos(math.acos(5 / 30))])
     assert cmd.inputs["obs"][0, 1] == pytest.approx(np.hypot(*entry), abs=1e-4)
     # near the entry: the circle policy takes over
@@ -198,7 +200,7 @@ def test_requested_direction_flies_to_the_entry_then_counts_only_that_sense():
         t += 0.2
         if cmd.phase != "circle":
             break
-    assert u.preferred_sense == "ccw"   # it tried the mirrored world once and learned the preference
+    assert u.state.preferred_sense == "ccw"   # it tried the mirrored world once and learned the preference
     assert any("warning: cw was requested" in e for e in cmd.events)
 
 
@@ -214,12 +216,12 @@ def test_a_lap_off_the_orbit_band_sends_the_boat_out_to_re_approach():
         modules.append(cmd.module)
         t += 0.2
     assert cmd.theta_total_rad == 0.0
-    assert modules[0] == "circle" and modules[-1] == "goal" and u.reapproaches == 1
-    p = u.reapproach_xy
+    assert modules[0] == "circle" and modules[-1] == "goal" and u.state.reapproaches == 1
+    p = u.state.reapproach_xy
     assert math.hypot(p[0] - 0.0, p[1] - 50.0) == pytest.approx(5.0 + 10.0)
     # on the way out the progress count stays where it was; at the point, circling resumes
     cmd = u.update(BoatState(t, p[0] + 1.0, p[1], math.pi, 0.0, 0.0, 0.0), None)
-    assert cmd.module == "circle" and u.reapproach_xy is None
+    assert cmd.module == "circle" and u.state.reapproach_xy is None
     assert any("re-approach point reached" in e for e in cmd.events)
 
 
@@ -230,7 +232,7 @@ def test_no_re_approach_while_the_orbit_makes_progress():
         cmd = u.update(orbit_boat(t, (0.0, 50.0), 5.0, omega), None)
         assert cmd.module == "circle"
         t += 0.2
-    assert u.reapproaches == 0
+    assert u.state.reapproaches == 0
 
 
 def test_a_known_buoy_beside_the_course_is_passed_one_ahead_is_avoided():
@@ -239,7 +241,7 @@ def test_a_known_buoy_beside_the_course_is_passed_one_ahead_is_avoided():
     ahead passes 0 m abeam in 3 s: avoidance."""
     def run(buoy_rel_deg, dist):
         u = unit(buoys=((0.0, 60.0), (50.0, 90.0)))
-        u.buoy_index = 1                           # B1 done; B2 the (masked) target
+        u.state.buoy_index = 1                           # B1 done; B2 the (masked) target
         heading = math.pi / 2
         a = heading + math.radians(buoy_rel_deg)
         b1 = (0.0, 60.0)
@@ -267,12 +269,12 @@ def test_the_boat_goes_on_round_the_buoy_when_the_next_target_lies_beyond_it():
         b = orbit_boat(t, (0.0, 50.0), 5.0, omega, phase0=math.pi)
         cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(0.0, 50.0, 0.8)]))
         t += 0.2
-        if u.buoy_index == 1:
+        if u.state.buoy_index == 1:
             break
-    assert u.departing == 0 and any("leaving buoy B1" in e for e in cmd.events)
+    assert u.state.departing == 0 and any("leaving buoy B1" in e for e in cmd.events)
     assert cmd.module == "circle" and not cmd.obstacle    # B1 still masked while circled
     # going on round: the unit lets go once the line to B2 clears B1
-    while u.departing is not None:
+    while u.state.departing is not None:
         b = orbit_boat(t, (0.0, 50.0), 5.0, omega, phase0=math.pi)
         cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(0.0, 50.0, 0.8)]))
         t += 0.2
@@ -302,10 +304,10 @@ def test_departure_keeps_circling_while_the_next_target_needs_a_turn_across_the_
         target = (-5.0 + 30.0 * math.cos(b), 50.0 + 30.0 * math.sin(b))
         u = unit(buoys=((0.0, 50.0), target), **cfg)
         boat = BoatState(0.0, -5.0, 50.0, math.pi / 2, 0.0, 2.0, -0.4)
-        u.buoy_index = 1                                  # B1 just inspected, the target is B2
-        u._last_inspected, u._departing_sign = 0, 1.0
+        u.state.buoy_index = 1                                  # B1 just inspected, the target is B2
+        u.state.last_inspected, u.state.departing_sign = 0, 1.0
         u.update(boat, scan_at(0.0, (-5.0, 50.0), math.pi / 2, [(0.0, 50.0, 0.8)]))
-        return u.departing
+        return u.state.departing
     assert departing(40.0) == 0        # line clear (3.2 m) but a 50° turn towards the buoy: go on round
     assert departing(50.0) is None     # line clear (3.8 m), a 40° turn: leave
     assert departing(140.0) is None    # a 50° turn to port, away from the buoy: leave
@@ -325,10 +327,10 @@ def test_a_buoy_well_astern_does_not_hold_the_boat_back():
         target = (boat_xy[0] + 40.0 * math.cos(tgt), boat_xy[1] + 40.0 * math.sin(tgt))
         u = unit(buoys=((0.0, 50.0), target), **cfg)
         boat = BoatState(0.0, *boat_xy, heading, 2.0 * math.cos(heading), 2.0 * math.sin(heading), 0.0)
-        u.buoy_index = 1
-        u._last_inspected, u._departing_sign = 0, 1.0
+        u.state.buoy_index = 1
+        u.state.last_inspected, u.state.departing_sign = 0, 1.0
         u.update(boat, scan_at(0.0, boat_xy, heading, [(0.0, 50.0, 0.8)]))
-        return u.departing
+        return u.state.departing
     assert departing(150.0) is None                        # astern: leave
     assert departing(150.0, departure_abaft_rad=math.pi) == 0   # without the rule it would go back round
     assert departing(100.0) == 0                           # just abaft the beam: still in the turn's way

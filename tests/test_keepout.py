@@ -1,4 +1,4 @@
-"""Known buoys and the avoidance manoeuvre (runtime/decide.py): the keep-out turn and the
+"""Known buoys and the avoidance manoeuvre (runtime/decide/): the keep-out turn and the
 mirrored manoeuvre, by hand geometry, and over whole missions flown in process with the
 shipped policies (sitl/closed_loop.py).
 """
@@ -60,15 +60,15 @@ def test_the_unit_turns_away_holds_the_turn_and_releases_with_hysteresis():
     # from (24, 26): B2 at (20, 30) lies 5.66 m ahead on the course line (dead ahead), r < 0
     heading = 3 * math.pi / 4
     cmd = d.update(boat_at(0.0, 24.0, 26.0, heading, yaw_rate=-0.1), None)
-    assert cmd.rudder_override == -RUDDER_LIMIT_RAD and cmd.keep_out_buoy == 1
+    assert cmd.keep_out.rudder_rad == -RUDDER_LIMIT_RAD and cmd.keep_out_buoy == 1
     assert any("keep-out" in e and "B2" in e for e in cmd.events)
     # turned 30° to starboard, as commanded: the course passes B2 at 5.66·sin 30° = 2.83 m, outside
     # 2.8 m but inside the 3.3 m release: still turning
     cmd = d.update(boat_at(0.2, 24.0, 26.0, heading - math.radians(30.0)), None)
-    assert cmd.rudder_override == -RUDDER_LIMIT_RAD
+    assert cmd.keep_out.rudder_rad == -RUDDER_LIMIT_RAD
     # 40°: passes at 5.66·sin 40° = 3.64 m: released, the module steers
     cmd = d.update(boat_at(0.4, 24.0, 26.0, heading - math.radians(40.0)), None)
-    assert cmd.rudder_override is None and any("course clear of buoy B2" in e for e in cmd.events)
+    assert cmd.keep_out is None and any("course clear of buoy B2" in e for e in cmd.events)
     assert d.keep_out_turns == 1
 
 
@@ -91,16 +91,16 @@ def test_a_boat_swinging_towards_a_buoy_is_turned_away_before_its_course_points_
     assert abs(buoy[1]) > 2.8
     plan = MissionPlan.of([tuple(buoy)], (-30.0, 0.0))
     boat = boat_at(0.0, 0.0, 0.0, 0.0, yaw_rate=-1.0)
-    assert DecideAndEncode(plan, DecideConfig(image_size_px=64, keep_out_lag_s=0.0)).update(boat, None).rudder_override \
+    assert DecideAndEncode(plan, DecideConfig(image_size_px=64, keep_out_lag_s=0.0)).update(boat, None).keep_out \
         is None
     cmd = DecideAndEncode(plan, DecideConfig(image_size_px=64)).update(boat, None)
-    assert cmd.rudder_override == +RUDDER_LIMIT_RAD       # to port, away from the buoy
+    assert cmd.keep_out.rudder_rad == +RUDDER_LIMIT_RAD       # to port, away from the buoy
 
 
 def test_keep_out_off_leaves_the_module_unchecked():
     d = DecideAndEncode(MissionPlan.of([(0.0, 50.0), (20.0, 30.0)], (0.0, 0.0)),
                         DecideConfig(image_size_px=64, keep_out=False))
-    assert d.update(boat_at(0.0, 24.0, 26.0, 3 * math.pi / 4), None).rudder_override is None
+    assert d.update(boat_at(0.0, 24.0, 26.0, 3 * math.pi / 4), None).keep_out is None
 
 
 # ----------------------------------------------------------------------------- mirroring
@@ -160,7 +160,7 @@ def test_avoidance_beside_a_buoy_on_the_starboard_hand_is_mirrored(clockwise):
         ahead = (b.x_m + 2.5 * math.cos(b.heading_rad), b.y_m + 2.5 * math.sin(b.heading_rad), 0.75)
         cmds.append(d.update(b, scan_of(b.t_s, b, [ahead])))
     assert cmds[-1].module == "avoid"
-    assert d.avoid_mirrored is clockwise
+    assert d.state.avoid_mirrored is clockwise
     assert cmds[-1].rudder_sign == (-1.0 if clockwise else 1.0)
     assert any(("mirrored manoeuvre" in e) == clockwise for c in cmds for e in c.events if "obstacle at" in e)
 
@@ -171,7 +171,7 @@ def test_no_mirror_when_the_obstacle_lies_well_to_port():
         b = cw_orbit_boat(0.2 * k)
         a = b.heading_rad + math.radians(60.0)
         cmd = d.update(b, scan_of(b.t_s, b, [(b.x_m + 2.5 * math.cos(a), b.y_m + 2.5 * math.sin(a), 0.75)]))
-    assert cmd.module == "avoid" and not d.avoid_mirrored and cmd.rudder_sign == 1.0
+    assert cmd.module == "avoid" and not d.state.avoid_mirrored and cmd.rudder_sign == 1.0
 
 
 # ----------------------------------------------------------------------------- whole missions

@@ -123,7 +123,9 @@ class NanPolicy:
 
 
 def test_non_finite_policy_output_gives_neutral_rudder_and_a_fault(tmp_path):
-    from runtime.app import EXIT_LINK_LOST, MissionRunner, build_parser
+    from runtime.app import build_parser
+    from runtime.runner import MissionRunner
+    from runtime.settings import EXIT_LINK_LOST, RunSettings
     from runtime.link import LinkConfig, VehicleLink
     from runtime.mission import load_mission
 
@@ -136,7 +138,7 @@ def test_non_finite_policy_output_gives_neutral_rudder_and_a_fault(tmp_path):
     args = build_parser().parse_args(["--mission", str(mission), "--quiet", "--max-mission-time", "3"])
     log = open(tmp_path / "log.jsonl", "w")
     nan = NanPolicy()
-    runner = MissionRunner(args, load_mission(mission), {"circle": nan, "goal": nan, "avoid": nan}, link,
+    runner = MissionRunner(RunSettings.from_args(args), load_mission(mission), {"circle": nan, "goal": nan, "avoid": nan}, link,
                            radar=None, status=None, log=log)
     try:
         assert runner.run() == EXIT_LINK_LOST          # stopped by --max-mission-time, not by a crash

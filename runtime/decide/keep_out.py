@@ -1,0 +1,99 @@
+"""The keep-out: a hard constraint over whichever module steers (MOOS-IvP style, apart from
+the behaviours that bid for the helm).
+
+No module may hold a course over ground that passes a known buoy's centre — the target too,
+masked or not — closer than :attr:`DecideConfig.keep_out_pass_m` within
+:attr:`DecideConfig.keep_out_lookahead_m` ahead, as the course is now or as it will be after
+:attr:`DecideConfig.keep_out_lag_s` at the present yaw rate. When one would, the constraint
+orders full rudder away from that buoy and holds it until the course passes
+:attr:`DecideConfig.keep_out_release_m` wider (or the buoy is no longer ahead). It needs only
+the pose and the mission, never the radar, so it also acts on blind ticks.
+
+Why: the avoidance policy was trained on vessels in open water and never saw a buoy; in a
+clockwise orbit the buoy lies on the starboard hand and the policy's trained starboard turn
+for a head-on vessel leads into it (docs/results.md measures it with
+``bench/bench_keepout.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from runtime.conventions import RUDDER_LIMIT_RAD
+from runtime.decide.geometry import course_after_lag, pass_geometry
+from runtime.decide.plan import BoatState, DecideConfig, KeepOutTurn, MissionPlan
+
+DEAD_AHEAD_M = 0.5
+"""A course passing a buoy's centre closer than this has it dead ahead: the keep-out turns the
+way the boat already turns (a swing under way clears sooner than one reversed)."""
+
+
+def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: float, lookahead_m: float,
+                  only: int | None = None) -> tuple[int, float] | None:
+    """The nearest-ahead known buoy that the course over ground ``velocity_xy`` runs into —
+    passing its centre closer than ``pass_m`` within ``lookahead_m`` ahead — and the rudder sign that
+    turns away from it (+1 port: the buoy lies on the starboard side of the course), or None.
+    ``only``: look at that buoy alone (a latched turn checking its release)."""
+    speed = float(np.hypot(*velocity_xy))
+    if speed < 0.2 or not len(buoys_xy):
+        return None      # a boat that is not making way runs into nothing
+    hit = None
+    for k, centre in enumerate(np.asarray(buoys_xy, float)):
+        if only is not None and k != only:
+            continue
+        ahead, passing = pass_geometry(boat_xy, velocity_xy, centre)
+        if 0.0 < ahead < lookahead_m and passing < pass_m and (hit is None or ahead < hit[0]):
+            rel = centre - np.asarray(boat_xy, float)
+            side = float(velocity_xy[0] * rel[1] - velocity_xy[1] * rel[0])   # + : buoy to port
+            if (passing < DEAD_AHEAD_M and abs(yaw_rate_rps) > 0.05) or side == 0.0:
+                sign = 1.0 if yaw_rate_rps >= 0.0 else -1.0      # dead ahead: keep turning the way it turns
+            else:
+                sign = -1.0 if side > 0.0 else 1.0
+            hit = (ahead, k, sign)
+    return None if hit is None else (hit[1], hit[2])
+
+
+class KeepOut:
+    """The latched keep-out turn: :meth:`check` once per tick with the module that steers."""
+
+    def __init__(self, plan: MissionPlan, cfg: DecideConfig):
+        self.plan, self.cfg = plan, cfg
+        self.turn: tuple[int, float] | None = None
+        """(buoy index, rudder sign) of the turn in progress, or None."""
+        self.turns = 0
+        """Turns started so far (a mission figure)."""
+
+    def reset(self) -> None:
+        self.turn = None
+
+    def _hit(self, boat: BoatState, pass_m: float, only: int | None = None):
+        cfg = self.cfg
+        for p, v in course_after_lag(boat, cfg.keep_out_lag_s):   # after the lag first: its side is the one
+            hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, pass_m,   # the boat will be on
+                                cfg.keep_out_lookahead_m, only)
+            if hit is not None:
+                return hit
+        return None
+
+    def check(self, boat: BoatState, module: str, events: list[str]) -> KeepOutTurn | None:
+        """The turn away from a known buoy that ``module``'s course runs into, or None when clear."""
+        cfg = self.cfg
+        if not cfg.keep_out:
+            return None
+        if self.turn is not None:
+            k, _ = self.turn
+            if self._hit(boat, cfg.keep_out_pass_m + cfg.keep_out_release_m, only=k) is None:
+                self.turn = None
+                events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, "
+                              + ("the rudder amidships again" if module == "blind" else f"{module} steers again"))
+        if self.turn is None:
+            hit = self._hit(boat, cfg.keep_out_pass_m)
+            if hit is None:
+                return None
+            self.turn = hit
+            self.turns += 1
+            k, sign = hit
+            events.append(f"keep-out: the {module} course runs into buoy {self.plan.buoy_ids[k]}: "
+                          f"full rudder to {'port' if sign > 0 else 'starboard'}")
+        k, sign = self.turn
+        return KeepOutTurn(k, sign * RUDDER_LIMIT_RAD)

@@ -1,0 +1,466 @@
+"""The socket runner: one mission on an opened MAVLink link and Zenoh radar subscription.
+
+The imperative shell around :class:`runtime.control.ControlStep`: start-up (heartbeat,
+position, the mission placed in the local frame, radar seen, RC ranges, MANUAL, arming),
+then a loop paced by the vehicle's clock at the policies' control period, with the link
+watchdog and autopilot-restart handling, RC overrides out, the JSON-lines log and the
+status key. Every per-tick rule of the boat lives in the control step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from runtime import conventions as cv
+from runtime.clock import ClockRate
+from runtime.control import Actuation, ControlConfig, ControlStep, Outcome
+from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
+from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
+from runtime.mission import MissionError
+from runtime.interrupt import Interrupted, signals_raise_interrupted
+from runtime.policy import control_period_s, file_sha256
+from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session
+from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_OK, EXIT_VEHICLE, RunSettings
+from runtime.signing import refused_count
+
+LINK_LOST_S = 2.0
+"""Vehicle seconds without any message from the vehicle before it counts as lost."""
+LINK_LOST_MIN_WALL_S = 0.5
+"""… and never less than this many wall seconds (a simulator at --speedup 5 must not call a
+0.4 s hiccup of a loaded computer a lost link)."""
+SCAN_STAMP_WINDOW_S = 30.0
+SCAN_STAMP_AHEAD_S = 1.0
+"""A scan stamped between 30 s before and 1 s after the vehicle clock's now is taken to be on
+the vehicle clock, and its age is measured from its stamp (a ROS/Unix-time stamp is ~1.7e9 s:
+never in that window; such scans are aged by arrival × the measured clock rate)."""
+PROGRESS_EVERY_S = 10.0
+
+
+@dataclass
+class _Pacing:
+    next_tick: float = -math.inf
+    window_open_wall: float | None = None
+    """When the current tick's window opened (wall clock), while waiting for a fresh scan."""
+    lost_since: float | None = None
+    recover: bool = False
+    t_start: float | None = None
+
+
+def json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+class MissionRunner:
+    """Runs one mission on an opened link; the per-tick rules live in :class:`ControlStep`."""
+
+    def __init__(self, settings: RunSettings, mission, policies, link: VehicleLink, radar=None, status=None,
+                 log=None, out=print):
+        self.settings, self.mission, self.policies = settings, mission, policies
+        self.link, self.radar, self.status, self.log_file = link, radar, status, log
+        self.out = out
+        self.period_s = control_period_s(policies)
+        self.clock_rate = ClockRate()
+        self.faults: list[str] = []
+        self.track: list[tuple[float, float, float, str]] = []
+        self.summary: dict = {}
+        self.plan: MissionPlan | None = None
+        self.step: ControlStep | None = None
+        self._last_progress = -math.inf
+        self._poses: deque[BoatState] = deque(maxlen=200)   # every telemetry update: ~2 s at 100 Hz
+        self._last_pose_boot_s: float | None = None
+        self._last_scan_wall = -math.inf
+        self._now_wall = time.monotonic()
+        self.scan_age_wall_ms = None
+        self.scan_stamp_s: float | None = None
+        """The LaserScan header stamp of the scan the last tick used."""
+        self.resume_state: dict | None = None
+        self.mission_sha256: str | None = None
+        self.vt_offset_s = 0.0
+        """Mission clock − vehicle clock: 0 until the autopilot restarts, then what carries the clock on."""
+        self._last_vt: float | None = None
+        self._reboots_seen = 0
+        self._pacing = _Pacing()
+
+    # ------------------------------------------------------------ helpers
+    def log(self, record: dict) -> None:
+        if self.log_file is not None:
+            self.log_file.write(json.dumps(record, default=json_default) + "\n")
+            self.log_file.flush()
+
+    def event(self, t: float | None, text: str) -> None:
+        self.log({"t": t, "event": text})
+        if not self.settings.quiet:
+            stamp = f"{t:7.1f} s" if t is not None else "   --   "
+            self.out(f"[{stamp}] {text}")
+
+    def mission_time_s(self) -> float | None:
+        """The mission clock now: the vehicle clock, carried on across autopilot restarts."""
+        boot = self.link.telemetry.boot_s
+        return None if boot is None else boot + self.vt_offset_s
+
+    def _boat_state(self, origin) -> BoatState | None:
+        tel = self.link.telemetry
+        if not tel.has_fix or tel.heading_rad is None or tel.boot_s is None:
+            return None
+        x, y = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
+        # position and attitude come in separate messages, one of which may have been lost:
+        # each is carried to the newest message's time by its own rates (0.5 s at most)
+        dt_pos = min(max(tel.boot_s - (tel.position_boot_s if tel.position_boot_s is not None else tel.boot_s), 0.0), 0.5)
+        dt_att = min(max(tel.boot_s - (tel.attitude_boot_s if tel.attitude_boot_s is not None else tel.boot_s), 0.0), 0.5)
+        return BoatState(tel.boot_s + self.vt_offset_s, float(x) + tel.vx_mps * dt_pos, float(y) + tel.vy_mps * dt_pos,
+                         float(cv.wrap_angle(tel.heading_rad + tel.yaw_rate_rps * dt_att)), tel.vx_mps, tel.vy_mps,
+                         tel.yaw_rate_rps)
+
+    def _scan(self, now_vehicle_s: float) -> RadarScan | None:
+        """The newest scan, stamped on the mission clock (the control step judges its age)."""
+        if self.radar is None:
+            return None
+        latest = self.radar.latest()
+        if latest is None:
+            return None
+        scan, received_wall = latest
+        self._last_scan_wall = received_wall
+        age_s = (time.monotonic() - received_wall) * self.clock_rate.rate
+        stamp = now_vehicle_s - age_s
+        # A radar stamped on the vehicle clock (the world simulator; a driver fed SYSTEM_TIME)
+        # is timed by its stamp: arrival time is late by the telemetry's own link delay, and
+        # the pose looked up for masking would lag the scan. Any other clock (ROS/Unix time):
+        # timed by arrival.
+        on_vehicle_clock = scan.stamp_s + self.vt_offset_s
+        if -SCAN_STAMP_AHEAD_S < now_vehicle_s - on_vehicle_clock < SCAN_STAMP_WINDOW_S:
+            stamp = on_vehicle_clock
+        self.scan_stamp_s = scan.stamp_s
+        self.scan_age_wall_ms = (time.monotonic() - received_wall) * 1e3
+        return RadarScan(stamp, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(stamp))
+
+    def _pose_at(self, t_s: float):
+        """The boat's (x, y, heading) at vehicle time ``t_s``: the nearest recent pose, moved on
+        (or back) by its velocity and yaw rate to ``t_s`` (at most 0.5 s)."""
+        if not self._poses:
+            return None
+        best = min(self._poses, key=lambda b: abs(b.t_s - t_s))
+        dt = max(-0.5, min(0.5, t_s - best.t_s))
+        return (best.x_m + best.vx_mps * dt, best.y_m + best.vy_mps * dt,
+                best.heading_rad + best.yaw_rate_rps * dt)
+
+    # ------------------------------------------------------------ start-up
+    def start(self) -> tuple:
+        """Vehicle found, mission placed, radar seen, MANUAL (and armed with ``arm``): the
+        origin of the local frame."""
+        link, st = self.link, self.settings
+        link.wait_heartbeat(st.connect_timeout_s)
+        self.event(None, f"vehicle system {link.target_system} found (mode {link.telemetry.mode})")
+        link.request_telemetry()
+        link.wait_position(st.position_timeout_s)
+        if self.mission.origin is None:  # the vehicle's home anchors the frame, as the world simulator's does
+            link.wait_for(lambda: link.telemetry.home is not None, 3.0, resend=link.request_telemetry, resend_every_s=1.0)
+        origin = self._place_mission()
+        if self.radar is not None:  # no steering before the radar is seen to work
+            self.event(link.telemetry.boot_s, f"waiting for radar scans on {st.radar_key!r}")
+            if not link.wait_for(lambda: self.radar.latest() is not None, st.radar_timeout_s):
+                raise LinkError(f"no radar scan on {st.radar_key!r} within {st.radar_timeout_s:.0f} s "
+                                f"(received {self.radar.received}, malformed {self.radar.malformed})")
+            self.event(link.telemetry.boot_s, "radar scans arriving")
+        if st.pwm is None:
+            for note in link.read_rc_ranges():
+                self.event(link.telemetry.boot_s, note)
+        if st.override_timeout_s is not None:
+            self.event(link.telemetry.boot_s, link.set_override_timeout(st.override_timeout_s))
+        self.event(link.telemetry.boot_s, link.check_override_timeout())
+        link.set_mode(ARDUROVER_MODES["MANUAL"])
+        self.event(link.telemetry.boot_s, "MANUAL confirmed")
+        if st.arm:
+            link.arm(st.arm_timeout_s)
+            self.event(link.telemetry.boot_s, "armed")
+        return origin
+
+    def _place_mission(self) -> tuple[float, float]:
+        """The mission in the local frame (the interrupted run's frame and home on resume) and
+        the control step that flies it; logs the mission start record."""
+        tel, resume, st = self.link.telemetry, self.resume_state, self.settings
+        if resume is not None:   # the frame and home of the interrupted run, not where the boat is now
+            origin = resume["origin"]
+            x0, y0 = resume["home_xy"]
+        else:
+            origin = self.mission.origin or tel.home or (tel.lat_deg, tel.lon_deg)
+            x0, y0 = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
+        resolved = self.mission.resolve(origin[0], origin[1], boat_xy=(float(x0), float(y0)))
+        plan = MissionPlan.from_resolved(resolved)
+        image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
+        self.step = ControlStep(plan, self.policies, DecideConfig(image_size_px=image_size),
+                                ControlConfig(period_s=self.period_s, rudder_filter_s=st.rudder_filter_s,
+                                              steering_lag_s=st.steering_lag_s, radar_required=self.radar is not None))
+        self.plan = plan
+        self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
+                               f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
+        if resume is not None:
+            self._restore(resume)
+        self.log({"t": tel.boot_s, "mission_start": {
+            "mission": str(st.mission_path), "mission_sha256": self.mission_sha256, "origin": list(origin),
+            "home_xy": [float(v) for v in plan.home_xy], "buoy_ids": list(plan.buoy_ids),
+            "buoy_xy": np.asarray(plan.buoy_xy, float).tolist(), "resumed": resume is not None}})
+        return origin
+
+    def _restore(self, resume: dict) -> None:
+        t, plan, decide = self.link.telemetry.boot_s, self.plan, self.step.decide
+        if not resume.get("progress"):
+            self.event(t, "resuming: the interrupted run had not started flying; starting with the same origin and home")
+            return
+        try:
+            decide.restore(resume["progress"])
+        except (ValueError, KeyError, TypeError) as e:
+            raise MissionError(f"cannot resume: {e}") from None
+        s = decide.state
+        where = (f"buoy {plan.buoy_ids[s.buoy_index]} ({s.buoy_index + 1} of {len(plan.buoy_ids)}), "
+                 f"θ_total {s.orbit.theta_total_rad:+.2f} rad kept" if s.phase == "circle"
+                 else "the return home" if s.phase == "home" else "the end")
+        self.event(t, f"resuming the interrupted mission at {where} (its last tick at t = {resume.get('t')} s)")
+
+    # ------------------------------------------------------------ the loop
+    def run(self) -> int:
+        origin = self.start()
+        p = self._pacing
+        while True:
+            self._poll(origin)
+            lost = self._watch_link()
+            if lost is not None:
+                if lost == EXIT_LINK_LOST:
+                    return lost
+                time.sleep(0.01)
+                continue
+            if p.recover:
+                if not self._recover_vehicle():
+                    continue
+                self.step.decide.forget_motion()
+                p.recover, p.next_tick, p.window_open_wall = False, -math.inf, None
+            vt = self._due_tick()
+            if vt is None:
+                time.sleep(0.0005)
+                continue
+            code = self._tick(vt, origin)
+            if code is not None:
+                return code
+
+    def _poll(self, origin) -> None:
+        """Take what the vehicle sent; notice an autopilot restart; record poses and clock samples."""
+        link = self.link
+        link.poll()
+        link.send_heartbeat()
+        self._now_wall = time.monotonic()
+        tel = link.telemetry
+        if tel.reboots != self._reboots_seen:
+            # time_boot_ms restarted: the mission clock carries on from the last tick
+            self._reboots_seen = tel.reboots
+            last = self._last_vt if self._last_vt is not None else 0.0
+            self.vt_offset_s = last + self.period_s - tel.boot_s
+            self._poses.clear()
+            p = self._pacing
+            p.next_tick, p.window_open_wall, p.recover = -math.inf, None, True
+            self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "
+                             f"clock carries on from {last:.1f} s")
+        if tel.boot_s is not None and tel.boot_s != self._last_pose_boot_s:
+            # a new timed message: a clock-rate sample (at its arrival) and a pose for the
+            # history the radar masking looks up. Nothing while the vehicle is silent, so
+            # a frozen autopilot does not read as a stopped clock.
+            self._last_pose_boot_s = tel.boot_s
+            self.clock_rate.add(tel.boot_wall_s, tel.boot_s)
+            pose = self._boat_state(origin)
+            if pose is not None:
+                self._poses.append(pose)
+
+    def _watch_link(self) -> int | bool | None:
+        """The link watchdog: stop commanding, keep the mission, wait for the vehicle. None when
+        the link is up, True while it is lost, :data:`EXIT_LINK_LOST` once lost for good."""
+        p, silent_s = self._pacing, self.link.link_age_s()
+        if silent_s > LINK_LOST_MIN_WALL_S and silent_s * self.clock_rate.rate > LINK_LOST_S:
+            if p.lost_since is None:
+                p.lost_since = self._now_wall - silent_s
+                self.event(self._last_vt, f"vehicle link lost (no message for {silent_s:.1f} s): overrides "
+                                          "stopped, mission kept, waiting for the vehicle")
+            if self._now_wall - p.lost_since > self.settings.link_lost_timeout_s:
+                self.event(self._last_vt, "vehicle link lost for good: giving up")
+                return EXIT_LINK_LOST
+            return True
+        if p.lost_since is not None:
+            self.event(self._last_vt, f"vehicle link back after {self._now_wall - p.lost_since:.1f} s")
+            p.lost_since, p.recover = None, True
+        return None
+
+    def _due_tick(self) -> float | None:
+        """The mission time of the tick due now, or None. One tick per control period of the
+        vehicle clock (extrapolated between telemetry messages). Within a quarter period either
+        side of the due time a tick waits for a scan newer than the last one used, so the
+        override follows the scan within milliseconds; the schedule drifts towards the scans'
+        phase so that, with a steady radar, every tick finds a fresh scan at once."""
+        p, period = self._pacing, self.period_s
+        vt = self.link.vehicle_time_s(self.clock_rate.rate, max_extrapolation_s=period)
+        if vt is None:
+            return None
+        vt += self.vt_offset_s   # the mission clock
+        if vt < p.next_tick - 0.25 * period:
+            return None
+        if p.window_open_wall is None:
+            p.window_open_wall = self._now_wall
+        if self.radar is not None:
+            latest = self.radar.latest()
+            # fresh: arrived since this tick's window opened (and not used yet)
+            fresh = latest is not None and latest[1] >= p.window_open_wall and latest[1] > self._last_scan_wall
+            if not fresh and vt < p.next_tick + 0.25 * period:
+                return None
+        elif vt < p.next_tick:
+            return None
+        lag = vt - p.next_tick
+        p.next_tick = p.next_tick + period + 0.5 * lag if abs(lag) < period else vt + period
+        self._last_vt = vt
+        p.window_open_wall = None
+        return vt
+
+    def _tick(self, vt: float, origin) -> int | None:
+        """One control tick: the control step's actuation out to the vehicle, logged and
+        published; an exit code when the mission ends."""
+        p, link = self._pacing, self.link
+        p.t_start = vt if p.t_start is None else p.t_start
+        if vt - p.t_start > self.settings.max_mission_time_s:
+            self.event(vt, f"mission not complete after {self.settings.max_mission_time_s:.0f} s: giving up")
+            return EXIT_LINK_LOST
+        boat = self._boat_state(origin)
+        act = self.step(vt, boat, self._scan(vt) if boat is not None else None)
+        for e in act.events:
+            self.event(vt, e)
+        if act.fault is not None:
+            self.faults.append(f"{vt:.1f} s: {act.fault}")
+        if act.outcome is Outcome.COMPLETE:
+            self.summary = {"mission_time_s": vt - p.t_start, "switches": self.step.decide.state.switches,
+                            "faults": self.faults, "keep_out_turns": self.step.decide.keep_out_turns,
+                            "closest_return_m": self.step.closest_return_m}
+            return EXIT_OK
+        if boat is None:
+            link.send_rc(0.0, 0.0)
+            return None
+        steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
+                                          act.throttle * link.cfg.cruise_throttle)
+        if act.decision is not None:
+            self.track.append((boat.x_m, boat.y_m, vt, act.module))
+        self._publish(vt, boat, act, steer_pwm, thr_pwm)
+        if act.decision is not None and not self.settings.quiet and vt - self._last_progress >= PROGRESS_EVERY_S:
+            self._last_progress = vt
+            self._progress_line(vt, boat, act)
+        return None
+
+    def _progress_line(self, vt: float, boat: BoatState, act: Actuation) -> None:
+        d = act.decision
+        target = (f"buoy {self.plan.buoy_ids[d.buoy_index]} θ_total {math.degrees(d.theta_total_rad):+4.0f}°"
+                  if d.phase == "circle" else d.phase)
+        near = f"{d.min_range_m:4.1f} m" if math.isfinite(d.min_range_m) else "clear"
+        self.out(f"[{vt:7.1f} s] {act.module:6s} {target:28s} at ({boat.x_m:6.1f}, {boat.y_m:6.1f}) m  radar {near}")
+
+    def _recover_vehicle(self) -> bool:
+        """After a lost link or an autopilot restart: telemetry requested again (a rebooted
+        autopilot forgets SET_MESSAGE_INTERVAL), MANUAL confirmed, re-armed with ``arm``."""
+        link, t = self.link, self._last_vt
+        link.request_telemetry()
+        try:
+            link.set_mode(ARDUROVER_MODES["MANUAL"], timeout_s=5.0)
+            self.event(t, "MANUAL re-confirmed")
+            if self.settings.arm and not link.telemetry.armed:
+                self.event(t, "vehicle disarmed (restarted?): re-arming")
+                link.arm(self.settings.arm_timeout_s)
+                self.event(t, "re-armed")
+            elif not link.telemetry.armed:
+                self.event(t, "vehicle is disarmed: arm it to go on (or run with --arm)")
+        except LinkError as e:
+            self.event(t, f"could not recover the vehicle yet: {e}")
+            return False
+        return True
+
+    def _publish(self, vt, boat: BoatState, act: Actuation, steer_pwm, thr_pwm) -> None:
+        d, blind = act.decision, act.module == "blind"
+        record = {"t": vt, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad,
+                  "phase": d.phase if d else None, "module": act.module, "outcome": act.outcome.value,
+                  "stop_reason": act.stop_reason,
+                  "buoy_index": d.buoy_index if d else None,
+                  "theta_total": d.theta_total_rad if d else None, "rudder": act.rudder_rad,
+                  "keep_out": self.plan.buoy_ids[act.keep_out_buoy] if act.keep_out_buoy is not None else None,
+                  "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
+                  "obstacle": d.obstacle if d else None,
+                  "min_range": d.min_range_m if d and math.isfinite(d.min_range_m) else None,
+                  "scan_age_ms": self.scan_age_wall_ms, "scan_stamp": None if blind else self.scan_stamp_s,
+                  "progress": self.step.decide.progress_state(),
+                  "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
+                           "armed": self.link.telemetry.armed, "radar_blind": blind}}
+        self.log(record)
+        if self.status is not None:
+            self.status.publish(record)
+
+    def shutdown(self) -> None:
+        """Release the overrides and ask for HOLD (best effort, bounded)."""
+        try:
+            self.link.release_rc()
+            self.link.set_mode(ARDUROVER_MODES["HOLD"], timeout_s=3.0)
+            self.event(self.mission_time_s(), "overrides released, HOLD confirmed")
+        except Exception as e:  # the link may be gone: nothing more can be done for the boat
+            self.event(self.mission_time_s(), f"shutdown: {e}")
+
+
+def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None, resume: dict | None = None,
+        signing_key: bytes | None = None) -> int:
+    """Open the Zenoh session and the vehicle link, run the mission, and always close up: the
+    overrides released and HOLD requested (unless the link is lost), the summary logged."""
+    st = settings
+    link_cfg = LinkConfig(source_system=st.source_system, target_system=st.target_system,
+                          steering_channel=st.steering_channel, throttle_channel=st.throttle_channel,
+                          cruise_throttle=st.cruise_throttle,
+                          telemetry_rate_hz=max(25.0, 5.0 / control_period_s(policies)), signing_key=signing_key)
+    if st.pwm is not None:
+        link_cfg.steering_pwm_us = link_cfg.throttle_pwm_us = st.pwm
+    session = open_session(list(st.zenoh_connect), list(st.zenoh_listen), st.zenoh_config)
+    radar = RadarSubscriber(session, st.radar_key)
+    status = StatusPublisher(session, st.status_key)
+    link = VehicleLink(st.link, link_cfg)
+    log = open(st.log, "a") if st.log else None
+    runner = MissionRunner(st, mission, policies, link, radar, status, log)
+    runner.mission_sha256 = file_sha256(st.mission_path)
+    runner.resume_state = resume
+    if runner_box is not None:
+        runner_box["runner"] = runner
+    code = EXIT_VEHICLE
+    try:
+        with signals_raise_interrupted():
+            code = runner.run()
+            if code == EXIT_OK:
+                runner.event(runner.mission_time_s(), f"mission complete in {runner.summary['mission_time_s']:.1f} s")
+    except LinkError as e:
+        refused = refused_count(link.conn)
+        hint = (f" ({refused} vehicle packets refused for a missing or wrong signature: is the vehicle's signing "
+                f"key the same?)" if refused else "")
+        runner.event(runner.mission_time_s(), f"vehicle: {e}{hint}")
+        code = EXIT_VEHICLE
+    except MissionError as e:
+        runner.event(runner.mission_time_s(), f"mission cannot be placed: {e}")
+        code = EXIT_BAD_INPUT
+    except Interrupted as e:
+        runner.event(runner.mission_time_s(), f"{e}: stopping")
+        code = 128 + e.signum
+    finally:
+        if code != EXIT_LINK_LOST:
+            runner.shutdown()
+        runner.log({"summary": runner.summary, "exit_code": code, "mavlink": {
+            "other_systems_ignored": link.telemetry.ignored_foreign, "bad_data": link.telemetry.bad_data,
+            "signing_refused": refused_count(link.conn)}, "radar": {
+            "received": radar.received, "malformed": radar.malformed}})
+        radar.close()
+        session.close()
+        link.close()
+        if log:
+            log.close()
+    return code

@@ -1,0 +1,61 @@
+"""What one run of ``usv-runtime`` is told: the vehicle link, the radar, the timeouts and the
+shaping of the rudder, as one frozen value handed from the command line (or the embedded
+simulator, which adds its own link and radar endpoint) to the runner. Exit codes too."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from runtime import constants as C
+from runtime.link import LinkConfig
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST = 0, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    mission_path: Path
+    link: str | None = None
+    """pymavlink connection string; None: the embedded simulator."""
+    arm: bool = False
+    zenoh_connect: tuple[str, ...] = ()
+    zenoh_listen: tuple[str, ...] = ()
+    zenoh_config: Path | None = None
+    radar_key: str = "usv/radar/scan"
+    status_key: str = "usv/runtime/status"
+    log: Path | None = None
+    source_system: int = 255
+    target_system: int | None = None
+    steering_channel: int = 1
+    throttle_channel: int = 3
+    pwm: tuple[int, int, int] | None = None
+    """RC min, trim, max in µs for both channels; None: the vehicle's RCn_MIN/TRIM/MAX."""
+    cruise_throttle: float = LinkConfig.cruise_throttle
+    rudder_filter_s: float = 0.0
+    steering_lag_s: float = C.STEERING_LAG_S
+    override_timeout_s: float | None = None
+    """Set the vehicle's RC_OVERRIDE_TIME to this at start-up; None: leave it."""
+    radar_timeout_s: float = 30.0
+    connect_timeout_s: float = 30.0
+    position_timeout_s: float = 120.0
+    arm_timeout_s: float = 90.0
+    link_lost_timeout_s: float = 60.0
+    max_mission_time_s: float = 1800.0
+    quiet: bool = False
+
+    @classmethod
+    def from_args(cls, args, pwm: tuple[int, int, int] | None = None) -> "RunSettings":
+        """From ``usv-runtime``'s parsed arguments (:func:`runtime.app.build_parser`)."""
+        return cls(
+            mission_path=Path(args.mission), link=args.link, arm=args.arm,
+            zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
+            zenoh_config=args.zenoh_config, radar_key=args.radar_key, status_key=args.status_key, log=args.log,
+            source_system=args.source_system, target_system=args.target_system,
+            steering_channel=args.steering_channel, throttle_channel=args.throttle_channel, pwm=pwm,
+            cruise_throttle=args.cruise_throttle, rudder_filter_s=args.rudder_filter or 0.0,
+            steering_lag_s=C.STEERING_LAG_S if args.steering_lag is None else float(args.steering_lag),
+            override_timeout_s=args.override_timeout, radar_timeout_s=args.radar_timeout,
+            connect_timeout_s=args.connect_timeout, position_timeout_s=args.position_timeout,
+            arm_timeout_s=args.arm_timeout, link_lost_timeout_s=args.link_lost_timeout,
+            max_mission_time_s=args.max_mission_time, quiet=args.quiet)
