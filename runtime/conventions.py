@@ -2,7 +2,7 @@
 
 World frame: local ENU in metres (x east, y north), heading ψ counter-clockwise from
 east (ψ = π/2 is north), as in the paper (§2.1). MAVLink is NED with yaw clockwise
-from north; the conversion happens here and only here (DESIGN.md, Conventions).
+from north; the conversion happens here and only here (docs/interfaces.md, Conventions).
 
 Rudder: policies output δ ∈ [-π/2, π/2] rad (paper §3.2.2); positive δ turns the
 bow to port (positive yaw rate in ENU). ArduRover's normalised steering is the

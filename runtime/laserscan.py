@@ -1,6 +1,6 @@
 """ROS 2 ``sensor_msgs/msg/LaserScan`` ↔ bytes: the project's one implementation.
 
-The wire format of DESIGN.md "Radar scans over Zenoh": the message serialised as CDR,
+The wire format of docs/interfaces.md "Radar scans over Zenoh": the message serialised as CDR,
 little-endian, with the 4-byte encapsulation header ``00 01 00 00`` (what rmw_zenoh and
 zenoh-bridge-ros2dds carry). Serialisation goes through rosbags' typestore
 (``Stores.ROS2_HUMBLE``); there is no hand-written struct packing here. The world simulator

@@ -1,7 +1,7 @@
 """The ONNX policies at run time: open, check against the runtime's encoders, infer.
 
 The three policy files (``goal.onnx``, ``circle.onnx``, ``avoid.onnx``) and
-``manifest.json`` live in one models folder (DESIGN.md, "Policy files (ONNX)"). This
+``manifest.json`` live in one models folder (docs/interfaces.md, "Policy files"). This
 module opens them with onnxruntime (CPU only, one intra-op and one inter-op thread by
 default) and refuses, with :class:`PolicyFileError` naming the file and the problem:
 
@@ -22,7 +22,7 @@ default) and refuses, with :class:`PolicyFileError` naming the file and the prob
   join distance other than the encoder's (:mod:`runtime.constants` defaults when no
   encoder is given); a beam count other than ``n_beams`` when given.
 
-Only numpy, onnxruntime and the standard library are used: no torch (DESIGN.md, Layout).
+Only numpy, onnxruntime and the standard library are used: no torch (docs/interfaces.md, direction of imports).
 """
 
 from __future__ import annotations
@@ -218,14 +218,23 @@ class OnnxPolicy:
             raise PolicyFileError(self.path, f"metadata property {key!r} = {raw!r} is not an integer") from None
 
     def _check(self, image_size_px, n_beams, encoder) -> None:
-        fail = lambda problem: PolicyFileError(self.path, problem)  # noqa: E731
+        """The model-file contract (docs/interfaces.md): metadata, graph signature, radar encoding."""
+        names = self._check_metadata()
+        self._check_graph(names)
+        if self.module == "avoid":
+            self._check_radar(image_size_px, n_beams, encoder)
+
+    def _fail(self, problem: str) -> PolicyFileError:
+        return PolicyFileError(self.path, problem)
+
+    def _check_metadata(self) -> tuple[str, ...]:
+        fail = self._fail
         version = self._meta("usv.format_version")
         if version != FORMAT_VERSION:
             raise fail(f"usv.format_version is {version!r}; this runtime reads version {FORMAT_VERSION!r}")
         module = self._meta("usv.module")
         if module != self.module:
             raise fail(f"is a {module!r} policy (usv.module), but was loaded as the {self.module!r} policy")
-
         raw_names = self._meta("usv.observation_names")
         try:
             names = tuple(json.loads(raw_names))
@@ -235,7 +244,6 @@ class OnnxPolicy:
         if names != expected:
             raise fail(f"observation names {list(names)} differ from what the runtime builds for {module}: "
                        f"{list(expected)}")
-
         self.control_period_s = self._meta_float("usv.control_period_s")
         if self.control_period_s <= 0:
             raise fail(f"usv.control_period_s = {self.control_period_s} is not positive")
@@ -245,7 +253,10 @@ class OnnxPolicy:
         self.observation_names = names
         self.training_steps = self._meta_int("usv.training_steps") if "usv.training_steps" in self.metadata else None
         self.seed = self._meta_int("usv.seed") if "usv.seed" in self.metadata else None
+        return names
 
+    def _check_graph(self, names: tuple[str, ...]) -> None:
+        fail, module = self._fail, self.module
         inputs = {i.name: i for i in self.session.get_inputs()}
         outputs = {o.name: o for o in self.session.get_outputs()}
         if module == "avoid":
@@ -264,24 +275,14 @@ class OnnxPolicy:
         out_shape = list(outputs[OUTPUT].shape)
         if len(out_shape) != 2 or out_shape[1] != 1:
             raise fail(f"output {OUTPUT!r} has shape {_shape_str(out_shape)}, expected [batch, 1]")
-
-        def check_vector(name: str, dim: int, what: str):
-            shape = list(inputs[name].shape)
-            if len(shape) != 2 or shape[1] != dim:
-                raise fail(f"input {name!r} has shape {_shape_str(shape)}, but the runtime's {what} has {dim} "
-                           f"values: expected [batch, {dim}]")
-            if not _is_dynamic(shape[0]):
-                raise fail(f"input {name!r} has a fixed batch dimension {shape[0]}; expected a dynamic batch axis")
-
         self.image_size_px = None
         self.n_beams = None
         self.radar = {}
         if module != "avoid":
-            check_vector(NAV_INPUT, len(expected), f"{module} observation {list(expected)}")
+            self._check_vector(inputs[NAV_INPUT], len(names), f"{module} observation {list(names)}")
             self.input_names = (NAV_INPUT,)
             return
-
-        check_vector(MOTION_INPUT, len(expected), f"motion vector {list(expected)}")
+        self._check_vector(inputs[MOTION_INPUT], len(names), f"motion vector {list(names)}")
         self.input_names = (IMAGE_INPUT, MOTION_INPUT)
         shape = list(inputs[IMAGE_INPUT].shape)
         if len(shape) != 4 or shape[1] != 1:
@@ -290,6 +291,19 @@ class OnnxPolicy:
             raise fail(f"input {IMAGE_INPUT!r} has a fixed batch dimension {shape[0]}; expected a dynamic batch axis")
         if not (isinstance(shape[2], int) and shape[2] == shape[3]):
             raise fail(f"input {IMAGE_INPUT!r} has shape {_shape_str(shape)}; expected a fixed square image")
+        self._image_shape = shape
+
+    def _check_vector(self, node, dim: int, what: str) -> None:
+        shape = list(node.shape)
+        if len(shape) != 2 or shape[1] != dim:
+            raise self._fail(f"input {node.name!r} has shape {_shape_str(shape)}, but the runtime's {what} has "
+                             f"{dim} values: expected [batch, {dim}]")
+        if not _is_dynamic(shape[0]):
+            raise self._fail(f"input {node.name!r} has a fixed batch dimension {shape[0]}; expected a dynamic "
+                             "batch axis")
+
+    def _check_radar(self, image_size_px, n_beams, encoder) -> None:
+        fail, shape = self._fail, self._image_shape
         meta_size = self._meta_int("usv.radar_image_size_px")
         if meta_size != shape[2]:
             raise fail(f"usv.radar_image_size_px = {meta_size} disagrees with the graph's image input "

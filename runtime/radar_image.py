@@ -58,7 +58,7 @@ _ONE = 1 << _SHIFT  # sub-pixel units per pixel
 
 def sanitize_ranges(ranges, range_max_m: float, range_min_m: float = 0.0) -> np.ndarray:
     """Float copy of ``ranges`` with inf, NaN, values below ``range_min_m`` or above
-    ``range_max_m`` replaced by ``range_max_m`` (no return, DESIGN.md Conventions)."""
+    ``range_max_m`` replaced by ``range_max_m`` (no return, docs/interfaces.md, Conventions)."""
     r = np.asarray(ranges, dtype=float)
     valid = (r >= range_min_m) & (r <= range_max_m)  # False for NaN
     return np.where(valid, r, float(range_max_m))

@@ -1,4 +1,4 @@
-"""Radar input and runtime status over Zenoh (DESIGN.md "Radar scans over Zenoh", "Runtime
+"""Radar input and runtime status over Zenoh (docs/interfaces.md: "Radar scans over Zenoh", "Runtime
 status over Zenoh").
 
 - :func:`open_session`: a Zenoh session in peer mode from ``--zenoh-config`` /
@@ -229,7 +229,7 @@ def encode_status(status: Mapping) -> bytes:
 class StatusPublisher:
     """Publishes the runtime status as JSON (encoding ``application/json``) on one key.
 
-    The fields (DESIGN.md): time, phase, active module, buoy index, accumulated
+    The fields (docs/interfaces.md): time, phase, active module, buoy index, accumulated
     circumnavigation angle, rudder command, obstacle state, link health; the caller builds the
     dict, this class only serialises and publishes it.
     """

@@ -1,4 +1,4 @@
-"""Hull presets of the mock autopilot against hand-computed values (sitl/hulls.py, DESIGN.md facts)."""
+"""Hull presets of the mock autopilot against hand-computed values (sitl/hulls.py, ArduRover SITL facts in docs/interfaces.md)."""
 
 import math
 

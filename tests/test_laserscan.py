@@ -1,4 +1,4 @@
-"""LaserScan ↔ CDR bytes (runtime/laserscan.py, DESIGN.md "Radar scans over Zenoh")."""
+"""LaserScan ↔ CDR bytes (runtime/laserscan.py, docs/interfaces.md "Radar scans over Zenoh")."""
 
 from __future__ import annotations
 
