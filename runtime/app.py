@@ -7,33 +7,14 @@ mission file → checked ONNX policies → Zenoh radar subscription → MAVLink 
 (heartbeat, position, MANUAL, optional arming) → a control loop paced by the vehicle's
 clock at the policies' control period (:mod:`runtime.control`) → RC overrides → HOLD at the end.
 
-Safety behaviour (each is logged and published on the status key):
-
-=================================  =========================================================
-situation                          what the runtime does
-=================================  =========================================================
-vehicle link silent > 2 s          stops sending overrides (ArduRover releases them after
-(no message of any kind; vehicle   RC_OVERRIDE_TIME and its own failsafe acts), keeps the
-time, at least 0.5 s wall)         mission state; when messages return it re-requests
-                                   telemetry, re-confirms MANUAL (and re-arms with
-                                   ``--arm``) and goes on; exit code 4 after
-                                   ``--link-lost-timeout``
-autopilot restarted (its clock     as above, and the mission clock carries on from where it
-went back by > 1 s)                was (time_boot_ms restarts at 0 after a reboot)
-radar stale > 1 s (vehicle time)   *blind*: throttle to neutral and rudder amidships (the
-                                   boat coasts to a stop) until scans are fresh again; the
-                                   keep-out still turns it off a known buoy
-no valid position                  waits with throttle neutral, does not steer
-non-finite policy output           rudder amidships for that tick, a fault logged
-SIGINT / SIGTERM                   releases the overrides, requests HOLD, exits 130 / 143
-mission complete                   releases the overrides, requests HOLD, exits 0
-runtime killed, restarted with     reads its ``--log``: same origin and home, buoys already
-``--resume``                       inspected skipped, θ_total of the current buoy kept
-=================================  =========================================================
+Safety behaviour: the runtime's per-tick rules are :mod:`runtime.control`'s; the link
+watchdog, autopilot restarts, signals and resuming are :mod:`runtime.runner`'s; the whole
+table for users is docs/runtime.md, "Safety behaviour".
 
 Exit codes: 0 mission completed; 2 bad mission file, policy files or signing key file; 3 vehicle refused
-(no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 130/143
-interrupted.
+(no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 5 mission not
+complete within --max-mission-time (overrides released, HOLD requested); 130/143 interrupted.
+Safety behaviour in each situation: docs/runtime.md.
 """
 
 from __future__ import annotations

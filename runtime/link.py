@@ -109,6 +109,22 @@ class Telemetry:
         # ArduPilot reports 0, 0 before it has a position
         return self.lat_deg is not None and not (self.lat_deg == 0.0 and self.lon_deg == 0.0)
 
+    def pose_at(self, t_s: float, origin: tuple[float, float],
+                max_extrapolation_s: float = 0.5) -> tuple[float, float, float] | None:
+        """(x, y, heading) in the local ENU frame around ``origin`` (lat, lon) at vehicle time
+        ``t_s``. Position and attitude come in separate messages: each is carried to ``t_s`` by
+        its own rate (velocity, yaw rate). None without a fix, or when either message lies more
+        than ``max_extrapolation_s`` from ``t_s``."""
+        if not self.has_fix or self.heading_rad is None or self.position_boot_s is None \
+                or self.attitude_boot_s is None:
+            return None
+        dt_pos, dt_att = t_s - self.position_boot_s, t_s - self.attitude_boot_s
+        if abs(dt_pos) > max_extrapolation_s or abs(dt_att) > max_extrapolation_s:
+            return None
+        x, y = cv.geodetic_to_enu(self.lat_deg, self.lon_deg, *origin)
+        return (float(x) + self.vx_mps * dt_pos, float(y) + self.vy_mps * dt_pos,
+                float(cv.wrap_angle(self.heading_rad + self.yaw_rate_rps * dt_att)))
+
 
 OVERRIDE_TIMEOUT_PARAM = "RC_OVERRIDE_TIME"
 OVERRIDE_TIMEOUT_ADVISED_S = 1.0

@@ -26,7 +26,7 @@ from runtime.mission import MissionError
 from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.policy import control_period_s, file_sha256
 from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session
-from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_OK, EXIT_VEHICLE, RunSettings
+from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
 from runtime.signing import refused_count
 
 LINK_LOST_S = 2.0
@@ -40,6 +40,8 @@ SCAN_STAMP_AHEAD_S = 1.0
 the vehicle clock, and its age is measured from its stamp (a ROS/Unix-time stamp is ~1.7e9 s:
 never in that window; such scans are aged by arrival × the measured clock rate)."""
 PROGRESS_EVERY_S = 10.0
+MAX_POSE_EXTRAPOLATION_S = 0.5
+"""A position or attitude message older than this at a tick gives no pose (a safety stop)."""
 
 
 @dataclass
@@ -109,17 +111,12 @@ class MissionRunner:
         return None if boot is None else boot + self.vt_offset_s
 
     def _boat_state(self, origin) -> BoatState | None:
+        """The boat at the newest telemetry message's time (:meth:`runtime.link.Telemetry.pose_at`)."""
         tel = self.link.telemetry
-        if not tel.has_fix or tel.heading_rad is None or tel.boot_s is None:
+        pose = None if tel.boot_s is None else tel.pose_at(tel.boot_s, origin, MAX_POSE_EXTRAPOLATION_S)
+        if pose is None:
             return None
-        x, y = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *origin)
-        # position and attitude come in separate messages, one of which may have been lost:
-        # each is carried to the newest message's time by its own rates (0.5 s at most)
-        dt_pos = min(max(tel.boot_s - (tel.position_boot_s if tel.position_boot_s is not None else tel.boot_s), 0.0), 0.5)
-        dt_att = min(max(tel.boot_s - (tel.attitude_boot_s if tel.attitude_boot_s is not None else tel.boot_s), 0.0), 0.5)
-        return BoatState(tel.boot_s + self.vt_offset_s, float(x) + tel.vx_mps * dt_pos, float(y) + tel.vy_mps * dt_pos,
-                         float(cv.wrap_angle(tel.heading_rad + tel.yaw_rate_rps * dt_att)), tel.vx_mps, tel.vy_mps,
-                         tel.yaw_rate_rps)
+        return BoatState(tel.boot_s + self.vt_offset_s, *pose, tel.vx_mps, tel.vy_mps, tel.yaw_rate_rps)
 
     def _scan(self, now_vehicle_s: float) -> RadarScan | None:
         """The newest scan, stamped on the mission clock (the control step judges its age)."""
@@ -332,7 +329,7 @@ class MissionRunner:
         p.t_start = vt if p.t_start is None else p.t_start
         if vt - p.t_start > self.settings.max_mission_time_s:
             self.event(vt, f"mission not complete after {self.settings.max_mission_time_s:.0f} s: giving up")
-            return EXIT_LINK_LOST
+            return EXIT_MISSION_TIMEOUT
         boat = self._boat_state(origin)
         act = self.step(vt, boat, self._scan(vt) if boat is not None else None)
         for e in act.events:
@@ -344,9 +341,6 @@ class MissionRunner:
                             "faults": self.faults, "keep_out_turns": self.step.decide.keep_out_turns,
                             "closest_return_m": self.step.closest_return_m}
             return EXIT_OK
-        if boat is None:
-            link.send_rc(0.0, 0.0)
-            return None
         steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
                                           act.throttle * link.cfg.cruise_throttle)
         if act.decision is not None:
@@ -383,9 +377,10 @@ class MissionRunner:
             return False
         return True
 
-    def _publish(self, vt, boat: BoatState, act: Actuation, steer_pwm, thr_pwm) -> None:
+    def _publish(self, vt, boat: BoatState | None, act: Actuation, steer_pwm, thr_pwm) -> None:
         d, blind = act.decision, act.module == "blind"
-        record = {"t": vt, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad,
+        x, y, heading = (None, None, None) if boat is None else (boat.x_m, boat.y_m, boat.heading_rad)
+        record = {"t": vt, "x": x, "y": y, "heading": heading,
                   "phase": d.phase if d else None, "module": act.module, "outcome": act.outcome.value,
                   "stop_reason": act.stop_reason,
                   "buoy_index": d.buoy_index if d else None,

@@ -10,7 +10,7 @@ from pathlib import Path
 from runtime import constants as C
 from runtime.link import LinkConfig
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST = 0, 2, 3, 4
+EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT = 0, 2, 3, 4, 5
 
 
 @dataclass(frozen=True)

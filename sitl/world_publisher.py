@@ -142,14 +142,8 @@ class WorldSim:
     # ------------------------------------------------------------ one iteration
     def _pose_at(self, t: float) -> OwnPose | None:
         tel = self.link.telemetry
-        if not tel.has_fix or tel.heading_rad is None or tel.position_boot_s is None or tel.attitude_boot_s is None:
-            return None
-        dtp, dta = t - tel.position_boot_s, t - tel.attitude_boot_s
-        if abs(dtp) > MAX_POSE_EXTRAPOLATION_S or abs(dta) > MAX_POSE_EXTRAPOLATION_S:
-            return None
-        x, y = cv.geodetic_to_enu(tel.lat_deg, tel.lon_deg, *self.origin)
-        return OwnPose(float(x) + tel.vx_mps * dtp, float(y) + tel.vy_mps * dtp,
-                       float(cv.wrap_angle(tel.heading_rad + tel.yaw_rate_rps * dta)), tel.vx_mps, tel.vy_mps)
+        pose = tel.pose_at(t, self.origin, MAX_POSE_EXTRAPOLATION_S)
+        return None if pose is None else OwnPose(*pose, tel.vx_mps, tel.vy_mps)
 
     def step(self) -> bool:
         """Poll the link and publish every scan that is due; False once the duration is reached."""

@@ -43,6 +43,7 @@ import sys
 import threading
 from pathlib import Path
 
+from runtime.interrupt import Interrupted
 from runtime.link import LinkConfig, LinkError, VehicleLink
 from runtime.radar_input import DEFAULT_RADAR_KEY, open_session
 from sitl.radar_faults import RadarFaults
@@ -63,10 +64,6 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE = 0, 2, 3
 SOURCE_SYSTEM = 254
 """A second GCS-class MAVLink peer (the runtime is 255): ArduPilot's RC-override rules concern
 SYSID_MYGCS only, and this program never sends RC anyway."""
-
-
-class Interrupted(BaseException):
-    """SIGINT/SIGTERM; a BaseException so that no ``except Exception`` guard swallows it."""
 
 
 # =========================================================================== CLI
@@ -129,7 +126,7 @@ def main(argv=None) -> int:
         if sim is not None:
             sim.stop_requested = name
         if starting[0]:
-            raise Interrupted(name)
+            raise Interrupted(signum)
 
     try:
         if in_main_thread:

@@ -125,7 +125,7 @@ class NanPolicy:
 def test_non_finite_policy_output_gives_neutral_rudder_and_a_fault(tmp_path):
     from runtime.app import build_parser
     from runtime.runner import MissionRunner
-    from runtime.settings import EXIT_LINK_LOST, RunSettings
+    from runtime.settings import EXIT_MISSION_TIMEOUT, RunSettings
     from runtime.link import LinkConfig, VehicleLink
     from runtime.mission import load_mission
 
@@ -141,7 +141,7 @@ def test_non_finite_policy_output_gives_neutral_rudder_and_a_fault(tmp_path):
     runner = MissionRunner(RunSettings.from_args(args), load_mission(mission), {"circle": nan, "goal": nan, "avoid": nan}, link,
                            radar=None, status=None, log=log)
     try:
-        assert runner.run() == EXIT_LINK_LOST          # stopped by --max-mission-time, not by a crash
+        assert runner.run() == EXIT_MISSION_TIMEOUT    # stopped by --max-mission-time, not by a crash
     finally:
         runner.shutdown()
         log.close()
