@@ -6,7 +6,7 @@ encounter: an obstacle vessel spawned 11 m away on a collision course at a time 
 across the boat's first orbit (of B1), for each encounter type asked for. Each sweep runs
 three ways side by side:
 
-* ``as trained``: the avoidance policy's rudder unchecked (the runtime before the keep-out);
+* ``as trained``: the avoidance policy's rudder unchecked (the keep-out off);
 * ``keep-out`` (the runtime's default): the unit's full-rudder turn away when the course
   runs into a known buoy, on blind ticks too;
 * ``keep-out + mirror``: also avoidance flown mirrored, a turn to port, when it starts

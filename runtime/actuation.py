@@ -9,7 +9,7 @@ all — ArduPilot's SITL motorboat turns at the commanded rate instantly — tha
 feeds the policy's previous rudder straight back into the next one, and a stiff boat
 (K·u > 1/gain) swings rudder stop to rudder stop. A steering actuator with a time
 constant, which any real rudder servo has, gives the loop back the lag the policy knows.
-Measured with ``usv-eval circle`` on a lag-free K = 0.71 hull: see docs/paper-readings.md.
+Measured with ``usv-eval circle`` on a lag-free K = 0.71 hull: docs/runtime.md, "Rudder filter for lag-free hulls".
 """
 
 from __future__ import annotations

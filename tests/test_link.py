@@ -168,7 +168,7 @@ def test_messages_from_another_system_are_ignored():
 def test_a_stop_signal_raised_while_reading_is_not_swallowed_as_a_corrupt_frame():
     """poll() counts and skips any ordinary exception from a frame decode, but SIGINT/SIGTERM
     arrive as ``Interrupted`` from the signal handler at whatever line is running: it must
-    propagate, or the runtime keeps steering after it was told to stop (a CI flake once)."""
+    propagate, or the runtime keeps steering after it was told to stop."""
     from runtime.interrupt import Interrupted
 
     link = VehicleLink(f"udpin:127.0.0.1:{free_udp_port()}")
