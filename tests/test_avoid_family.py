@@ -9,7 +9,7 @@ import pytest
 
 from test_select_snapshot import eval_rate, make_checkpoint
 from training import avoid_family as F
-from training import evaluate_avoid as EA
+from training.evaluate import avoid as EA
 
 
 def test_oracles_against_hand_values():

@@ -13,7 +13,7 @@ from test_select_snapshot import eval_rate, make_checkpoint
 from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from training import distill as D
-from training import evaluate_avoid as EA
+from training.evaluate import avoid as EA
 from training import networks as N
 from training.ppo import load_policy
 

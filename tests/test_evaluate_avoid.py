@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from training import evaluate as E
-from training import evaluate_avoid as EA
+from training.evaluate import avoid as EA
+from training.evaluate.plots import plot_collision_rudders
 from training import ppo
 
 
@@ -132,7 +133,7 @@ def test_collision_rudder_figure_pairs_each_collision_with_the_scripted_turn(tmp
                 "hull": {"rudder_gain_per_m": 0.3, "yaw_time_constant_s": 1.2}}
     policy = [ep(False, [-80] * 20), ep(True, [-80] * 10 + [40] * 3), ep(True, [-70] * 8)]
     scripted = [ep(False, [-90] * 20), ep(False, [-90] * 15), ep(True, [-90] * 8)]
-    path = EA.plot_collision_rudders(policy, scripted, tmp_path / "c.png")
+    path = plot_collision_rudders(policy, scripted, tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 10_000 and path.endswith("c.png")
 
 

@@ -9,13 +9,13 @@ environment's reward, §3.3.4, undiscounted) and outcome:
 member                 rudder
 =====================  ======================================================================
 ``policy``             the checkpoint's deterministic rudder (Beta mean, as exported)
-``scripted<D>``        :class:`~training.evaluate_avoid.ScriptedStarboardTurn` to D° (30, 60, 90)
+``scripted<D>``        :class:`~training.evaluate.avoid.ScriptedStarboardTurn` to D° (30, 60, 90)
 ``stbd<K>+policy``     full starboard for the first K control periods (3, 6, 10, 15), then the
                        policy
 ``port<K>+policy``     full port for the first K control periods (3, 6, 10), then the policy
 ``guard<S>s+policy``   with ``--guards``, S = 2, 3, 4: the policy until the radar alone says
                        contact is under S s away, then a hard starboard turn
-                       (:class:`~training.evaluate_avoid.RadarContactGuard`); a rule a real
+                       (:class:`~training.evaluate.avoid.RadarContactGuard`); a rule a real
                        boat could run, unlike the oracles
 =====================  ======================================================================
 
@@ -42,10 +42,16 @@ import time
 import types
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+import torch
 
 from sitl import vessel as V
-from training import evaluate_avoid as EA
+from training.defaults import default_checkpoint, missing_checkpoint_message
+from training.evaluate import avoid as EA
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 DEFAULT_OUT = Path("out/avoid_family")
 SCRIPTED_TURNS_DEG = (30, 60, 90)
@@ -150,10 +156,6 @@ def compare(results: dict[str, dict]) -> dict:
 
 
 def plot(summary: dict, path: Path) -> str:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(7.5, 5))
     for name, m in summary["members"].items():
         ax.scatter(100 * m["collision_rate"], m["mean_return"], color="C0" if name == "policy" else "0.5", zorder=3)
@@ -175,9 +177,23 @@ def plot(summary: dict, path: Path) -> str:
     return str(path)
 
 
+def chosen_members(ap, policy, names: list[str] | None, guards: bool) -> dict:
+    """The members ``--members`` names (the policy always), else every manoeuvre member and the
+    guards with ``--guards``."""
+    if not names:
+        return family(policy, guards=guards)
+    members = family(policy, guards=True)
+    unknown = sorted(set(names) - set(members))
+    if unknown:
+        ap.error(f"unknown members {unknown}; choose from {list(members)}")
+    return {k: v for k, v in members.items() if k == "policy" or k in names}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m training.avoid_family", description=__doc__.split("\n\n")[0])
-    ap.add_argument("checkpoint", type=Path, help="an avoidance checkpoint (usv-train avoid)")
+    ap.add_argument("checkpoint", type=Path, nargs="?",
+                    help="an avoidance checkpoint (default: runs/avoid/checkpoint.pt from usv-train avoid, else the "
+                    "shipped models/checkpoints/avoid/checkpoint.pt)")
     ap.add_argument("--seed", type=int, default=0, help="batch seed (default 0, the usv-eval test seed)")
     ap.add_argument("--episodes", type=int, default=1000, help="encounters (default 1000)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
@@ -189,11 +205,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error(f"--episodes must be positive, got {args.episodes}")
+    if args.checkpoint is None:
+        args.checkpoint = default_checkpoint("avoid")
+        if args.checkpoint is None:
+            print(f"avoid_family: checkpoint not found — {missing_checkpoint_message('avoid')}", file=sys.stderr)
+            return 2
     if not args.checkpoint.is_file():
         print(f"avoid_family: {args.checkpoint} does not exist", file=sys.stderr)
         return 2
-    import torch
-
+    print(f"avoid_family: playing {args.checkpoint}", file=sys.stderr)
     torch.set_num_threads(args.threads)
     try:
         policy = EA.AvoidPolicy(args.checkpoint)
@@ -202,14 +222,7 @@ def main(argv=None) -> int:
         return 2
     ctx = types.SimpleNamespace(episodes=args.episodes, seed=args.seed, randomise=True, overrides={})
     results = {}
-    members = family(policy, guards=True)
-    if not args.members:
-        members = family(policy, guards=args.guards)
-    else:
-        unknown = sorted(set(args.members) - set(members))
-        if unknown:
-            ap.error(f"unknown members {unknown}; choose from {list(members)}")
-        members = {k: v for k, v in members.items() if k == "policy" or k in args.members}
+    members = chosen_members(ap, policy, args.members, args.guards)
     for i, (name, make) in enumerate(members.items(), 1):
         t0 = time.monotonic()
         results[name] = play(ctx, policy.image_size_px, make)

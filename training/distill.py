@@ -1,7 +1,7 @@
 """``usv-distill``: fold the radar contact guard into the avoidance actor (DAgger).
 
 The trained PPO avoidance policy turns too late in the encounters that leave little time
-(docs/training.md, Sessions 5 and 6); beside it, :class:`~training.evaluate_avoid.RadarContactGuard`
+(docs/training.md, Sessions 5 and 6); beside it, :class:`~training.evaluate.avoid.RadarContactGuard`
 (a hard starboard turn once the scan predicts contact within ``trigger_s``) lowers the
 collisions from 2.9 % to 1.1 %. Flying that rule beside the network would be a second
 controller in the runtime. This tool instead teaches the network itself what the pair does,
@@ -53,9 +53,28 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+import torch
+from torch.distributions import Beta, kl_divergence
+from tqdm import tqdm
 
-DEFAULT_OUT = Path("runs/avoid_distill")
+from runtime.policy import file_sha256
+from sitl.vessel import VesselRandomisation
+from training import avoid_env as A
+from training import networks as N
+from training import select_snapshot as S
+from training.defaults import RUNS_DIR
+from training.evaluate import avoid as EA
+from training.ppo import PPOConfig, RunningMeanStd, load_policy, save_checkpoint
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+DEFAULT_OUT = RUNS_DIR / "avoid_distill"
+DEFAULT_TEACHER = RUNS_DIR / "avoid" / "checkpoint.pt"
+"""What ``usv-train avoid`` writes. The shipped avoidance checkpoint is itself a distilled
+student, which a teacher must not be."""
 
 
 @dataclass
@@ -96,10 +115,6 @@ class _Given:
 def teacher_frames(model, guard, given: _Given, obs: dict):
     """The teacher on one batch of frames: (rudder rad, latched bool, α, β, value), the guard's
     state advanced by one frame. ``given`` is the guard's policy; it returns the model's rudder."""
-    import torch
-
-    from training import networks as N
-
     with torch.no_grad():
         t = {"radar_image": torch.as_tensor(obs["radar_image"]), "motion": torch.as_tensor(obs["motion"])}
         value, dist = model.value_and_distribution(t)
@@ -114,12 +129,6 @@ def collect(teacher_model, student_model, cfg: DistillConfig, image_size_px: int
     """Fly ``episodes_per_iteration`` encounters (the teacher, or the student's deterministic
     rudder) and label every frame with the teacher's rudder. Returns the frames and the flown
     controller's outcome counts."""
-    import torch
-
-    from sitl.vessel import VesselRandomisation
-    from training import avoid_env as A
-    from training import evaluate_avoid as EA
-
     quota = cfg.episodes_per_iteration // cfg.slots     # encounters scored per slot (distill() checks divisibility)
     children = np.random.SeedSequence([cfg.seed, 7919, iteration]).spawn(cfg.slots)
     env = A.AvoidVecEnv(cfg.slots, seed=children, randomisation=VesselRandomisation(), image_size_px=image_size_px)
@@ -131,7 +140,6 @@ def collect(teacher_model, student_model, cfg: DistillConfig, image_size_px: int
     done_eps = collisions = env_steps = 0
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=cfg.episodes_per_iteration, unit="enc", dynamic_ncols=True,
                    desc=f"iteration {iteration}: fly {'teacher' if fly_teacher else 'student'}")
     while done_eps < cfg.episodes_per_iteration:
@@ -169,11 +177,6 @@ def merge(aggregate: dict | None, new: dict) -> dict:
 def distillation_loss(model, batch: dict, cfg: DistillConfig, value_var: float):
     """The loss of the module docstring on one minibatch (torch tensors); returns (total,
     parts) with the parts as floats for the log."""
-    import torch
-    from torch.distributions import Beta, kl_divergence
-
-    from training import networks as N
-
     value, dist = model.value_and_distribution({"radar_image": batch["radar_image"], "motion": batch["motion"]})
     mean = N.beta_mean(dist.concentration1, dist.concentration0)
     target = N.rudder_to_unit(batch["target_rudder"]).clamp(0.0, 1.0)
@@ -190,15 +193,12 @@ def distillation_loss(model, batch: dict, cfg: DistillConfig, value_var: float):
 def fit(model, optimizer, data: dict, cfg: DistillConfig, rng: np.random.Generator, progress: bool = True,
         desc: str = "fit") -> dict:
     """``epochs`` passes of minibatch Adam over ``data``; mean loss parts of the last pass."""
-    import torch
-
     n = len(data["target_rudder"])
     tensors = {k: torch.as_tensor(v) for k, v in data.items()}
     tensors["target_rudder"] = tensors["target_rudder"].float()
     value_var = float(np.var(data["value"]))
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=cfg.epochs * math.ceil(n / cfg.minibatch_size), unit="batch", dynamic_ncols=True, desc=desc)
     model.train()
     for _ in range(cfg.epochs):
@@ -225,10 +225,6 @@ def fit(model, optimizer, data: dict, cfg: DistillConfig, rng: np.random.Generat
 def save_student(path: Path, teacher_ckpt: dict, model, optimizer, global_step: int, distillation: dict) -> None:
     """The student in the PPO checkpoint format, under the teacher's PPO config (the student
     has the same network and normalisation); ``extra["distillation"]`` says how it was made."""
-    import torch
-
-    from training.ppo import PPOConfig, RunningMeanStd, save_checkpoint
-
     cfg = PPOConfig(**teacher_ckpt["config"])
     obs_rms, ret_rms = RunningMeanStd(), RunningMeanStd()
     obs_rms.load_state_dict(teacher_ckpt["obs_rms"])
@@ -245,10 +241,6 @@ CSV_FIELDS = ("iteration", "flown", "episodes", "collisions", "frames", "aggrega
 
 
 def plot(rows: list[dict], path: Path, teacher_val: int | None) -> str:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     it = [int(r["iteration"]) for r in rows]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4))
     val = [100 * int(r["val_collisions"]) / int(r["val_episodes"]) for r in rows]
@@ -306,14 +298,8 @@ FLAGS = (("trigger_s", "--trigger"), ("iterations", "--iterations"), ("episodes_
 """DistillConfig field → ``usv-distill`` flag."""
 
 
-def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> Path:
-    """Run the DAgger iterations of ``cfg``; returns the last student's checkpoint path."""
-    import torch
-
-    from runtime.policy import file_sha256
-    from training import select_snapshot as S
-    from training.ppo import load_policy
-
+def check_config(cfg: DistillConfig) -> None:
+    """ValueError for a setting a distillation cannot run with."""
     for name in ("iterations", "episodes_per_iteration", "slots", "epochs", "minibatch_size", "val_episodes",
                  "torch_threads"):
         if getattr(cfg, name) < 1:
@@ -328,34 +314,58 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
                          f"{cfg.learning_rate}")
     if cfg.kl_coef < 0 or cfg.value_coef < 0:
         raise ValueError(f"kl_coef and value_coef must not be negative, got {cfg.kl_coef}, {cfg.value_coef}")
+
+
+def load_teacher(path: Path):
+    """(model, config, checkpoint) of a PPO avoidance teacher with a symmetric critic; ValueError otherwise."""
+    try:
+        model, cfg, ckpt = load_policy(path)
+    except Exception as e:       # not a checkpoint, truncated, another format
+        raise ValueError(f"{path} is not a readable checkpoint ({type(e).__name__}: {e})") from e
+    if "distillation" in (ckpt.get("extra") or {}):
+        raise ValueError(f"{path} is already a distilled student ({ckpt['extra']['distillation'].get('command')}); "
+                         "distil from its PPO teacher")
+    if cfg.task != "avoid":
+        raise ValueError(f"{path} holds a {cfg.task!r} policy, not 'avoid'")
+    if cfg.privileged_critic:
+        raise ValueError(f"{path} has a privileged critic; distil from a symmetric one")
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model, cfg, ckpt
+
+
+def write_iteration(out: Path, path: Path, rows: list[dict], teacher_val: int) -> None:
+    """``distill.csv`` and ``distill.png`` so far, and ``checkpoint.pt`` = the iteration's student."""
+    with open(out / "distill.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    plot(rows, out / "distill.png", teacher_val)
+    tmp = out / "checkpoint.pt.tmp"
+    tmp.write_bytes(path.read_bytes())
+    os.replace(tmp, out / "checkpoint.pt")
+
+
+def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> Path:
+    """Run the DAgger iterations of ``cfg``; returns the last student's checkpoint path."""
+    check_config(cfg)
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     teacher_path = Path(cfg.teacher)
-    try:
-        teacher_model, teacher_cfg, teacher_ckpt = load_policy(teacher_path)
-    except Exception as e:       # not a checkpoint, truncated, another format
-        raise ValueError(f"{teacher_path} is not a readable checkpoint ({type(e).__name__}: {e})") from e
-    if "distillation" in (teacher_ckpt.get("extra") or {}):
-        raise ValueError(f"{teacher_path} is already a distilled student ({teacher_ckpt['extra']['distillation'].get('command')}); "
-                         "distil from its PPO teacher")
-    if teacher_cfg.task != "avoid":
-        raise ValueError(f"{teacher_path} holds a {teacher_cfg.task!r} policy, not 'avoid'")
-    if teacher_cfg.privileged_critic:
-        raise ValueError(f"{teacher_path} has a privileged critic; distil from a symmetric one")
+    teacher_model, teacher_cfg, teacher_ckpt = load_teacher(teacher_path)
     student, _, _ = load_policy(teacher_path)
-    for p in teacher_model.parameters():
-        p.requires_grad_(False)
     optimizer = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate, eps=1e-5)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     global_step = int(teacher_ckpt.get("global_step", 0))
-    teacher_sha = file_sha256(teacher_path)
     rows: list[dict] = []
     aggregate = None
-
     _, teacher_val = S.score_batch("avoid", teacher_path, cfg.val_seed, cfg.val_episodes, None)
     log(f"teacher's PPO policy alone on validation seed {cfg.val_seed}: {teacher_val} collisions "
         f"of {cfg.val_episodes}")
+    teacher = {"command": command(cfg, out), "teacher": str(teacher_path), "teacher_sha256": file_sha256(teacher_path),
+               "teacher_global_step": global_step, "teacher_val_collisions": teacher_val,
+               "config": dataclasses.asdict(cfg)}
     for iteration in range(cfg.iterations):
         t0 = time.monotonic()
         fly_teacher = iteration == 0
@@ -371,24 +381,12 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
                "guard_frames": int(aggregate["latched"].sum()), **{k: f"{v:.6g}" for k, v in parts.items()},
                "global_step": global_step, "val_seed": cfg.val_seed, "val_episodes": cfg.val_episodes,
                "checkpoint": path.name}
-        distillation = {"command": command(cfg, out), "teacher": str(teacher_path), "teacher_sha256": teacher_sha,
-                        "teacher_global_step": int(teacher_ckpt.get("global_step", 0)),
-                        "teacher_val_collisions": teacher_val,
-                        "config": dataclasses.asdict(cfg), "iterations": rows + [row]}
-        save_student(path, teacher_ckpt, student, optimizer, global_step, distillation)
+        save_student(path, teacher_ckpt, student, optimizer, global_step, {**teacher, "iterations": rows + [row]})
         _, val = S.score_batch("avoid", path, cfg.val_seed, cfg.val_episodes, None)
         row.update(val_collisions=val, seconds=round(time.monotonic() - t0, 1))
-        distillation["iterations"] = rows + [row]
-        save_student(path, teacher_ckpt, student, optimizer, global_step, distillation)   # with its score
         rows.append(row)
-        with open(out / "distill.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
-            w.writeheader()
-            w.writerows(rows)
-        plot(rows, out / "distill.png", teacher_val)
-        tmp = out / "checkpoint.pt.tmp"
-        tmp.write_bytes(path.read_bytes())
-        os.replace(tmp, out / "checkpoint.pt")
+        save_student(path, teacher_ckpt, student, optimizer, global_step, {**teacher, "iterations": list(rows)})
+        write_iteration(out, path, rows, teacher_val)
         log(f"iteration {iteration} ({row['flown']} flown: {outcome['collisions']} collisions of "
             f"{outcome['episodes']}); aggregate {row['aggregate_frames']} frames, {row['guard_frames']} guarded; "
             f"student alone on seed {cfg.val_seed}: {val} collisions of {cfg.val_episodes} "
@@ -399,7 +397,8 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
 def build_parser() -> argparse.ArgumentParser:
     d = DistillConfig()
     ap = argparse.ArgumentParser(prog="usv-distill", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--teacher", required=True, help="PPO avoidance checkpoint (usv-train avoid; not a distilled one)")
+    ap.add_argument("--teacher", type=Path, default=DEFAULT_TEACHER,
+                    help=f"PPO avoidance checkpoint (usv-train avoid; not a distilled one; default {DEFAULT_TEACHER})")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     ap.add_argument("--trigger", type=float, default=d.trigger_s, help="guard trigger, s of predicted time to "
                     f"contact (default {d.trigger_s:g})")
@@ -431,7 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not Path(args.teacher).is_file():
-        print(f"usv-distill: teacher checkpoint {args.teacher} does not exist", file=sys.stderr)
+        print(f"usv-distill: teacher checkpoint {args.teacher} does not exist (train one with usv-train avoid, "
+              "or name it with --teacher)", file=sys.stderr)
         return 2
     if (args.out / "checkpoint.pt").exists():
         print(f"usv-distill: {args.out} already holds a distillation; choose another --out", file=sys.stderr)

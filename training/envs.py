@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from runtime.conventions import RUDDER_LIMIT_RAD
+from training.avoid_env import AvoidVecEnv
 from training.nav_env import NavVecEnv
 
 
@@ -23,7 +24,6 @@ def make_vec_env(task: str, n_envs: int, seed: int | None = None, image_size_px:
     if task in ("goal", "circle"):
         return NavVecEnv(task, n_envs, seed=seed, **kwargs)
     if task == "avoid":
-        from training.avoid_env import AvoidVecEnv
         return AvoidVecEnv(n_envs, seed=seed, image_size_px=image_size_px, **kwargs)
     raise ValueError(f"unknown task {task!r}; expected goal, circle or avoid")
 
@@ -78,8 +78,6 @@ class AvoidEnv(_SingleEnv):
     """``usv/Avoid-v0``: one encounter; observation ``{"radar_image": uint8 [1, H, W], "motion": float32 [6]}``."""
 
     def __init__(self, image_size_px: int = 64, **kwargs):
-        from training.avoid_env import AvoidVecEnv
-
         super().__init__(AvoidVecEnv(1, image_size_px=image_size_px, **kwargs))
         self.observation_space = spaces.Dict({
             "radar_image": spaces.Box(0, 255, shape=(1, image_size_px, image_size_px), dtype=np.uint8),

@@ -30,6 +30,7 @@ Finished episodes restart in the same call; the observation they ended on is ret
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
@@ -60,8 +61,6 @@ MAX_HULL_DRAWS = 100
 
 def parse_orbit_rudder_limit(text: str) -> float | None:
     """Command-line value of an orbit rudder limit: a fraction in (0, 1], or ``none``."""
-    import argparse
-
     if text.strip().lower() == "none":
         return None
     try:

@@ -19,13 +19,22 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import math
 import sys
 import types
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+import torch
+
+from runtime.policy import file_sha256
+from training import evaluate as E
+from training.evaluate import avoid as EA
+from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, parse_orbit_rudder_limit
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 CSV_FIELDS = ("checkpoint", "size_bytes", "mtime_ns", "global_step", "seed", "episodes", "orbit_rudder_limit",
               "successes", "collisions")
@@ -45,8 +54,6 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 def checkpoint_step(path: Path) -> tuple[str, int]:
     """(task, global_step) stored in a checkpoint; ValueError for a file that is not one."""
-    import torch
-
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
         return ckpt["config"]["task"], int(ckpt.get("global_step", 0))
@@ -80,15 +87,11 @@ def score_batch(task: str, checkpoint: Path, seed: int, episodes: int,
     """(successes, collisions) of the deterministic policy on the randomised batch of ``seed``:
     the same batch ``usv-eval <task> --random-only --seed <seed> --episodes <episodes>`` plays."""
     if task == "avoid":
-        from training import evaluate_avoid as EA
-
         policy = EA.AvoidPolicy(checkpoint)
         ctx = types.SimpleNamespace(episodes=episodes, seed=seed, randomise=True, overrides={})
         env, obs, _ = EA.random_batch(ctx, policy.image_size_px)
         eps = EA.run_encounters(env, policy, obs)
         return sum(e["success"] for e in eps), sum(e["collision"] for e in eps)
-    from training import evaluate as E
-
     env = E.random_env(task, episodes, seed, True, {}, orbit_rudder_limit_fraction=orbit_rudder_limit)
     ro = E.run_episodes(env, E.PolicyController(checkpoint), progress=False)
     return int(ro.success.sum()), int(ro.collision.sum())
@@ -135,7 +138,7 @@ def score_snapshots(checkpoints: list[Path], seeds: list[int], episodes: int, or
             task = t
         elif t != task:
             raise ValueError(f"{path} holds a {t!r} policy; the others are {task!r}")
-        same = (step, hashlib.sha256(path.read_bytes()).hexdigest())
+        same = (step, file_sha256(path))
         if same not in chosen or chosen[same][0].name == "checkpoint.pt":
             chosen[same] = (path, step)
     limit = orbit_rudder_limit if task == "circle" else None
@@ -188,11 +191,6 @@ def format_rows(task: str, rows: list[dict], seeds: list[int]) -> str:
 
 
 def plot_rows(task: str, rows: list[dict], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     best = best_row(rows)
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for folder in dict.fromkeys(r["checkpoint"].parent for r in rows):     # one line per run folder
@@ -216,15 +214,13 @@ def plot_rows(task: str, rows: list[dict], path: Path) -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from training.nav_env import parse_orbit_rudder_limit
-
     ap = argparse.ArgumentParser(prog="usv-select", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoints", nargs="+", type=Path, help="checkpoint files or run folders")
     ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101], help="validation seeds (default 100 101)")
     ap.add_argument("--episodes", type=int, default=1000, help="episodes per seed (default 1000)")
-    ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, default=0.75, metavar="FRACTION|none",
-                    help="circle: as usv-eval (default 0.75)")
+    ap.add_argument("--orbit-rudder-limit", type=parse_orbit_rudder_limit, default=ORBIT_RUDDER_LIMIT_FRACTION,
+                    metavar="FRACTION|none", help=f"circle: as usv-eval (default {ORBIT_RUDDER_LIMIT_FRACTION:g})")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
                     help=f"folder of the score CSV (a cache shared by every run) and the PNG (default {DEFAULT_OUT})")
     return ap

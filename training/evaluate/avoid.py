@@ -1,5 +1,8 @@
 """Evaluation of the avoidance policy (paper §4.2.3): randomised encounters and the four
-COLREGs scenarios, registered in :data:`training.evaluate.EVALUATORS` as ``avoid``.
+COLREGs scenarios; the avoidance counterparts of the
+navigation modules: controllers, encounter rollouts, metrics and scenarios. The ``avoid``
+evaluator is :func:`training.evaluate.evaluators.evaluate_avoid`; its figures are in
+:mod:`training.evaluate.plots`, its table in :mod:`training.evaluate.tables`.
 
 Per episode: outcome (clear / collision / truncated), steps, closest approach (obstacle
 surface to own-ship centre), the heading deviation from the locked reference
@@ -24,12 +27,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from runtime import constants as C
 from runtime.conventions import wrap_angle
 from sitl import vessel as V
 from sitl.world import collision_course_start, encounter_course
 from training import avoid_env as A
+from training import networks as N
+from training.evaluate.metrics import hull_record, success_by_hull
+from training.ppo import load_policy
 
 STARBOARD_TURN_RAD = math.radians(10.0)
 PORT_LIMIT_RAD = math.radians(5.0)
@@ -46,13 +53,9 @@ class AvoidPolicy:
     name = "ppo"
 
     def __init__(self, checkpoint: Path, action: str = "mean"):
-        import torch
-
-        from training.ppo import load_policy
-
         if action not in ("mode", "mean"):
             raise ValueError(f"action must be 'mode' or 'mean', got {action!r}")
-        self._torch, self.action = torch, action
+        self.action = action
         self.model, self.cfg, ckpt = load_policy(checkpoint)
         if self.cfg.task != "avoid":
             raise ValueError(f"{checkpoint} holds a {self.cfg.task!r} policy, not 'avoid'")
@@ -60,12 +63,10 @@ class AvoidPolicy:
         self.global_step = int(ckpt.get("global_step", 0))
 
     def act(self, obs: dict) -> np.ndarray:
-        image, motion = self._torch.as_tensor(obs["radar_image"]), self._torch.as_tensor(obs["motion"])
-        with self._torch.no_grad():
+        image, motion = torch.as_tensor(obs["radar_image"]), torch.as_tensor(obs["motion"])
+        with torch.no_grad():
             if self.action == "mean":
                 return self.model.deterministic_rudder(image, motion)[:, 0].numpy()
-            from training import networks as N
-
             dist = self.model.distribution({"radar_image": image, "motion": motion})
             return N.unit_to_rudder(N.beta_mode(dist.concentration1, dist.concentration0)).numpy()
 
@@ -136,10 +137,7 @@ class RadarContactGuard:
 def random_batch(ctx, image_size_px: int):
     """The randomised encounters of ``ctx`` (the same under the same seed for every controller):
     env, first observation, and each episode's hull record."""
-    from sitl.vessel import NO_RANDOMISATION, VesselRandomisation
-    from training.evaluate import hull_record  # evaluate imports this module
-
-    rand = VesselRandomisation() if ctx.randomise else NO_RANDOMISATION
+    rand = V.VesselRandomisation() if ctx.randomise else V.NO_RANDOMISATION
     env = A.AvoidVecEnv(ctx.episodes, seed=ctx.seed, randomisation=rand, image_size_px=image_size_px,
                         nominal=V.VesselParams(**ctx.overrides))
     obs, _ = env.reset()
@@ -239,8 +237,6 @@ def summarise(records: list[dict]) -> dict:
     if records and "time_to_contact_s" in records[0]:
         out["collision_by_time_to_contact"] = collision_by_time_to_contact(records)
     if records and "hull" in records[0]:
-        from training.evaluate import success_by_hull  # evaluate imports this module
-
         out["success_by_hull"] = success_by_hull(records)
     for enc in A.ENCOUNTERS:
         rs = [x for x in records if x["encounter"] == enc]
@@ -276,182 +272,3 @@ def scenario_env(image_size_px: int, overrides: dict) -> tuple[A.AvoidVecEnv, di
         start = collision_course_start((0, 0), A.REFERENCE_HEADING_RAD, v0, course, sc.speed_mps, sc.distance_m)
         env.place(i, A.ENCOUNTERS.index(sc.encounter), start, course, sc.speed_mps, C.OBSTACLE_RADIUS_M, v0)
     return env, env.observe_after_place(np.arange(len(SCENARIOS)))
-
-
-def plot_encounters(records: list[dict], path: Path) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(records), figsize=(4 * len(records), 4.6))
-    for ax, rec in zip(np.atleast_1d(axes), records):
-        own, obs = np.array(rec["track"]), np.array(rec["obstacle"])
-        ax.plot(own[:, 0], own[:, 1], color="tab:red", lw=2, label="own ship")
-        ax.plot(obs[:, 0], obs[:, 1], color="0.3", lw=1.5, ls="--", label="obstacle")
-        for k in range(0, len(own), 10):  # same-time markers every 2 s
-            ax.plot([own[k, 0], obs[k, 0]], [own[k, 1], obs[k, 1]], color="0.85", lw=0.6)
-        ax.add_patch(plt.Circle(obs[-1], C.OBSTACLE_RADIUS_M, color="0.3", alpha=0.5))
-        ax.add_patch(plt.Circle(own[-1], C.SAFETY_RADIUS_M, color="tab:red", alpha=0.25))
-        outcome = "collision" if rec["collision"] else ("clear" if rec["success"] else "truncated")
-        ax.set_title(f"{rec['encounter'].replace('_', '-')}: {outcome}\nclosest {rec['min_clearance_m']:.2f} m, "
-                     f"starboard {rec['max_starboard_deg']:.0f}°, COLREGs {'yes' if rec['colregs_compliant'] else 'no'}",
-                     fontsize=9)
-        ax.set_aspect("equal")
-        ax.grid(alpha=0.3)
-        ax.set_xlabel("x' (m, starboard +)")
-    np.atleast_1d(axes)[0].set_ylabel("y' (m, along the reference heading)")
-    np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
-    fig.suptitle("Obstacle avoidance, local frame of the locked reference (cf. paper Figure 20)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
-
-
-def plot_collision_rudders(policy_eps: list[dict], scripted_eps: list[dict], path: Path, most: int = 12) -> str:
-    """Rudder against time in the policy's collisions (up to ``most``), each beside the scripted
-    turn on the same encounter and hull: where the two part is where the policy lost the boat."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    hits = [i for i, e in enumerate(policy_eps) if e["collision"]][:most]
-    cols = min(4, len(hits))
-    rows = math.ceil(len(hits) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), sharey=True, squeeze=False)
-    for ax, i in zip(axes.flat, hits):
-        for eps, colour, name in ((policy_eps, "C3", "policy"), (scripted_eps, "C0", "scripted turn")):
-            e = eps[i]
-            t = np.arange(1, len(e["rudder"]) + 1) * V.CONTROL_PERIOD_S
-            end = "collision" if e["collision"] else ("clear" if e["success"] else "truncated")
-            ax.plot(t, np.degrees(e["rudder"]), color=colour, lw=1.4, label=f"{name}: {end}")
-            if e["collision"]:
-                ax.plot(t[-1], math.degrees(e["rudder"][-1]), "x", color=colour, ms=8)
-        h = policy_eps[i].get("hull", {})
-        ax.set_title(f"#{i} {policy_eps[i]['encounter'].replace('_', '-')}\n"
-                     f"K {h.get('rudder_gain_per_m', float('nan')):.2f}, T {h.get('yaw_time_constant_s', float('nan')):.2f} s",
-                     fontsize=8)
-        ax.axhline(0.0, color="0.7", lw=0.6)
-        ax.set_xlim(0, 10)
-        ax.legend(fontsize=6, loc="upper right")
-        ax.grid(alpha=0.3)
-    for ax in axes.flat[len(hits):]:
-        ax.axis("off")
-    for ax in axes[:, 0]:
-        ax.set_ylabel("rudder (deg, + port)")
-    for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
-    fig.suptitle("Avoidance collisions: the policy's rudder against a hard starboard turn on the same encounter", fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
-
-
-def plot_time_to_contact(batches: dict[str, list[dict]], path: Path) -> str:
-    """Collision rate per bin of the time to contact at first sight, one bar per controller,
-    with the number of encounters in each bin: how much of the failure is the radar horizon."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    width = 0.8 / max(1, len(batches))
-    for k, (name, eps) in enumerate(batches.items()):
-        bins = collision_by_time_to_contact(eps)
-        x = np.arange(len(bins)) + (k - (len(batches) - 1) / 2) * width
-        rates = [100 * b["collision_rate"] if b["episodes"] else 0.0 for b in bins]
-        bars = ax.bar(x, rates, width, label=f"{name}: {sum(b['collisions'] for b in bins)} collisions")
-        for bar, b in zip(bars, bins):
-            ax.annotate(f"{b['collisions']}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                        ha="center", va="bottom", fontsize=7)
-    bins = collision_by_time_to_contact(next(iter(batches.values())))
-    ax.set_xticks(np.arange(len(bins)),
-                  [f"{b['from_s']:g}–{b['to_s']:g} s\n({b['episodes']} enc.)" if math.isfinite(b["to_s"])
-                   else f"≥ {b['from_s']:g} s or clear\n({b['episodes']} enc.)" for b in bins], fontsize=8)
-    ax.set_xlabel("time to contact at first sight, both holding their velocity (clear: they would miss)")
-    ax.set_ylabel("collisions (%)")
-    ax.set_title("Avoidance collisions by the time the radar horizon leaves", fontsize=10)
-    ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
-
-
-def evaluate_avoid(ctx) -> list[dict]:
-    """The ``avoid`` evaluator of :mod:`training.evaluate` (same context object)."""
-    policy = AvoidPolicy(ctx.checkpoint, ctx.policy_action)
-    from runtime.policy import file_sha256
-
-    ctx.checkpoint_info = {"path": str(ctx.checkpoint), "sha256": file_sha256(ctx.checkpoint),
-                           "global_step": policy.global_step, "image_size_px": policy.image_size_px}
-    records, batches = [], {}
-    if ctx.random:
-        controllers = [lambda env: policy, ScriptedStarboardTurn]
-        if ctx.contact_guard_s:
-            controllers.append(lambda env: RadarContactGuard(env, policy, ctx.contact_guard_s))
-        for make_controller in controllers:
-            env, obs, hulls = random_batch(ctx, policy.image_size_px)
-            controller = make_controller(env)
-            eps = run_encounters(env, controller, obs)
-            for e, hull in zip(eps, hulls):
-                e["hull"] = hull
-            if ctx.figures and ctx.randomise and controller is policy:
-                from training.evaluate import plot_success_by_hull
-
-                no_contact = [dict(e, no_collision=not e["collision"]) for e in eps]
-                ctx.figure_paths.append(plot_success_by_hull(no_contact, ctx, Path(ctx.out_dir) / "hull_avoid.png",
-                                                             outcome="no_collision", label="collision-free rate"))
-            batches[controller.name] = eps
-            records.append({"module": "avoid", "kind": "random", "scenario": "random", "controller": controller.name,
-                            "seed": ctx.seed, "metrics": summarise(eps),
-                            "episodes": [{k: v for k, v in e.items() if k not in ("track", "obstacle", *STEP_SERIES)}
-                                         for e in eps]})
-        if ctx.figures:
-            ctx.figure_paths.append(plot_time_to_contact(batches, Path(ctx.out_dir) / "avoid_time_to_contact.png"))
-        if ctx.figures and any(e["collision"] for e in batches["ppo"]):
-            ctx.figure_paths.append(plot_collision_rudders(batches["ppo"], batches["scripted"],
-                                                           Path(ctx.out_dir) / "avoid_collisions.png"))
-    if ctx.scenarios:
-        env, obs = scenario_env(policy.image_size_px, ctx.overrides)
-        eps = run_encounters(env, policy, obs)
-        for sc, e in zip(SCENARIOS, eps):
-            records.append({"module": "avoid", "kind": "scenario", "scenario": sc.name, "controller": "ppo",
-                            "metrics": {k: v for k, v in e.items() if k not in STEP_SERIES}})
-        if ctx.figures:
-            ctx.figure_paths.append(plot_encounters(eps, Path(ctx.out_dir) / "fig20_avoid.png"))
-    return records
-
-
-def format_avoid(records: list[dict]) -> str:
-    lines = [f"{'avoid':<7}{'set':<16}{'n':>6}{'coll':>7}{'clear':>7}{'trunc':>7}{'colregs':>9}{'stbd':>7}{'min_clr':>9}"]
-    for r in records:
-        m = r["metrics"]
-        if r["kind"] == "random":
-            label = "random" if r["controller"] == "ppo" else f"random {r['controller']}"
-            lines.append(f"{'':<7}{label:<16}{m['episodes']:>6}{m['collision_rate']:>7.3f}{m['success_rate']:>7.3f}"
-                         f"{m['truncation_rate']:>7.3f}{'':>9}{'':>7}{m['min_clearance_m']['p5']:>9.2f}")
-            for enc, pe in m["per_encounter"].items():
-                lines.append(f"{'':<7}{'  ' + enc:<16}{pe['episodes']:>6}{pe['collision_rate']:>7.3f}"
-                             f"{pe['success_rate']:>7.3f}{'':>7}{pe['colregs_compliance']:>9.3f}"
-                             f"{pe['starboard_manoeuvre_rate']:>7.3f}")
-            if "collision_by_time_to_contact" in m:
-                cells = [(f"{b['from_s']:g}-{b['to_s']:g} s" if math.isfinite(b["to_s"]) else
-                          f">={b['from_s']:g} s or clear") + f" {b['collisions']}/{b['episodes']}"
-                         for b in m["collision_by_time_to_contact"]]
-                lines.append(f"{'':<7}{'  collisions by time to contact: ' + ', '.join(cells)}")
-        else:
-            lines.append(f"{'':<7}{r['scenario']:<16}{1:>6}{float(m['collision']):>7.3f}{float(m['success']):>7.3f}"
-                         f"{float(m['truncated']):>7.3f}{float(m['colregs_compliant']):>9.3f}"
-                         f"{float(m['starboard_manoeuvre']):>7.3f}{m['min_clearance_m']:>9.2f}")
-    lines.append("coll/clear/trunc: outcome rates; colregs: compliance with the encounter's duty; stbd: starboard "
-                 "manoeuvre rate; min_clr: closest approach, obstacle surface to own-ship centre (p5 for random, m)")
-    return "\n".join(lines)
