@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -231,6 +232,30 @@ def test_missing_checkpoint_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "checkpoint not found" in err and str(tmp_path / "circle" / "checkpoint.pt") in err
     assert E.main(["goal", "--checkpoint", str(tmp_path / "nope.pt")]) == 2
+
+
+def test_default_checkpoints_are_the_runs_else_the_shipped_ones(tmp_path, monkeypatch, capsys):
+    """Without --checkpoint(s): runs/<module>/checkpoint.pt where usv-train left one, else
+    models/checkpoints/<module>/checkpoint.pt; with neither, the error names both paths."""
+    from training import defaults
+
+    shipped = tmp_path / "shipped"
+    for m in ("goal", "circle"):
+        (shipped / m).mkdir(parents=True)
+        (shipped / m / "checkpoint.pt").write_bytes(b"shipped")
+    monkeypatch.setattr(defaults, "SHIPPED_CHECKPOINTS", shipped)
+    work = tmp_path / "work"
+    (work / "runs" / "circle").mkdir(parents=True)
+    (work / "runs" / "circle" / "checkpoint.pt").write_bytes(b"trained")
+    monkeypatch.chdir(work)
+    args = E.build_parser().parse_args(["all"])
+    paths = E.resolve_checkpoints(args, ["goal", "circle"])
+    assert paths["goal"].read_bytes() == b"shipped" and paths["circle"].read_bytes() == b"trained"
+    assert paths["circle"] == Path("runs") / "circle" / "checkpoint.pt"
+    assert E.main(["avoid", "--quiet"]) == 2             # neither a run nor a shipped avoid checkpoint
+    err = capsys.readouterr().err
+    assert "checkpoint not found" in err and str(Path("runs") / "avoid" / "checkpoint.pt") in err
+    assert str(shipped / "avoid" / "checkpoint.pt") in err
 
 
 def test_checkpoint_of_the_wrong_module_exits_2(checkpoints, tmp_path, capsys):
