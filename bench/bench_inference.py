@@ -17,7 +17,7 @@ where both exist (and the image size matches); otherwise a freshly initialised n
 of the same architecture is exported to a temporary folder (the "source" column says
 which). Avoidance inputs are a real encoded radar image (a crossing vessel and a buoy).
 
-Targets (issue 4): avoidance at 256×256 ≤ 5 ms median on one core with onnxruntime;
+Targets: avoidance at 256×256 ≤ 5 ms median on one core with onnxruntime;
 onnxruntime at least 2× faster than torch eager at batch 1.
 """
 

@@ -237,8 +237,8 @@ def test_short_contact_fraction_redraws_that_share_under_three_seconds():
 
 def test_curricula_off_leave_the_evaluation_draw_unchanged():
     """With both curricula at 0 no extra random numbers are drawn: seed 9 gives the encounters
-    that the environment drew before the curricula existed (values pinned from commit 58236b3,
-    what usv-eval's seed-0 figures of sessions 2-5 were measured on)."""
+    that the environment draws without them (values pinned: the draw usv-eval's seed-0
+    figures are computed on)."""
     a = A.AvoidVecEnv(64, seed=9, image_size_px=16)
     a.reset()
     assert a.obstacle_xy[:3].ravel() == pytest.approx([-3.438542, 7.914734, 0.042043, 10.18651, -0.827626, 10.092876],

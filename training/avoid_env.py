@@ -40,7 +40,7 @@ left-crossing   east ± 30° (from port)        0.5–2.0 m/s     stand on: cour
 to port beyond 0.5 m (COLREGs rules 14–17 read for a single obstacle that holds its course).
 The deviation is the heading change accumulated over the episode, not wrapped: a round turn
 to starboard stays a starboard manoeuvre past 180°, and a loop to port never reads as one
-(the first version wrapped it, so a 280° port loop counted as compliant).
+(a wrapped deviation would count a 280° port loop as compliant).
 """
 
 from __future__ import annotations
@@ -77,9 +77,8 @@ def colregs_compliant(encounter, heading_dev_rad, lateral_offset_m):
 ENCOUNTER_EDGE_DEPTH_M = (0.0, 2.0)
 """How far inside the radar range the obstacle's near edge starts: R_radar − U(0, 2) m. Two
 metres is what a 5 m/s closing speed covers in the two 0.2 s scans the runtime's approach
-detection needs. (Our first version spawned the centre 6–9.5 m away; head-on there left no
-room — a scripted 90° starboard turn still collided in 11.5 % of head-on encounters, against
-1.3 % with this distribution.)"""
+detection needs. A start further inside leaves a head-on encounter too little room for even
+a prompt, full 90° starboard turn."""
 
 
 def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: float):
@@ -103,17 +102,17 @@ def encounter_start(rng: np.random.Generator, encounter: int, own_speed_mps: flo
 
 
 SLOW_HULL_RANGES = {"rudder_gain_per_m": (0.2, 0.4), "yaw_time_constant_s": (0.75, 1.5)}
-"""The slow-turning corner of the hull ranges (weak rudder, long yaw lag): 18 % of the draws,
-17 of the shipped policy's 29 collisions in 1,000 encounters (9.7 % of them against 1.5 % on the
-other hulls; the scripted hard starboard turn: 2.8 % and 0.5 %)."""
+"""The slow-turning corner of the hull ranges (weak rudder, long yaw lag): about 18 % of the
+draws, and the hulls on which an avoidance manoeuvre most often comes too late, for the policy
+and for a hard scripted starboard turn alike (``usv-eval avoid``'s hull figure)."""
 
 
 CRITIC_STATE_DIM = 9
 """Width of :meth:`AvoidVecEnv.critic_state`."""
 SHORT_CONTACT_S = 3.0
 """Time to contact at first sight below which an encounter counts as short for the
-``short_contact_fraction`` curriculum: 25 of the shipped policy's 29 seed-0 collisions, against
-404 of the 1,000 encounters."""
+``short_contact_fraction`` curriculum: the encounters in which most avoidance collisions
+happen, though they are a minority of the draws."""
 SHORT_CONTACT_TRIES = 100
 """Redraws allowed to find a short encounter for a hull before the last draw is kept (a slow own
 ship overtaking, say, may have none)."""

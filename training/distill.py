@@ -1,10 +1,10 @@
 """``usv-distill``: fold the radar contact guard into the avoidance actor (DAgger).
 
-The trained PPO avoidance policy turns too late in the encounters that leave little time
-(docs/training.md, Sessions 5 and 6); beside it, :class:`~training.evaluate.avoid.RadarContactGuard`
-(a hard starboard turn once the scan predicts contact within ``trigger_s``) lowers the
-collisions from 2.9 % to 1.1 %. Flying that rule beside the network would be a second
-controller in the runtime. This tool instead teaches the network itself what the pair does,
+A PPO avoidance policy can turn too late in the encounters that leave little time; beside
+it, :class:`~training.evaluate.avoid.RadarContactGuard` (a hard starboard turn once the scan
+predicts contact within ``trigger_s``) catches many of them (``usv-eval avoid
+--contact-guard``). Flying that rule beside the network would be a second controller in the
+runtime. This tool instead teaches the network itself what the pair does,
 so that the deployed avoidance stays one learned policy with the paper's inputs (§3.3.3):
 
 =================  =====================================================================
@@ -36,8 +36,8 @@ collisions on its own encounters, losses, and the student's collisions on valida
 command, the teacher (path, sha256, steps, its own collisions on the validation seed), this
 configuration and those rows. A teacher that is itself a distilled student is refused.
 
-This departs from the paper, whose avoidance policy is PPO alone (§3.3.5); the closing
-notes and docs/training.md give the figures of both.
+This departs from the paper, whose avoidance policy is PPO alone (§3.3.5); docs/training.md
+gives the figures of both.
 """
 
 from __future__ import annotations

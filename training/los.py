@@ -31,7 +31,7 @@ K_P                        3.0     rudder δ = K_P·χ̃ + K_D·dχ̃/dt (filter
 K_D                        1.8     χ the course over ground atan2(ẏ, ẋ) (the same velocity
                                    direction the PPO policies see, §3.2.3); δ is clipped
                                    to the rudder range ±π/2 (§3.2.2); positive δ turns to
-                                   port (DESIGN.md)
+                                   port (docs/interfaces.md, frames)
 =========================  ======  =========================================================
 
 Choices the paper leaves open (written down here and in the evaluation report):
@@ -45,7 +45,7 @@ Choices the paper leaves open (written down here and in the evaluation report):
   - On a polygon the desired course is piecewise constant, so a kick-free derivative —
     or the yaw rate as the derivative, −K_D·r — is a pure damping term that opposes the
     steady turn of the orbit (−1.8·0.4 rad/s ≈ −0.7 rad of rudder on a 5 m orbit at
-    2 m/s): measured on the nominal hull it holds the boat ≈ 1.5 m outside a 5 m orbit.
+    2 m/s): on the nominal hull it holds the boat ≈ 1.5 m outside a 5 m orbit.
   - The unfiltered difference carries the turn through the kicks at the switches, but
     a 15° step over 0.2 s asks for 1.8·0.26/0.2 ≈ 2.4 rad, which the ±π/2 rudder clips
     every leg; the clipped part of the kick is lost and the boat settles ≈ 0.7 m

@@ -53,8 +53,8 @@ A boat that needs more has too little rudder left to correct the lag and the dri
 R_r = 5 m a slow-turning hull (K = 0.2) at 1.5 m/s in a 0.6 m/s drift needs 1.96 rad, more than
 the stop. 4.3 % of the full ranges' draws at R_r = 5 m are redrawn. The formula leaves out the
 speed lost in the turn, so the real margin is a little smaller than the quarter it reads as.
-The share was chosen after measuring where the first circle policy failed (success fell from
-97 % to 50 % past 1.2 rad); ``None`` keeps every draw."""
+A circle policy's success falls steeply on hulls that need more than about 1.2 rad, which is
+where this share puts the limit; ``None`` keeps every draw."""
 
 MAX_HULL_DRAWS = 100
 
@@ -230,7 +230,7 @@ class NavVecEnv:
         self.steps += 1
         theta_e, d_g, d_e, bearing = self.geometry()
         if self.task == "circle":
-            self.theta_total = ob.update_orbit_angle(self.theta_total, self.bearing_prev, bearing, d_e)
+            self.theta_total = ob.update_orbit_angle(self.theta_total, self.bearing_prev, bearing, d_e)  # eq. 11
             success = np.abs(self.theta_total) >= C.ORBIT_COMPLETE_RAD
             collision = d_g < C.BUOY_RADIUS_M
             reward = rw.circle_reward(theta_e, d_e, self.theta_total)

@@ -4,8 +4,8 @@ The actor outputs (α, β) > 1 of a Beta distribution on [0, 1], mapped linearly
 rudder range [-π/2, π/2]. The deterministic action the exported graphs return is the
 distribution's **mean** α/(α + β), not the mode the paper names (§3.2.5): trained
 policies put α ≈ 1 on the orbit, where the mode (α − 1)/(α + β − 2) jumps to the rudder
-stop while the mean stays at the intended angle (measured: 19% vs 73% circle success on
-the same checkpoint). DESIGN.md allows either.
+stop while the mean stays at the intended angle, so the mean flies the orbit the policy
+learnt. docs/interfaces.md (model files) allows either.
 
 Observation normalisation is part of the module (buffers ``obs_mean``/``obs_std``) so
 the exported graph takes physical units.
@@ -101,10 +101,9 @@ class NavActorCritic(nn.Module):
 def conv_trunk(image_size_px: int, channels: tuple[int, ...] = (16, 32, 64, 64)) -> tuple[nn.Sequential, int]:
     """Convolution–pooling stack reducing a square image to 4×4×64 (§3.3.5, Figure 14).
 
-    Images of 64 px and more first pass an 8×8 stride-4 convolution (DESIGN.md: a
-    plain conv-pool stack at 256 px trains at ~30 samples/s on these CPUs, a strided
-    stem at ~230/s; at 64 px the stem makes training 4× faster than the plain stack);
-    then one 3×3 conv + 2×2 max-pool per halving down to 4×4.
+    Images of 64 px and more first pass an 8×8 stride-4 convolution, so that no layer
+    convolves the full-resolution image with many channels (a plain conv-pool stack costs
+    several times more per sample); then one 3×3 conv + 2×2 max-pool per halving down to 4×4.
     """
     if image_size_px < 8 or image_size_px & (image_size_px - 1):
         raise ValueError(f"radar image size must be a power of two ≥ 8, got {image_size_px}")
