@@ -42,7 +42,7 @@ def north(t_s, x=0.0, y=0.0, speed=2.0):
 
 
 FAR = MissionPlan.of([(0.0, 200.0)], (0.0, 0.0))
-"""A buoy far to the north: the circle policy flies towards it (§3.2.2); nothing for the keep-out."""
+"""A buoy far to the north: the circle policy flies towards it; nothing for the keep-out."""
 
 
 def test_a_fresh_scan_runs_the_module_at_cruise_and_a_stale_one_makes_the_boat_blind():

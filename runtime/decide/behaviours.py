@@ -9,8 +9,8 @@ training, and why) or None to let the next one bid. The unit takes the first bid
    target lies beyond it.
 3. :func:`reapproach` — the goal policy to a point outside the orbit, after a lap off the band.
 4. :func:`orbit_entry` — the goal policy to the tangent entry of a ``cw``/``ccw`` orbit.
-5. :func:`orbit` — the circle policy round the target buoy (§3.2.2, eq. 11–13).
-6. :func:`return_home` — the goal policy home (§3.2.1).
+5. :func:`orbit` — the circle policy round the target buoy on its §3.2.3 state.
+6. :func:`return_home` — the goal policy home on its §3.2.3 state.
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ def orbit_entry(s: DecideState, sit: Situation, events: list[str]) -> Proposal |
 
 
 def orbit(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:
-    """The circle policy on (θ_e, d_e, r, θ_total) of the target buoy (§3.2.2). Beyond one lap it
+    """The circle policy on (θ_e, d_e, r, θ_total) of the target buoy (§3.2.3). Beyond one lap it
     sees the progress of the current lap (it was trained on one); in a mirrored world it is fed
     [−θ_e, d_e, −r, −θ_total] and its rudder negated, so its preferred sense becomes the requested one."""
     if s.phase != CIRCLE:
@@ -131,7 +131,7 @@ def orbit(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:
 
 
 def return_home(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:
-    """The goal policy on (θ_e, d_g, r) to home (§3.2.1)."""
+    """The goal policy on (θ_e, d_g, r) to home (§3.2.3)."""
     theta_e = ob.heading_error(sit.course_rad, sit.target_bearing_rad)
     obs = ob.goal_observation(theta_e, sit.target_distance_m, sit.boat.yaw_rate_rps)
     return Proposal("goal", {"obs": obs[None]}, "return home")

@@ -1,6 +1,6 @@
 """Mission progress: the first thing the unit does each tick, before any behaviour bids.
 
-* Inspection (paper §3.2.1, eq. 11): θ_total of the buoy being circled; the buoy is done
+* Inspection (paper §3.2.3, eq. 11): θ_total of the buoy being circled; the buoy is done
   when the progress in the requested sense reaches laps·2π − E_c (a full lap the other
   way also ends it, with a warning, so the mission always goes on). A buoy that asks for
   ``cw``/``ccw`` while the orbit builds up 0.5 rad the wrong way has the circle policy's
