@@ -359,8 +359,8 @@ def test_mission_raw_templates(mission_dir, content):
 
 
 def test_mission_values_pyyaml_cannot_convert_are_refused_with_the_line(mission_dir):
-    """Regression: PyYAML's constructors let ValueError, KeyError and AttributeError out for
-    these (they were tracebacks); now a MissionError naming file and line."""
+    """PyYAML's scalar constructors let ValueError, KeyError and AttributeError out for these
+    values; each must be a MissionError naming the file and the line."""
     cases = {b"buoys: 1" + b"9" * 5000 + b"\n": 1, b"buoys:\n- id: B1\n  position: {x: 0, y: 2001-13-45}\n": 3,
              b"buoys: !!int 09\n": 1, b"home: 2001-02-30 10:00:00\n": 1, b"buoys: !!bool maybe\n": 1,
              b"buoys:\n- id: !!timestamp yesterday\n": 2}
@@ -374,7 +374,7 @@ def test_mission_values_pyyaml_cannot_convert_are_refused_with_the_line(mission_
 
 @pytest.mark.parametrize("content", [
     b"buoys:\n- id: B1\n  position: {x: 0, y: \xff60}\n",                # not UTF-8
-    b"buoys: 1" + b"9" * 5000 + b"\n",                                   # was a ValueError traceback
+    b"buoys: 1" + b"9" * 5000 + b"\n",                                   # int() refuses > 4300 digits
     b"buoys:\n- id: B1\n  position: {x: 0, y: 60}\n  orbit_radius: -3\n",  # schema
 ], ids=["invalid-utf8", "5000-digit-int", "negative-radius"])
 def test_runtime_cli_refuses_a_bad_mission_with_exit_code_2(tmp_path, content):

@@ -586,3 +586,125 @@ def test_any_text_file_gives_a_mission_or_a_mission_error(tmp_path_factory, text
         load_mission(path)
     except MissionError:
         pass
+
+
+# ------------------------------------------------------------------ the schema behind the checks
+DOCS_EXAMPLE = """\
+buoys:
+  - id: B1
+    position: {x: 0.0, y: 60.0}
+    orbit_radus: 5.0
+  - id: B2
+    position: {x: 3.0}
+    orbit_radius: -3
+    direction: clockwise
+  - id: B1
+    position: {x: 1, lat: 22.2}
+    laps: 0
+  - id: ""
+    position: {lat: 95, lon: "113.5"}
+home: {x: 0.0, y: 58.0}
+origin: {x: 0, y: 0}
+speed: 2
+"""
+
+
+def test_the_documented_example_gives_the_documented_messages(tmp_path):
+    # docs/mission-file.md, "Errors": the same file and, line for line, the same messages
+    with pytest.raises(MissionError) as info:
+        load_mission(write(tmp_path, DOCS_EXAMPLE))
+    got = [line.replace(str(tmp_path / SRC), SRC) for line in str(info.value).splitlines()]
+    assert got[7:] == [
+        "buoys.yaml:12: buoys[3].id: expected a non-empty string, got '' (an empty string)",
+        "buoys.yaml:13: buoys[3].position.lat: expected a latitude between -90 and 90 degrees, got 95",
+        "buoys.yaml:13: buoys[3].position.lon: expected a finite longitude in degrees, got '113.5' (a string; "
+        "write it without quotes)",
+        "buoys.yaml:14: home: inside the orbit of 'B1' (buoys[0]): 2.00 m from its centre, expected at least "
+        "6.30 m (orbit radius 5 m + 1.3 m margin)",
+        "buoys.yaml:15: origin: expected {lat, lon} in degrees (the origin anchors the local frame, so it cannot "
+        "be given in local x/y), got keys x, y",
+        "buoys.yaml:16: speed: unknown key, expected one of buoys, home, origin",
+    ]
+    assert len(got) == 13
+
+
+def test_the_schema_is_a_valid_json_schema():
+    from jsonschema import Draft202012Validator
+
+    from runtime.mission_schema import MISSION_SCHEMA
+    Draft202012Validator.check_schema(MISSION_SCHEMA)
+    assert ms.TOP_KEYS == ("buoys", "home", "origin")
+    assert ms.BUOY_KEYS == ("id", "position", "orbit_radius", "direction", "laps")
+
+
+def test_importing_the_mission_module_does_not_import_the_schema_library():
+    import subprocess
+    import sys
+    code = "import sys, runtime.mission; assert 'jsonschema' not in sys.modules, 'imported eagerly'"
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
+
+
+def test_errors_in_data_order_without_lines():
+    # a duplicate id is reported with its buoy, not after every other problem
+    lines = errors_of(mission(buoy("B1"), buoy("B1", x=50.0, laps=0), buoy("B3", x=100.0, orbit_radius=1)))
+    assert [line.split(": ")[1] for line in lines] == ["buoys[1].id", "buoys[1].laps", "buoys[2].orbit_radius"]
+
+
+def test_one_message_per_value():
+    # -3 breaks both "positive" and "at least 2 m": only the first is said
+    assert one_error(mission(buoy(orbit_radius=-3)), "buoys[0].orbit_radius").endswith("got -3")
+    # a position of the wrong form: its values are not checked as well
+    assert "not a mix" in one_error(mission({"id": "B1", "position": {"x": "a", "lat": None}}), "buoys[0].position")
+    assert "needs both" in one_error(mission({"id": "B1", "position": {"x": "a"}}), "buoys[0].position.y")
+
+
+def test_unknown_keys_do_not_hide_the_other_checks():
+    data = mission(buoy("B1"), home={"x": 0.0, "y": 58.0, "z": 1})
+    assert [line.split(": ")[1] for line in errors_of(data)] == ["home.z", "home"]
+    lines = errors_of(mission(origin={"x": 0, "y": 0, "z": 1}))
+    assert lines[0] == f"{SRC}: origin.z: unknown key, expected one of lat, lon"
+    assert lines[1].startswith(f"{SRC}: origin: expected {{lat, lon}} in degrees") and len(lines) == 2
+
+
+@pytest.mark.parametrize("value", ["EİTHER", "ＣＷ", "c w", "cw!"])
+def test_direction_only_ascii_case_and_spaces_are_forgiven(value):
+    assert "expected one of cw, ccw, either" in one_error(mission(buoy(direction=value)), "buoys[0].direction")
+
+
+@pytest.mark.parametrize("value, expected", [
+    (10 ** 64 - 1, None), (10 ** 64, "at most 64 characters"), (-(10 ** 63 - 1), None),
+    (-(10 ** 63), "at most 64 characters"), ("B" * 64, None),
+])
+def test_id_length_limit_for_strings_and_whole_numbers(value, expected):
+    data = mission(buoy(value))
+    if expected is None:
+        assert len(parse_mission(data, SRC).buoys[0].id) <= ms.MAX_ID_LENGTH
+    else:
+        assert expected in one_error(data, "buoys[0].id")
+
+
+@pytest.mark.parametrize("field", ["x", "lat", "orbit_radius", "laps", "id"])
+def test_ints_too_long_to_print_are_reported_not_raised(field):
+    huge = 16 ** 5000  # str() refuses it (more than 4300 digits); YAML reads 0x... literals this big
+    b = buoy(**({field: huge} if field in ("orbit_radius", "laps") else {}))
+    if field == "id":
+        b["id"] = huge
+    elif field in ("x", "lat"):
+        b["position"] = {"x": huge, "y": 0} if field == "x" else {"lat": huge, "lon": 0}
+    lines = errors_of(mission(b))
+    assert len(lines) == 1 and "got 0x1000" in lines[0], lines
+
+
+def test_hex_literal_too_long_to_print_in_a_file(tmp_path):
+    with pytest.raises(MissionError, match=r"buoys\.yaml:1: origin: expected a mapping \{lat, lon\} in degrees, got 0x"):
+        load_mission(write(tmp_path, "origin: 0x" + "f" * 5000 + "\nbuoys:\n  - {id: B1, position: {x: 0, y: 60}}\n"))
+
+
+def test_scenario_helpers_follow_the_schema():
+    chk = ms._Checker(None)
+    assert ms._check_position(chk, {"lat": 1, "lon": 2}, "start") == ms.Position.geodetic(1, 2)
+    assert ms._check_position(chk, {"x": 1, "y": 2}, "origin", geodetic_only=True) is None
+    assert ms._check_id(chk, 7, "obstacles[0].id") == "7" and ms._check_id(chk, " ", "obstacles[1].id") is None
+    assert [(i.path, i.message.split(" (")[0]) for i in chk.issues] == [
+        ("origin", "expected {lat, lon} in degrees"),
+        ("obstacles[1].id", "expected a non-empty string, got ' '")]
