@@ -23,7 +23,7 @@ node is the order of the checks), and a position's values are checked only once 
 is right, so one mistake gives one message.
 
 ``jsonschema`` is imported on first use, not with this module: importing the runtime
-does not pay for it (about 90 ms), only reading a mission file does.
+does not pay for it, only reading a mission file does.
 """
 
 from __future__ import annotations
