@@ -2,7 +2,8 @@
 
 Limits (chosen so that a module reads in one sitting and a function on one screen):
 
-* no import cycle between the project's modules, counting imports inside functions too;
+* no import cycle between the project's modules, counting imports inside functions too (a
+  module's imports of its own enclosing package are not edges);
 * imports go one way between packages: ``training -> sitl -> runtime`` and ``export -> training -> sitl``
   (``runtime`` imports no other package of the project; ``sitl`` no ``training``/``export``);
 * in ``runtime/``, ``sitl/``, ``training/`` and ``export/``: no module over
@@ -43,7 +44,9 @@ def imports_of(path: pathlib.Path, known: set[str]) -> set[str]:
                 base = ".".join(anchor + ([node.module] if node.module else []))
             out.add(base)
             out |= {f"{base}.{a.name}" for a in node.names}
-    return {m for m in out if m in known and m != me}
+    # a module's own enclosing packages are not counted: ``from pkg import sibling`` inside pkg
+    # runs pkg/__init__ first, which Python allows and which re-exports its submodules
+    return {m for m in out if m in known and m != me and not me.startswith(m + ".")}
 
 
 def import_graph() -> dict[str, set[str]]:
