@@ -31,6 +31,7 @@ from runtime.resume import ResumeError, read_resume_state
 from runtime.runner import fly
 from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, RunSettings
 from runtime.signing import SigningKeyError, load_signing_key
+from runtime.vehicle import VehicleProfileError, load_profile
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,16 +61,20 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--throttle-channel", type=int, default=3)
     ap.add_argument("--pwm", help="RC PWM min,trim,max in µs for both channels (default: the vehicle's "
                                   "RCn_MIN/TRIM/MAX, else 1000,1500,2000)")
-    ap.add_argument("--cruise-throttle", type=float, default=LinkConfig.cruise_throttle,
-                    help="normalised throttle during the mission (default %(default)s → 1550 µs, ≈ 2 m/s on "
-                         "ArduPilot's SITL motorboat)")
+    ap.add_argument("--vehicle", type=Path, metavar="FILE",
+                    help="vehicle profile YAML measured by usv-calibrate (steering response K and T, cruise "
+                         "throttle): sets the rudder filter, the steering lag and the cruise throttle; without "
+                         "one the runtime identifies the steering response on its first minute (docs/vehicle.md)")
+    ap.add_argument("--cruise-throttle", type=float,
+                    help=f"normalised throttle during the mission (default: the profile's, else "
+                         f"{LinkConfig.cruise_throttle:g} → 1550 µs, ≈ 2 m/s on ArduPilot's SITL motorboat)")
     ap.add_argument("--rudder-filter", type=float, metavar="TAU_S",
-                    help="first-order low-pass on the rudder command, seconds (default 0 = none; 0.6 for a hull "
-                         "that turns without lag, such as ArduPilot's SITL motorboat: see runtime/actuation.py)")
+                    help="first-order low-pass on the rudder command, seconds (default: from the vehicle profile or "
+                         "the identified response; runtime/vehicle.py)")
     ap.add_argument("--steering-lag", type=float, metavar="S",
                     help="the boat's steering lag in seconds, which the keep-out allows for when it turns the boat "
-                         "off a known buoy (docs/runtime.md); --rudder-filter is added to it (default 0.8, our "
-                         "hull's yaw time constant; 0 with the embedded --hull ardurover, which turns without lag)")
+                         "off a known buoy, --rudder-filter added (default: from the vehicle profile or the "
+                         "identified response, 0.8 s until identified)")
     ap.add_argument("--override-timeout", type=float, metavar="S",
                     help="set the vehicle's RC_OVERRIDE_TIME to S seconds at start-up (how long a link cut carries "
                          "the last rudder; ArduRover's default 3 s; the value stays stored on the vehicle). "
@@ -151,16 +156,17 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     try:
         pwm = checked_pwm(args)
+        vehicle = load_profile(args.vehicle) if args.vehicle is not None else None
         signing_key = checked_signing_key(args)
         policies = load_policies(args.models or default_models_dir())
         if args.link is not None and (args.link_faults or args.radar_faults):
             raise BadInput("--link-faults and --radar-faults belong to the embedded simulator (no --link); on a "
                            "vehicle link put usv-fault-proxy between the autopilot and the runtime")
         resume = checked_resume(args)
-    except (BadInput, PolicyFileError) as e:
+    except (BadInput, PolicyFileError, VehicleProfileError) as e:
         print(f"usv-runtime: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    settings = RunSettings.from_args(args, pwm)
+    settings = RunSettings.from_args(args, pwm, vehicle)
     if args.link is None:   # the built-in simulator on loopback
         return run_embedded(settings, args, mission, policies)
     if resume is not None and resume["complete"]:

@@ -16,6 +16,9 @@ keep-out                           a course into a known buoy: full rudder away,
 non-finite policy output           rudder amidships for that tick, a fault reported
 rudder filter                      first-order low-pass of the rudder
                                    (:class:`runtime.actuation.RudderFilter`)
+steering identification            without a vehicle profile: K and T fitted from the ticks
+                                   flown (:mod:`runtime.identify`), then the rudder filter
+                                   and the keep-out's lag set from them (:mod:`runtime.vehicle`)
 mission complete                   its own outcome; no safety stop can reach it
 =================================  =========================================================
 
@@ -32,6 +35,7 @@ from dataclasses import dataclass, replace
 from runtime import constants as C
 from runtime.actuation import RudderFilter
 from runtime.decide import HOLD, BoatState, DecideAndEncode, DecideConfig, Decision, MissionPlan, RadarScan
+from runtime.identify import NomotoFit, SteeringIdentifier
 
 RADAR_STALE_S = 1.0
 """Mission-clock seconds after its stamp that a scan stops counting as the radar's picture."""
@@ -54,6 +58,9 @@ class ControlConfig:
     radar_stale_s: float = RADAR_STALE_S
     radar_required: bool = True
     """False only for a loop with no radar at all: a missing scan is then not blindness."""
+    identify_steering: bool = False
+    """Fit the boat's steering response from the ticks flown and then set the rudder filter and
+    the steering lag from it (no vehicle profile and neither set by hand)."""
 
     @property
     def keep_out_lag_s(self) -> float:
@@ -95,10 +102,20 @@ class ControlStep:
         self.blind = False
         self.closest_return_m = math.inf
         """The nearest masked radar return any tick saw (a mission figure)."""
+        self.identifier = SteeringIdentifier(self.cfg.period_s) if self.cfg.identify_steering else None
+        self.identified: NomotoFit | None = None
 
     def __call__(self, t_s: float, boat: BoatState | None, scan: RadarScan | None) -> Actuation:
         if boat is None:
             return Actuation(Outcome.SAFETY_STOP, "no position", 0.0, 0.0, stop_reason="no valid position")
+        act = self._act(t_s, boat, scan)
+        if self.identifier is not None:
+            identified = self._identify(t_s, boat, act)
+            if identified is not None:
+                act = replace(act, events=act.events + (identified,))
+        return act
+
+    def _act(self, t_s: float, boat: BoatState, scan: RadarScan | None) -> Actuation:
         events: list[str] = []
         if self.cfg.radar_required and (scan is None or t_s - scan.stamp_s > self.cfg.radar_stale_s):
             return self._blind(boat, events)
@@ -118,6 +135,28 @@ class ControlStep:
             events.append(f"fault: non-finite {decision.module} output, rudder amidships")
         return Actuation(Outcome.RUNNING, decision.module, self.rudder_filter(rudder), 1.0, tuple(events), decision,
                          keep_out_buoy=decision.keep_out_buoy, fault=fault)
+
+    def _identify(self, t_s: float, boat: BoatState, act: Actuation) -> str | None:
+        """Feed the identifier; once it has an estimate, take the steering settings from it
+        (the event that says so is returned)."""
+        steering = act.outcome is Outcome.RUNNING
+        self.identifier.add(t_s, boat.yaw_rate_rps, math.hypot(boat.vx_mps, boat.vy_mps),
+                            act.rudder_rad if steering else None)
+        fit = self.identifier.estimate()
+        if fit is None:
+            return None
+        self.identifier, self.identified = None, fit
+        profile = fit.profile()
+        self.set_steering(profile.rudder_filter_s, profile.steering_lag_s)
+        return (f"steering identified from {fit.samples} ticks: K {fit.rudder_gain_per_m:.2f} /(m·rad), "
+                f"T {fit.yaw_time_constant_s:.2f} s (R² {fit.r_squared:.2f}): rudder filter "
+                f"{profile.rudder_filter_s:.2f} s, keep-out lag {self.cfg.keep_out_lag_s:.2f} s")
+
+    def set_steering(self, rudder_filter_s: float, steering_lag_s: float) -> None:
+        """New steering shaping from here on: the filter keeps its present output."""
+        self.cfg = replace(self.cfg, rudder_filter_s=rudder_filter_s, steering_lag_s=steering_lag_s)
+        self.rudder_filter = RudderFilter(rudder_filter_s, self.cfg.period_s, initial_rad=self.rudder_filter.state)
+        self.decide.set_keep_out_lag(self.cfg.keep_out_lag_s)
 
     def _module_rudder(self, decision: Decision) -> tuple[float, str | None]:
         """The keep-out's rudder where it overrules the module, else the policy's (sign-corrected);

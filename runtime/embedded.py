@@ -204,17 +204,12 @@ class EmbeddedWorld:
         return json.loads(self.record_path.read_text()) if self.record_path.exists() else {}
 
 
-def embedded_settings(settings: RunSettings, args, sim: EmbeddedWorld, log_path: Path) -> RunSettings:
+def embedded_settings(settings: RunSettings, sim: EmbeddedWorld, log_path: Path) -> RunSettings:
     """The run's settings for the embedded world: its link and radar endpoint, armed, the log
-    in the output folder, and the hull preset's steering shaping unless given on the command line."""
-    hull = {}
-    if sim.hull == "ardurover":
-        if args.rudder_filter is None:
-            hull["rudder_filter_s"] = 0.6   # the lag-free SITL motorboat needs the steering actuator lag
-        if args.steering_lag is None:
-            hull["steering_lag_s"] = 0.0    # no hull lag: the keep-out allows for the rudder filter alone
+    in the output folder. The runtime is told nothing of the simulated hull: it finds out how
+    the boat steers as on a real one (a ``--vehicle`` profile, or identified in flight)."""
     return replace(settings, link=sim.link, zenoh_connect=(*settings.zenoh_connect, sim.zenoh_endpoint), arm=True,
-                   log=log_path, **hull)
+                   log=log_path)
 
 
 def run_embedded(settings: RunSettings, args, mission, policies) -> int:
@@ -243,7 +238,7 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     t0 = time.monotonic()
     runner_box = {}
     try:
-        code = fly(embedded_settings(settings, args, sim, log_path), mission, policies, runner_box=runner_box)
+        code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box)
     finally:
         sim.stop()
     wall = time.monotonic() - t0

@@ -196,8 +196,10 @@ class MissionRunner:
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
         self.step = ControlStep(plan, self.policies, DecideConfig(image_size_px=image_size),
                                 ControlConfig(period_s=self.period_s, rudder_filter_s=st.rudder_filter_s,
-                                              steering_lag_s=st.steering_lag_s, radar_required=self.radar is not None))
+                                              steering_lag_s=st.steering_lag_s, radar_required=self.radar is not None,
+                                              identify_steering=st.identify_steering))
         self.plan = plan
+        self.event(tel.boot_s, self._steering_note())
         self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
                                f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
         if resume is not None:
@@ -207,6 +209,22 @@ class MissionRunner:
             "home_xy": [float(v) for v in plan.home_xy], "buoy_ids": list(plan.buoy_ids),
             "buoy_xy": np.asarray(plan.buoy_xy, float).tolist(), "resumed": resume is not None}})
         return origin
+
+    def _steering_note(self) -> str:
+        st = self.settings
+        shaping = f"rudder filter {st.rudder_filter_s:g} s, steering lag {st.steering_lag_s:g} s"
+        if st.vehicle is not None:
+            return f"vehicle profile {st.vehicle.name or ''} ({st.vehicle.describe()}): {shaping}"
+        if st.identify_steering:
+            return f"no vehicle profile: identifying the steering response in flight ({shaping} until then)"
+        return f"steering set by hand: {shaping}"
+
+    def _steering_summary(self) -> dict:
+        cfg, fit = self.step.cfg, self.step.identified
+        return {"rudder_filter_s": cfg.rudder_filter_s, "steering_lag_s": cfg.steering_lag_s,
+                "identified": None if fit is None else {"rudder_gain_per_m": fit.rudder_gain_per_m,
+                                                         "yaw_time_constant_s": fit.yaw_time_constant_s,
+                                                         "r_squared": fit.r_squared}}
 
     def _restore(self, resume: dict) -> None:
         t, plan, decide = self.link.telemetry.boot_s, self.plan, self.step.decide
@@ -339,7 +357,8 @@ class MissionRunner:
         if act.outcome is Outcome.COMPLETE:
             self.summary = {"mission_time_s": vt - p.t_start, "switches": self.step.decide.state.switches,
                             "faults": self.faults, "keep_out_turns": self.step.decide.keep_out_turns,
-                            "closest_return_m": self.step.closest_return_m}
+                            "closest_return_m": self.step.closest_return_m,
+                            "steering": self._steering_summary()}
             return EXIT_OK
         steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
                                           act.throttle * link.cfg.cruise_throttle)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from runtime import constants as C
 from runtime.link import LinkConfig
+from runtime.vehicle import VehicleProfile
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT = 0, 2, 3, 4, 5
 
@@ -34,6 +35,9 @@ class RunSettings:
     cruise_throttle: float = LinkConfig.cruise_throttle
     rudder_filter_s: float = 0.0
     steering_lag_s: float = C.STEERING_LAG_S
+    identify_steering: bool = False
+    """Identify the boat's steering response in flight and set filter and lag from it."""
+    vehicle: VehicleProfile | None = None
     override_timeout_s: float | None = None
     """Set the vehicle's RC_OVERRIDE_TIME to this at start-up; None: leave it."""
     radar_timeout_s: float = 30.0
@@ -45,17 +49,25 @@ class RunSettings:
     quiet: bool = False
 
     @classmethod
-    def from_args(cls, args, pwm: tuple[int, int, int] | None = None) -> "RunSettings":
-        """From ``usv-runtime``'s parsed arguments (:func:`runtime.app.build_parser`)."""
+    def from_args(cls, args, pwm: tuple[int, int, int] | None = None,
+                  vehicle: VehicleProfile | None = None) -> "RunSettings":
+        """From ``usv-runtime``'s parsed arguments (:func:`runtime.app.build_parser`): a flag
+        overrides the vehicle profile; with neither profile nor steering flags the runtime
+        identifies the steering in flight."""
+        def pick(flag, from_profile, default):
+            return flag if flag is not None else (from_profile if from_profile is not None else default)
+
         return cls(
             mission_path=Path(args.mission), link=args.link, arm=args.arm,
             zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
             zenoh_config=args.zenoh_config, radar_key=args.radar_key, status_key=args.status_key, log=args.log,
             source_system=args.source_system, target_system=args.target_system,
             steering_channel=args.steering_channel, throttle_channel=args.throttle_channel, pwm=pwm,
-            cruise_throttle=args.cruise_throttle, rudder_filter_s=args.rudder_filter or 0.0,
-            steering_lag_s=C.STEERING_LAG_S if args.steering_lag is None else float(args.steering_lag),
-            override_timeout_s=args.override_timeout, radar_timeout_s=args.radar_timeout,
+            cruise_throttle=pick(args.cruise_throttle, vehicle and vehicle.cruise_throttle, LinkConfig.cruise_throttle),
+            rudder_filter_s=pick(args.rudder_filter, vehicle and vehicle.rudder_filter_s, 0.0),
+            steering_lag_s=pick(args.steering_lag, vehicle and vehicle.steering_lag_s, C.STEERING_LAG_S),
+            identify_steering=vehicle is None and args.rudder_filter is None and args.steering_lag is None,
+            vehicle=vehicle, override_timeout_s=args.override_timeout, radar_timeout_s=args.radar_timeout,
             connect_timeout_s=args.connect_timeout, position_timeout_s=args.position_timeout,
             arm_timeout_s=args.arm_timeout, link_lost_timeout_s=args.link_lost_timeout,
             max_mission_time_s=args.max_mission_time, quiet=args.quiet)

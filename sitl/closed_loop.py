@@ -66,17 +66,19 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
         encounter: Encounter | None = None, params: V.VesselParams | None = None,
         start_xy=(0.0, 0.0), start_heading_rad: float = math.pi / 2, n_beams: int = C.RADAR_BEAMS,
         radar_faults: RadarFaults | None = None, rudder_filter_s: float = 0.0,
-        steering_lag_s: float = C.STEERING_LAG_S, max_time_s: float = 400.0) -> Flight:
+        steering_lag_s: float = C.STEERING_LAG_S, identify_steering: bool = False,
+        max_time_s: float = 400.0) -> Flight:
     """Fly ``plan`` from ``start_xy`` until the control step says the mission is complete or
     ``max_time_s`` (vehicle time) passes. ``policies``: :func:`runtime.policy.load_policies`.
     ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2).
     ``rudder_filter_s``, ``steering_lag_s``: as ``usv-runtime``'s ``--rudder-filter`` and
-    ``--steering-lag``."""
+    ``--steering-lag``; ``identify_steering``: as ``usv-runtime`` with neither (nor a profile)."""
     params = params or V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0)
     state = V.make_state(x=start_xy[0], y=start_xy[1], psi=start_heading_rad, u=params.hull_speed_mps, n=1)
     step = ControlStep(plan, policies, config, ControlConfig(period_s=V.CONTROL_PERIOD_S,
                                                              rudder_filter_s=rudder_filter_s,
-                                                             steering_lag_s=steering_lag_s))
+                                                             steering_lag_s=steering_lag_s,
+                                                             identify_steering=identify_steering))
     static = buoys(np.asarray(plan.buoy_xy, float)[None])
     vessel = None
     closest_buoy = np.full(len(plan.buoy_ids), math.inf)

@@ -10,6 +10,7 @@ whichever module won (:mod:`runtime.decide.keep_out`). No I/O: the control step
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from runtime import observations as ob
 from runtime.decide.behaviours import BEHAVIOURS, Situation
@@ -29,6 +30,11 @@ class DecideAndEncode:
     @property
     def keep_out_turns(self) -> int:
         return self.keep_out.turns
+
+    def set_keep_out_lag(self, lag_s: float) -> None:
+        """The steering lag the keep-out allows for, from here on (a newly identified boat)."""
+        self.cfg = replace(self.cfg, keep_out_lag_s=lag_s)
+        self.keep_out.cfg = self.cfg
 
     def update(self, boat: BoatState, scan: RadarScan | None) -> Decision:
         """One control tick: mission progress, the radar picture, the winning behaviour's

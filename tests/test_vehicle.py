@@ -1,0 +1,140 @@
+"""Vehicle profiles (runtime/vehicle.py) and the steering identification (runtime/identify.py):
+the fit checked against a first-order yaw response integrated here in closed form, the
+profile file's errors, and the rudder-filter rule by hand."""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime.identify import SteeringIdentifier, fit_nomoto, resample
+from runtime.vehicle import (MIN_STEERING_LAG_S, VehicleProfile, VehicleProfileError, load_profile,
+                             profile_from_dict, save_profile)
+
+
+def first_order_response(k_gain, t_s, speed, rudder, dt_s, r0=0.0):
+    """r at each step of a Nomoto boat, the rudder held over each step: the exact solution
+    r(t) = K·u·δ + (r0 − K·u·δ)·e^(−t/T) chained step by step (T = 0: r = K·u·δ at once)."""
+    r = [r0]
+    for u, d in zip(speed[:-1], rudder[:-1]):
+        target = k_gain * u * d
+        r.append(target if t_s == 0 else target + (r[-1] - target) * math.exp(-dt_s / t_s))
+    return np.array(r)
+
+
+def zigzag_rudder(n, every, amplitude=0.4):
+    return np.array([amplitude * (1 if (k // every) % 2 == 0 else -1) for k in range(n)])
+
+
+@pytest.mark.parametrize("k_gain,t_s", [(0.35, 0.8), (0.71, 0.0), (0.5, 1.5), (0.2, 0.3)])
+def test_the_fit_recovers_k_and_t_of_a_first_order_boat(k_gain, t_s):
+    dt = 0.1
+    rudder = zigzag_rudder(400, 23)
+    speed = 2.0 + 0.2 * np.sin(np.arange(400) * 0.05)
+    r = first_order_response(k_gain, t_s, speed, rudder, dt)
+    fit = fit_nomoto(dt, r, speed, rudder)
+    assert fit.rudder_gain_per_m == pytest.approx(k_gain, rel=0.02)
+    assert fit.yaw_time_constant_s == pytest.approx(t_s, abs=0.03)
+    assert fit.r_squared > 0.999
+
+
+def test_the_fit_stands_noise_and_says_how_well_it_explains_the_boat():
+    rng = np.random.default_rng(3)
+    dt, rudder, speed = 0.1, zigzag_rudder(600, 31), np.full(600, 2.0)
+    r = first_order_response(0.4, 0.6, speed, rudder, dt) + rng.normal(0.0, 0.02, 600)
+    fit = fit_nomoto(dt, r, speed, rudder)
+    assert fit.rudder_gain_per_m == pytest.approx(0.4, rel=0.05)
+    assert fit.yaw_time_constant_s == pytest.approx(0.6, abs=0.1)
+    assert fit.residual_rms_rps == pytest.approx(0.02, rel=0.2)
+    unrelated = fit_nomoto(dt, rng.normal(0.0, 0.3, 600), speed, rudder)
+    assert unrelated.r_squared < 0.1
+
+
+def test_resample_holds_a_command_and_interpolates_a_measurement():
+    grid, held = resample([0.0, 0.25, 0.5], [1.0, 2.0, 3.0], 0.1, hold=True)
+    assert np.allclose(grid, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert np.allclose(held, [1, 1, 1, 2, 2, 3])
+    _, lin = resample([0.0, 0.5], [0.0, 1.0], 0.1)
+    assert np.allclose(lin, [0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
+
+
+def test_the_online_identifier_waits_for_enough_rudder_and_joins_runs_across_gaps():
+    ident = SteeringIdentifier(0.2, min_samples=50)
+    rudder = zigzag_rudder(120, 7, amplitude=0.3)
+    r = first_order_response(0.5, 0.4, np.full(120, 2.0), rudder, 0.2)
+    for k in range(30):                                  # straight: nothing to learn from
+        ident.add(0.2 * k, 0.0, 2.0, 0.0)
+    assert ident.estimate() is None
+    t = 6.0
+    for k in range(120):
+        if k == 60:
+            ident.add(t, r[k], 2.0, None)                # a tick no module steered: the run breaks
+            t += 5.0
+        ident.add(t, r[k], 2.0, rudder[k])
+        t += 0.2
+    fit = ident.estimate()
+    assert fit is not None and fit.rudder_gain_per_m == pytest.approx(0.5, rel=0.03)
+    assert fit.yaw_time_constant_s == pytest.approx(0.4, abs=0.05)
+
+
+def test_the_rudder_filter_tops_the_hull_lag_up_to_the_minimum():
+    assert MIN_STEERING_LAG_S == 0.6
+    assert VehicleProfile(0.7, 0.0).rudder_filter_s == pytest.approx(0.6)
+    assert VehicleProfile(0.4, 0.25).rudder_filter_s == pytest.approx(0.35)
+    assert VehicleProfile(0.35, 0.8).rudder_filter_s == 0.0
+    assert VehicleProfile(0.35, 1.5).steering_lag_s == 1.5
+
+
+def test_a_profile_survives_the_file_and_bad_files_say_why(tmp_path):
+    p = VehicleProfile(0.74, 0.05, cruise_throttle=0.1, cruise_speed_mps=1.98, name="SITL", measured="by hand")
+    save_profile(p, tmp_path / "v.yaml")
+    assert load_profile(tmp_path / "v.yaml") == p
+    with pytest.raises(VehicleProfileError, match="cannot read"):
+        load_profile(tmp_path / "missing.yaml")
+    (tmp_path / "bad.yaml").write_text("rudder_gain_per_m: [1\n")
+    with pytest.raises(VehicleProfileError, match="not valid YAML"):
+        load_profile(tmp_path / "bad.yaml")
+    with pytest.raises(VehicleProfileError, match="yaw_time_constant_s is missing"):
+        profile_from_dict({"rudder_gain_per_m": 0.5})
+    with pytest.raises(VehicleProfileError, match="unknown key"):
+        profile_from_dict({"rudder_gain_per_m": 0.5, "yaw_time_constant_s": 0.1, "nomoto": 1})
+    with pytest.raises(VehicleProfileError, match=r"cruise_throttle = 2"):
+        profile_from_dict({"rudder_gain_per_m": 0.5, "yaw_time_constant_s": 0.1, "cruise_throttle": 2})
+    with pytest.raises(VehicleProfileError, match="expected a mapping"):
+        profile_from_dict([1, 2])
+
+
+@pytest.mark.slow
+def test_the_bare_command_flies_a_stiff_lag_free_hull_by_identifying_it():
+    """ArduRover's SITL motorboat in our hull model's terms (K 0.71, T 0): with the defaults
+    set for the training hull the boat swings and runs over a buoy (so this test can fail);
+    identified in flight, the rudder filter goes to 0.6 s and the mission completes clear."""
+    from runtime.decide import MissionPlan
+    from runtime.policy import load_policies
+    from sitl import vessel as V
+    from sitl.closed_loop import fly
+
+    plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
+    policies = load_policies()
+    stiff = V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0).replace(yaw_time_constant_s=0.0,
+                                                                                rudder_gain_per_m=0.71)
+    untold = fly(plan, policies, params=stiff, max_time_s=250.0)
+    assert not untold.completed or min(untold.closest_buoy_m.values()) < 1.0 or untold.keep_out_turns > 50
+    bare = fly(plan, policies, params=stiff, identify_steering=True, max_time_s=250.0)
+    assert bare.completed and min(bare.closest_buoy_m.values()) >= 1.0
+    identified = [e for _, e in bare.events if e.startswith("steering identified")]
+    assert len(identified) == 1
+    filter_s = float(identified[0].split("rudder filter ")[1].split(" s")[0])
+    assert MIN_STEERING_LAG_S - 0.1 <= filter_s <= MIN_STEERING_LAG_S     # the hull's T is ~0
+    assert bare.keep_out_turns <= 5
+
+
+def test_usv_runtime_refuses_a_bad_vehicle_profile_before_anything_starts(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "v.yaml"
+    bad.write_text("rudder_gain_per_m: 0.5\n")
+    proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", "examples/buoys.yaml", "--vehicle",
+                           str(bad), "--link", "udpin:127.0.0.1:9"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "yaw_time_constant_s is missing" in proc.stderr
