@@ -1,9 +1,8 @@
 """SITL-in-the-loop: the whole chain over real sockets.
 
-* the embedded mission (mock ArduRover autopilot + world simulator as separate processes,
-  UDP MAVLink, Zenoh on loopback, ONNX policies) — always runs;
-* the same runtime against a user-installed ArduRover SITL — skipped with the reason when
-  no binary is found (ArduPilot cannot be installed by this project).
+The embedded mission (mock ArduRover autopilot + world simulator as separate processes, UDP
+MAVLink, Zenoh on loopback, ONNX policies). The same runtime against ArduRover SITL:
+tests/test_sitl_*.py.
 """
 
 import json
@@ -11,8 +10,6 @@ import subprocess
 import sys
 
 import pytest
-
-from sitl.ardurover import SitlNotFound, find_binary, find_defaults
 
 
 def run_runtime(args, timeout_s):
@@ -56,32 +53,3 @@ def test_invalid_mission_sends_nothing_and_exits_2(tmp_path):
     proc = run_runtime(["--mission", str(bad), "--link", "udpin:127.0.0.1:9"], 60)
     assert proc.returncode == 2 and "position.y" in proc.stderr and "nothing sent" in proc.stderr
 
-
-def _ardurover_or_skip():
-    try:
-        binary = find_binary()
-        find_defaults(binary)
-    except SitlNotFound as e:
-        pytest.skip(str(e))
-
-
-@pytest.mark.sitl
-def test_runtime_flies_one_buoy_on_ardurover_sitl(tmp_path):
-    _ardurover_or_skip()
-    from sitl.ardurover import ArduRoverSitl
-
-    mission = tmp_path / "one.yaml"
-    mission.write_text("buoys:\n  - id: B1\n    position: {x: 0.0, y: 25.0}\n")
-    scenario = tmp_path / "scenario.yaml"
-    scenario.write_text(f"mission: {mission}\n")
-    with ArduRoverSitl(speedup=5, workdir=tmp_path / "sitl"):
-        world = subprocess.Popen([sys.executable, "-m", "sitl.world_sim", "--scenario", str(scenario), "--link",
-                                  "tcp:127.0.0.1:5762", "--zenoh-listen", "tcp/127.0.0.1:7461", "--quiet"])
-        try:
-            proc = run_runtime(["--mission", str(mission), "--link", "tcp:127.0.0.1:5760", "--arm",
-                                "--zenoh-connect", "tcp/127.0.0.1:7461", "--position-timeout", "120",
-                                "--log", str(tmp_path / "log.jsonl")], 600)
-        finally:
-            world.terminate()
-            world.wait(10)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

@@ -1,0 +1,236 @@
+"""Shared helpers of the ArduRover SITL tests (tests/test_sitl_*.py).
+
+* :data:`SITL_FLAGS`: the runtime flags that fly the SITL motorboat well, in ONE place (to be
+  removed once the bare ``usv-runtime`` command flies it);
+* :func:`require_sitl`: skip with the launcher's reason when no binary or parameter files;
+* :func:`processes` / :func:`leftovers`: what a test left running (read from /proc);
+* :func:`spawn` / :func:`stop_process`: child processes that die with the test process;
+* :func:`fly_on_sitl`: ArduRover SITL + ``usv-sim-world`` + ``usv-runtime``, each on its own
+  free ports, returning the runtime's log and the world simulator's truth (:class:`MissionRun`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from runtime import constants as C
+from runtime.embedded import _die_with_parent_hook, free_port, orbit_cross_track
+from runtime.mission import load_mission
+from sitl.ardurover import ArduRoverSitl, sitl_available
+
+ROOT = Path(__file__).resolve().parents[1]
+SITL_FLAGS = ("--rudder-filter", "0.6", "--steering-lag", "0")
+"""What ``usv-runtime`` needs, for now, to fly the lag-free SITL motorboat well (README, ArduRover SITL)."""
+SITL_SPEEDUP = 5.0
+"""SITL ``--speedup`` of every SITL test (CI budget: all SITL tests together ≤ 12 min)."""
+
+
+def require_sitl() -> None:
+    reason = sitl_available()
+    if reason:
+        pytest.skip(reason)
+
+
+# --------------------------------------------------------------------------- processes
+def processes() -> dict[int, dict]:
+    """Every process: pid -> {ppid, pgrp, state, cmd} (Linux /proc)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+        except OSError:
+            continue
+        rest = stat[stat.rindex(")") + 2:].split()
+        out[int(entry.name)] = {"state": rest[0], "ppid": int(rest[1]), "pgrp": int(rest[2]), "cmd": cmd}
+    return out
+
+
+def leftovers(before: set[int] = frozenset(), pgids=(), pids=()) -> list[str]:
+    """Processes left behind: children of this process not in ``before``, members of the process
+    groups ``pgids`` and any of ``pids`` still in /proc (zombies included: nobody reaped them)."""
+    me, table = os.getpid(), processes()
+    left = {p for p, info in table.items() if (info["ppid"] == me and p not in before) or info["pgrp"] in pgids}
+    left |= {p for p in pids if p in table}
+    return [f"{p} [{table[p]['state']}] {table[p]['cmd'][:120]}" for p in sorted(left)]
+
+
+def my_children() -> set[int]:
+    me = os.getpid()
+    return {p for p, info in processes().items() if info["ppid"] == me}
+
+
+def spawn(cmd, log: Path, **kw) -> subprocess.Popen:
+    """A child writing to ``log`` that the kernel SIGTERMs if this process dies."""
+    return subprocess.Popen([str(c) for c in cmd], stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"), preexec_fn=_die_with_parent_hook(), **kw)
+
+
+def stop_process(proc: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
+    """SIGINT (the tools write their records and release the boat on it), then SIGKILL."""
+    if proc is None:
+        return
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout_s)
+    if proc.stdout is not None:
+        proc.stdout.close()
+
+
+def tail(path: Path, lines: int = 30) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return "(none)"
+
+
+# --------------------------------------------------------------------------- a mission on SITL
+@dataclass
+class MissionRun:
+    code: int
+    log: list[dict]
+    record: dict
+    mission: Path
+    wall_s: float
+    instance: int
+    work: Path
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def events(self) -> list[str]:
+        return [e["event"] for e in self.log if "event" in e]
+
+    @property
+    def ticks(self) -> list[dict]:
+        return [e for e in self.log if "module" in e]
+
+    def track(self) -> list[tuple[float, float, float, str]]:
+        """The runner's track, (x, y, t, module) per tick that had a decision (as ``runner.track``)."""
+        return [(e["x"], e["y"], e["t"], e["module"]) for e in self.ticks if e.get("phase") is not None
+                and e.get("x") is not None]
+
+    def orbit_cross_track(self) -> dict:
+        start = next(e["mission_start"] for e in self.log if "mission_start" in e)
+        radii = [b.orbit_radius_m for b in load_mission(self.mission).buoys]
+        return orbit_cross_track(self.track(), start["buoy_xy"], radii)
+
+    def closest(self) -> tuple[dict, dict]:
+        """(obstacle id -> closest surface m, buoy id -> closest surface m), the world's truth."""
+        obstacles = {o["id"]: (o.get("closest_approach") or {}).get("surface_m") for o in self.record["obstacles"]}
+        buoys = {b["id"]: (b.get("closest_approach") or {}).get("surface_m") for b in self.record["buoys"]}
+        return obstacles, buoys
+
+    def contacts(self) -> list[str]:
+        obstacles, buoys = self.closest()
+        return sorted(k for k, v in {**obstacles, **buoys}.items() if v is not None and v < C.SAFETY_RADIUS_M)
+
+    def swept_rad(self, buoy_id: str, within_m: float) -> float:
+        """Signed angle (ENU, + counter-clockwise) the true own-ship track sweeps round a buoy
+        while within ``within_m`` of its centre."""
+        b = next(b for b in self.record["buoys"] if b["id"] == buoy_id)
+        total, prev = 0.0, None
+        for _t, x, y, _h in self.record["own_track"]:
+            if math.hypot(x - b["x"], y - b["y"]) > within_m:
+                prev = None
+                continue
+            a = math.atan2(y - b["y"], x - b["x"])
+            if prev is not None:
+                total += (a - prev + math.pi) % (2 * math.pi) - math.pi
+            prev = a
+        return total
+
+    def diagnosis(self) -> str:
+        return (f"exit {self.code} on SITL instance {self.instance}; work {self.work}\n--- runtime events:\n"
+                + "\n".join(self.events[-25:]) + f"\n--- runtime output:\n{tail(self.work / 'runtime.log')}"
+                + f"\n--- world:\n{tail(self.work / 'world.log', 10)}")
+
+
+def _read_log(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:   # a line being written
+            pass
+    return out
+
+
+def fly_on_sitl(work: Path, mission: Path, scenario: Path | None = None, *, runtime_args=(),
+                sitl_params: dict | None = None, link=None, wall_timeout_s: float = 240.0,
+                during=None) -> MissionRun:
+    """ArduRover SITL (own instance, ``SITL_SPEEDUP``), ``usv-sim-world`` on SERIAL1 and
+    ``usv-runtime`` on SERIAL0 (or ``link`` = (its connection, SITL ``--serialN`` devices)),
+    each Zenoh endpoint on its own free port; ``during(log_path)`` is called every 0.2 s while
+    the runtime runs. Bounded by ``wall_timeout_s``; SITL dying mid-run raises ``SitlExited``."""
+    work.mkdir(parents=True, exist_ok=True)
+    mission = Path(mission).resolve()
+    if scenario is None:
+        scenario = work / "scenario.yaml"
+        scenario.write_text(f"mission: {mission}\n")
+    log_path, record_path = work / "runtime-log.jsonl", work / "world.json"
+    zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    connection, serial = link if link is not None else (None, {})
+    world = runtime = None
+    t0 = time.monotonic()
+    with ArduRoverSitl(speedup=SITL_SPEEDUP, workdir=work / "sitl", params=sitl_params, serial=serial) as sitl:
+        try:
+            world = spawn([sys.executable, "-m", "sitl.world_sim", "--scenario", scenario, "--link", sitl.serial1,
+                           "--zenoh-listen", zenoh, "--record", record_path, "--quiet"], work / "world.log")
+            runtime = spawn([sys.executable, "-m", "runtime.app", "--mission", mission, "--link",
+                             connection or sitl.serial0, "--arm", "--zenoh-connect", zenoh, "--position-timeout",
+                             "120", "--log", log_path, *SITL_FLAGS, *runtime_args], work / "runtime.log")
+            deadline = time.monotonic() + wall_timeout_s
+            while runtime.poll() is None:
+                sitl.check_alive()
+                if during is not None:
+                    during(log_path)
+                if time.monotonic() > deadline:
+                    stop_process(runtime)
+                    pytest.fail(f"usv-runtime did not finish within {wall_timeout_s:.0f} s wall on SITL instance "
+                                f"{sitl.instance}\n{tail(work / 'runtime.log')}")
+                time.sleep(0.2)
+        finally:
+            stop_process(runtime)
+            stop_process(world)
+    run = MissionRun(runtime.returncode, _read_log(log_path),
+                     json.loads(record_path.read_text()) if record_path.exists() else {"obstacles": [], "buoys": []},
+                     mission, time.monotonic() - t0, sitl.instance, work)
+    run.extra["pgid"] = sitl.pgid
+    return run
+
+
+def report(capsys, name: str, run: MissionRun) -> dict:
+    """Print the mission's figures past pytest's capture (so CI output shows them)."""
+    xt = run.orbit_cross_track()
+    obstacles, buoys = run.closest()
+    fmt = lambda d: ", ".join(f"{k} {v:.2f} m" if v is not None else f"{k} never spawned" for k, v in d.items())  # noqa: E731
+    rms = "n/a" if xt["rms_m"] is None else f"{xt['rms_m']:.3f} m (max {xt['max_m']:.3f} m)"
+    with capsys.disabled():
+        print(f"\n[sitl] {name}: exit {run.code}, {run.wall_s:.0f} s wall on instance {run.instance}; "
+              f"orbit cross-track RMS {rms}; closest buoy surface {fmt(buoys)}"
+              + (f"; closest vessel surface {fmt(obstacles)}" if obstacles else ""), flush=True)
+    return xt
+
+
+def assert_no_leftovers(before: set[int], run: MissionRun | None = None) -> None:
+    left = leftovers(before, pgids=(run.extra["pgid"],) if run else ())
+    assert not left, f"processes left behind: {left}"
