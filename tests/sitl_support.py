@@ -61,10 +61,13 @@ def processes() -> dict[int, dict]:
 
 def leftovers(before: set[int] = frozenset(), pgids=(), pids=()) -> list[str]:
     """Processes left behind: children of this process not in ``before``, members of the process
-    groups ``pgids`` and any of ``pids`` still in /proc (zombies included: nobody reaped them)."""
+    groups ``pgids`` and any of ``pids`` still in /proc (a zombie counts only when it is our own
+    child, i.e. we never reaped it)."""
     me, table = os.getpid(), processes()
     left = {p for p, info in table.items() if (info["ppid"] == me and p not in before) or info["pgrp"] in pgids}
     left |= {p for p in pids if p in table}
+    # a dead grandchild waiting for init to reap it runs nothing; our own unreaped children count
+    left = {p for p in left if table[p]["state"] != "Z" or table[p]["ppid"] == me}
     return [f"{p} [{table[p]['state']}] {table[p]['cmd'][:120]}" for p in sorted(left)]
 
 
