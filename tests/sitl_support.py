@@ -36,9 +36,16 @@ SITL_SPEEDUP = 5.0
 """SITL ``--speedup`` of every SITL test (CI budget: all SITL tests together ≤ 12 min)."""
 
 
+REQUIRED_ENV = "ARDUROVER_SITL_REQUIRED"
+"""Set (to anything but empty or 0) by .ci/run when the SITL is there: then a missing SITL fails."""
+
+
 def require_sitl() -> None:
+    """Skip with the launcher's reason when no SITL is found; fail instead under ``ARDUROVER_SITL_REQUIRED``."""
     reason = sitl_available()
     if reason:
+        if os.environ.get(REQUIRED_ENV, "") not in ("", "0"):
+            pytest.fail(f"{REQUIRED_ENV} is set but {reason}")
         pytest.skip(reason)
 
 
