@@ -34,7 +34,7 @@ from runtime.manoeuvre import ManoeuvreError, Sample, run_manoeuvre, zigzag
 from runtime.vehicle import VehicleProfile, save_profile
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_NO_RESPONSE = 0, 2, 3, 4
-FIT_STEP_S = 0.1
+FIT_STEP_S = 0.04
 SETTLE_S = 10.0
 MIN_SPEED_MPS = 0.3
 MIN_R_SQUARED = 0.8
@@ -54,9 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--arm", action="store_true", help="arm the vehicle after switching to MANUAL")
     ap.add_argument("--cruise-throttle", type=float, default=LinkConfig.cruise_throttle,
                     help="normalised throttle of the runs and of the missions (default %(default)s)")
-    ap.add_argument("--steering", type=float, default=0.5, help="zig-zag steering, normalised (default %(default)s)")
-    ap.add_argument("--switch-deg", type=float, default=20.0, help="zig-zag switch angle, degrees (default %(default)s)")
-    ap.add_argument("--switches", type=int, default=6, help="zig-zag rudder switches (default %(default)s)")
+    ap.add_argument("--steering", type=float, default=0.3, help="zig-zag steering, normalised (default %(default)s)")
+    ap.add_argument("--switch-deg", type=float, default=30.0, help="zig-zag switch angle, degrees (default %(default)s)")
+    ap.add_argument("--switches", type=int, default=8, help="zig-zag rudder switches (default %(default)s)")
     ap.add_argument("--source-system", type=int, default=255, help="our MAVLink system id (SYSID_MYGCS)")
     ap.add_argument("--connect-timeout", type=float, default=30.0)
     ap.add_argument("--position-timeout", type=float, default=120.0)
