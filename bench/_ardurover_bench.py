@@ -384,10 +384,16 @@ def lap_progress(track_xy: np.ndarray, centre, sense: int) -> np.ndarray:
     return sense * (ang - ang[0])
 
 
-def orbit_figures(track: np.ndarray, centre, radius: float, sense: int, band_m: float = BAND_M) -> dict:
+def orbit_figures(track: np.ndarray, centre, radius: float, sense: int, band_m: float = BAND_M,
+                  lap_time_s: float | None = None) -> dict:
     """The two figures of a row from a (t, x, y, …) track: (a) cross-track RMS |d − R| over the first
     whole lap from the first sample within ``band_m`` of the orbit; (b) RMS from half a lap to two
-    laps after that moment (steady). Laps are angle swept about the centre in the requested sense."""
+    laps after that moment (steady). Laps are angle swept about the centre in the requested
+    sense.
+
+    A row that does not fly two laps in the requested sense after entering the band (ArduRover's
+    counter-clockwise orbits) also gets the same windows by time: ``lap_time_s`` = 2πR / the
+    nominal speed, whole lap [0, T] and steady [T/2, 2T] after band entry (``*_by_time_*``)."""
     out = {"whole_lap_rms_m": None, "steady_rms_m": None, "steady_max_m": None, "speed_mps": None,
            "band_entry_t": None, "laps_flown": 0.0}
     if len(track) < 2:
@@ -411,6 +417,7 @@ def orbit_figures(track: np.ndarray, centre, radius: float, sense: int, band_m: 
     if lap1 is not None:
         out["whole_lap_rms_m"] = float(np.sqrt(np.mean(e[:lap1 + 1] ** 2)))
         out["whole_lap_max_m"] = float(np.max(np.abs(e[:lap1 + 1])))
+        out["lap1_end_t"] = float(seg[lap1, 0])
     a, b = upto(math.pi), upto(4 * math.pi)
     if a is not None and b is not None:
         w = e[a:b + 1]
@@ -423,6 +430,15 @@ def orbit_figures(track: np.ndarray, centre, radius: float, sense: int, band_m: 
             ds = np.hypot(np.diff(seg[a:b + 1, 1]), np.diff(seg[a:b + 1, 2]))
             out["speed_mps"] = float(ds.sum() / max(seg[b, 0] - seg[a, 0], 1e-9))
         out["steady_end_t"] = float(seg[b, 0])
+    if lap_time_s:
+        rel = seg[:, 0] - seg[0, 0]
+        for key, lo, hi in (("whole_lap_by_time_rms_m", 0.0, lap_time_s), ("steady_by_time_rms_m", lap_time_s / 2,
+                                                                              2 * lap_time_s)):
+            w = e[(rel >= lo) & (rel <= hi)]
+            out[key] = float(np.sqrt(np.mean(w ** 2))) if rel[-1] >= hi and w.size else None
+        steady = (rel >= lap_time_s / 2) & (rel <= 2 * lap_time_s)
+        if out["speed_mps"] is None and seg.shape[1] >= 5 and steady.any():
+            out["speed_mps"] = float(np.mean(np.hypot(seg[steady, 3], seg[steady, 4])))
     return out
 
 

@@ -54,6 +54,7 @@ ROWS = ("ours", "circle", "loiter")
 ROW_LABEL = {"ours": "ours (usv-runtime)", "circle": "ArduRover CIRCLE", "loiter": "ArduRover NAV_LOITER_TURNS"}
 SENSE = {"cw": -1, "ccw": +1}          # ENU: counter-clockwise is the positive sense
 TARGETS = {"whole_lap_rms_m": 0.12, "steady_rms_m": 0.05}
+FIGURES = ("whole_lap_rms_m", "steady_rms_m", "steady_max_m", "whole_lap_by_time_rms_m", "steady_by_time_rms_m")
 BUOY_AHEAD_M = 18.0
 
 
@@ -112,8 +113,13 @@ class Session:
                 return
             time.sleep(0.2)
 
+    @property
+    def lap_time_s(self) -> float:
+        return 2 * math.pi * self.args.radius / self.args.speed
+
     def watch_orbit(self, since_s: float, centre, sense: int, max_vehicle_s: float) -> None:
-        """Wait until two laps after band entry (plus a margin) are flown, bounded."""
+        """Wait until two laps after band entry (plus a margin) are flown, or three nominal lap times
+        have passed since band entry (an orbit that does not progress), bounded."""
         v = self.vehicle
         deadline = since_s + max_vehicle_s
         t_wall = time.monotonic() + self.wall(max_vehicle_s)
@@ -121,22 +127,26 @@ class Session:
             fig = B.orbit_figures(v.track(since_s), centre, self.args.radius, sense)
             if fig["steady_rms_m"] is not None and fig["laps_flown"] >= 2.1:
                 return
+            if fig["band_entry_t"] is not None and v.now() - fig["band_entry_t"] >= 3 * self.lap_time_s:
+                return
             time.sleep(0.5)
 
     def row_result(self, kind: str, direction: str, t0: float, t1: float, centre, extra=None) -> dict:
         v, sense = self.vehicle, SENSE[direction]
         track = v.track(t0, t1)
-        fig = B.orbit_figures(track, centre, self.args.radius, sense)
-        truth = B.orbit_figures(v.truth(t0, t1), centre, self.args.radius, sense)
+        fig = B.orbit_figures(track, centre, self.args.radius, sense, lap_time_s=self.lap_time_s)
+        truth = B.orbit_figures(v.truth(t0, t1), centre, self.args.radius, sense, lap_time_s=self.lap_time_s)
+        with v.lock:
+            texts = [(round(t, 2), x) for t, x in v.tel.texts if t0 <= t <= t1]
         res = {"row": kind, "direction": direction, "waves": "on" if self.waves else "off", "centre": list(centre),
-               **fig, "truth": {k: truth[k] for k in ("whole_lap_rms_m", "steady_rms_m", "steady_max_m")},
+               **fig, "truth": {k: truth.get(k) for k in FIGURES}, "vehicle_texts": texts,
                "track": track[:, :3].round(3).tolist(), **(extra or {})}
         if fig.get("band_entry_t") is not None and fig.get("steady_end_t") is not None:
             part = track[(track[:, 0] >= fig["band_entry_t"]) & (track[:, 0] <= fig["steady_end_t"]), 1:3]
             res["fit_centre"], res["fit_radius_m"] = B.fit_circle(part) if len(part) > 10 else (None, None)
-        self.log(f"    {ROW_LABEL[kind]:28s} {direction:3s}: whole lap {_m(fig['whole_lap_rms_m'])}, "
-                 f"steady {_m(fig['steady_rms_m'])} (max {_m(fig['steady_max_m'])}), "
-                 f"{_f(fig['speed_mps'], 'm/s')}, {fig['laps_flown']:.2f} laps from band entry")
+        self.log(f"    {ROW_LABEL[kind]:28s} {direction:3s}: whole lap {_fig(fig, 'whole_lap')}, "
+                 f"steady {_fig(fig, 'steady')} (max {_m(fig['steady_max_m'])}), "
+                 f"{_f(fig['speed_mps'], 'm/s')}, {fig['laps_flown']:.2f} laps from band entry", flush=True)
         return res
 
     # ---------------------------------------------------------------- rows
@@ -176,13 +186,20 @@ class Session:
         try:
             rows = [json.loads(ln) for ln in (run / "log.jsonl").read_text().splitlines() if ln.strip()]
             tr = np.array([(r["t"], r["x"], r["y"]) for r in rows if r.get("x") is not None], float)
-            log_fig = B.orbit_figures(tr, buoy, a.radius, SENSE[direction]) if len(tr) else None
+            log_fig = (B.orbit_figures(tr, buoy, a.radius, SENSE[direction], lap_time_s=self.lap_time_s)
+                       if len(tr) else None)
+            events = [(round(r["t"], 2), r["event"]) for r in rows if "event" in r and isinstance(r.get("t"), float)]
+            blind = sum(1 for r in rows if r.get("module") == "blind")
         except (OSError, ValueError, KeyError):
-            pass
+            events, blind = [], None
         res = self.row_result("ours", direction, t0, t1, buoy, {
             "exit_code": code, "command": [str(c) for c in cmd], "runtime_log": str(run / "log.jsonl"),
-            "from_runtime_log": None if log_fig is None else
-            {k: log_fig[k] for k in ("whole_lap_rms_m", "steady_rms_m", "steady_max_m")}})
+            "runtime_events": events, "blind_ticks": blind,
+            "re_approaches": sum("re-approaching" in e for _t, e in events),
+            "keep_out_turns": sum(e.startswith("keep-out: the") for _t, e in events),
+            "from_runtime_log": None if log_fig is None else {k: log_fig.get(k) for k in FIGURES}})
+        self.log(f"      usv-runtime exit {code}; blind ticks {blind}, re-approaches {res['re_approaches']}, "
+                 f"keep-out turns {res['keep_out_turns']}")
         if code != 0:
             tail = (run / "runtime.log").read_text(errors="replace")[-600:]
             self.log(f"      usv-runtime exit {code}; {run / 'runtime.log'}:\n{tail}")
@@ -227,6 +244,15 @@ def _m(v):
     return "—" if v is None else f"{v:.3f} m"
 
 
+def _fig(fig: dict, name: str) -> str:
+    """A lap-based figure, else the same window by time, marked †; — if neither."""
+    if fig.get(f"{name}_rms_m") is not None:
+        return _m(fig[f"{name}_rms_m"])
+    if fig.get(f"{name}_by_time_rms_m") is not None:
+        return _m(fig[f"{name}_by_time_rms_m"]) + " †"
+    return "—"
+
+
 def _f(v, unit):
     return "—" if v is None else f"{v:.2f} {unit}"
 
@@ -243,12 +269,13 @@ def summarise(results: list[dict]) -> list[dict]:
     rows = []
     for (waves, direction, kind), rs in groups.items():
         rows.append({"waves": waves, "direction": direction, "row": kind, "runs": len(rs),
-                     **{k: _median([r.get(k) for r in rs]) for k in
-                        ("whole_lap_rms_m", "steady_rms_m", "steady_max_m", "speed_mps")},
-                     "truth_steady_rms_m": _median([r["truth"]["steady_rms_m"] for r in rs]),
+                     **{k: _median([r.get(k) for r in rs]) for k in (*FIGURES, "speed_mps", "laps_flown")},
+                     "truth": {k: _median([r["truth"].get(k) for r in rs]) for k in FIGURES},
                      "all_whole_lap_rms_m": [r.get("whole_lap_rms_m") for r in rs],
                      "all_steady_rms_m": [r.get("steady_rms_m") for r in rs],
-                     "exit_codes": [r.get("exit_code") for r in rs if r["row"] == "ours"]})
+                     "exit_codes": [r.get("exit_code") for r in rs if r["row"] == "ours"],
+                     "blind_ticks": [r.get("blind_ticks") for r in rs if r["row"] == "ours"],
+                     "re_approaches": [r.get("re_approaches") for r in rs if r["row"] == "ours"]})
     order = {k: i for i, k in enumerate(ROWS)}
     rows.sort(key=lambda r: (r["waves"] != "off", r["direction"] != "cw", order[r["row"]]))
     return rows
@@ -257,17 +284,25 @@ def summarise(results: list[dict]) -> list[dict]:
 def markdown(rows: list[dict], command: str, repeats: int) -> str:
     med = " (median of %d)" % repeats if repeats > 1 else ""
     out = [f"`{command}`", "",
-           f"| waves | sense | row | whole first lap RMS{med} | steady RMS, ½ → 2 laps{med} | steady max | speed |",
-           "|---|---|---|---|---|---|---|"]
+           f"| waves | sense | row | whole first lap RMS{med} | steady RMS, ½ → 2 laps{med} | steady max | "
+           "steady RMS, true position | laps flown | speed |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         mark = ""
-        if r["row"] == "ours" and r["whole_lap_rms_m"] is not None and r["steady_rms_m"] is not None:
-            ok = r["whole_lap_rms_m"] <= TARGETS["whole_lap_rms_m"] and r["steady_rms_m"] <= TARGETS["steady_rms_m"]
+        if r["row"] == "ours":
+            ok = all(r[k] is not None and r[k] <= TARGETS[k] for k in TARGETS)
             mark = " ✓" if ok else " ✗"
-        out.append(f"| {r['waves']} | {r['direction']} | {ROW_LABEL[r['row']]}{mark} | {_m(r['whole_lap_rms_m'])} | "
-                   f"{_m(r['steady_rms_m'])} | {_m(r['steady_max_m'])} | {_f(r['speed_mps'], 'm/s')} |")
+        out.append(f"| {r['waves']} | {r['direction']} | {ROW_LABEL[r['row']]}{mark} | {_fig(r, 'whole_lap')} | "
+                   f"{_fig(r, 'steady')} | {_m(r['steady_max_m'])} | {_fig(r['truth'], 'steady')} | "
+                   f"{_f(r['laps_flown'], '')}| {_f(r['speed_mps'], 'm/s')} |")
     out += ["", f"Targets for ours: whole lap ≤ {TARGETS['whole_lap_rms_m']} m, steady ≤ {TARGETS['steady_rms_m']} m "
-            "(✓ both met, ✗ not)."]
+            "(✓ both met, ✗ not). Laps: angle swept about the centre in the requested sense from the first "
+            "sample within 1.5 m of the orbit to the end of the row. † the row did not fly the laps in that "
+            "sense: the same window by time (one lap = 2πR / 2 m/s after band entry)."]
+    for r in rows:
+        if r["row"] == "ours":
+            out.append(f"Ours, waves {r['waves']}, {r['direction']}: usv-runtime exit {r['exit_codes']}, "
+                       f"re-approaches {r['re_approaches']}, radar-stale (blind) ticks {r['blind_ticks']}.")
     return "\n".join(out)
 
 
@@ -282,20 +317,18 @@ def draw_png(results: list[dict], radius: float, path: Path) -> None:
         ch = Chart(np.array([c - radius - 2.5, c + radius + 2.5]), size_px=360, margin_px=20, pad_m=0.0, header_px=40)
         ch.grid(1.0)
         tr = np.array(r["track"]).reshape(-1, 3)
-        t_in, t_end = r.get("band_entry_t"), r.get("steady_end_t")
+        t = tr[:, 0]
+        t_in, t_lap, t_end = (r.get(k) or math.inf for k in ("band_entry_t", "lap1_end_t", "steady_end_t"))
         near = np.hypot(tr[:, 1] - c[0], tr[:, 2] - c[1]) <= radius + 2.5
-        if t_in is not None:
-            pre, post = tr[tr[:, 0] <= t_in], tr[tr[:, 0] >= t_in]
-            if t_end is not None:
-                post = post[post[:, 0] <= t_end]
-            ch.polyline(pre[near[tr[:, 0] <= t_in], 1:3], colours["approach"], 1)
-            ch.polyline(post[:, 1:3], colours["steady"], 1)
-        else:
-            ch.polyline(tr[near, 1:3], colours["approach"], 1)
+        ch.polyline(tr[near & (t <= t_in), 1:3], colours["approach"], 1)
+        ch.polyline(tr[(t >= t_in) & (t <= t_lap), 1:3], colours["lap"], 1)
+        ch.polyline(tr[(t >= t_lap) & (t <= t_end), 1:3], colours["steady"], 1)
         ch.circle(c, radius, BUOY_COLOUR, 1)
         ch.circle(c, 0.15, BUOY_COLOUR, -1)
         ch.text(f"{ROW_LABEL[r['row']]}, {r['direction']}, waves {r['waves']}", (8, 16), (0, 0, 0), 0.45)
         ch.text(f"lap {_m(r.get('whole_lap_rms_m'))}  steady {_m(r.get('steady_rms_m'))}", (8, 34), (60, 60, 60), 0.42)
+        ch.legend([("approach", colours["approach"]), ("first lap", colours["lap"]), ("to 2 laps", colours["steady"])],
+                  top_left=(ch.size - 110, 56))
         panels.append(ch.image)
     if not panels:
         return
@@ -392,7 +425,7 @@ def main(argv=None) -> int:
                                          "targets": TARGETS, "rows": rows, "runs": results}, indent=1))
         print(f"wrote {args.json}")
     if args.png and results:
-        draw_png(results, args.radius, args.png)
+        draw_png([r for r in results if r.get("repeat") == 0], args.radius, args.png)   # the first repeat
         print(f"wrote {args.png}")
     return code
 
