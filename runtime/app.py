@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "that flies it, else the mission's buoys and no traffic)")
     sim.add_argument("--speedup", type=float, help="simulation clock speed-up (default 5)")
     sim.add_argument("--hull", choices=("ours", "ardurover"), help="mock autopilot hull preset (default ours)")
+    sim.add_argument("--hull-param", action="append", default=[], metavar="KEY=VALUE",
+                     help="a parameter of the ours hull, e.g. yaw_time_constant_s=1.5 (usv-mock-autopilot --hull-param)")
     sim.add_argument("--out-dir", type=Path, help="folder for the mission PNG, log and figures (default out/)")
     sim.add_argument("--link-faults", metavar="SPEC", default="",
                      help="put the fault-injecting proxy on the MAVLink link, e.g. drop=0.1,delay_ms=100,jitter_ms=50,"

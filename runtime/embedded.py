@@ -228,7 +228,8 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     log_path = settings.log or out_dir / "mission-log.jsonl"
     if settings.log is None and log_path.exists():
         log_path.unlink()
-    sim = EmbeddedWorld(scenario, work, speedup, args.hull or "ours", link_faults, radar_faults)
+    sim = EmbeddedWorld(scenario, work, speedup, args.hull or "ours", link_faults, radar_faults,
+                        mock_args=tuple(a for kv in args.hull_param for a in ("--hull-param", kv)))
     faults = "; ".join(f for f in (link_faults and f"link faults {link_faults}",
                                    radar_faults and f"radar faults {radar_faults}") if f)
     print(f"usv-runtime: embedded simulator at {speedup:g}x: mock autopilot -> udp 127.0.0.1:{sim.p_runtime}"

@@ -54,6 +54,7 @@ from sitl.autopilot_shell import MockAutopilot, normalise_endpoint
 from sitl.autopilot_telemetry import (FLIGHT_SW_VERSION, MESSAGE_IDS, MESSAGE_NAMES, SEV_CRITICAL, SEV_INFO,
                                       SEV_NOTICE, SEV_WARNING, STREAMS, LinkState, Out, TelemetryStreams)
 from sitl.autopilot_vehicle import FIRMWARE_TEXT, PREARM_DISPLAY_PERIOD_S, PREARM_NOT_READY, Vehicle
+from sitl.vessel import VesselParams, parse_overrides
 
 M = mavlink
 
@@ -102,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="initial heading, degrees clockwise from north (default 0)")
     ap.add_argument("--wind", type=lambda s: _pair(s, "--wind"), default=(0.0, 0.0), metavar="SPEED,DIR_DEG",
                     help="wind m/s and the compass direction it comes from (ours hull only)")
+    ap.add_argument("--hull-param", action="append", default=[], metavar="KEY=VALUE",
+                    help="a parameter of the ours hull (sitl/vessel.py VesselParams), e.g. yaw_time_constant_s=1.5; "
+                         "repeatable")
     ap.add_argument("--ready-after", type=float, default=None, metavar="S",
                     help="sim seconds of simulated GPS/EKF settling before arming is accepted "
                          f"(default {READY_AFTER_DEFAULT_S['ours']:g} for ours, "
@@ -143,11 +147,20 @@ def main(argv: list[str] | None = None) -> int:
         except SigningKeyError as e:
             print(f"usv-mock-autopilot: --signing-key: {e}", file=sys.stderr)
             return 2
+    try:
+        hull_params = parse_overrides(args.hull_param)
+    except ValueError as e:
+        print(f"usv-mock-autopilot: --hull-param: {e}", file=sys.stderr)
+        return 2
+    if hull_params and args.hull != "ours":
+        print("usv-mock-autopilot: --hull-param sets the ours hull's parameters", file=sys.stderr)
+        return 2
     cfg = VehicleConfig(hull=args.hull, home_lat_deg=args.home[0], home_lon_deg=args.home[1],
                         heading_deg=args.heading, wind_speed_mps=args.wind[0], wind_from_deg=args.wind[1],
                         ready_after_s=args.ready_after, init_time_s=args.init_time, initial_mode=args.initial_mode,
                         position_before_ready=args.position_before_ready, stream_rate_hz=args.stream_rate,
-                        speedup=args.speedup, sysid=args.sysid)
+                        speedup=args.speedup, sysid=args.sysid,
+                        vessel_params=VesselParams().replace(**hull_params) if hull_params else None)
     vehicle = Vehicle(cfg)
     shell = MockAutopilot(vehicle, endpoints, physics_hz=args.physics_hz, duration_s=args.duration,
                           log_path=args.log, out=lambda s: print(s, flush=True), signing_key=signing_key)

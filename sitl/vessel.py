@@ -116,6 +116,22 @@ class VesselParams:
         return dataclasses.replace(self, **changes)
 
 
+def parse_overrides(pairs: list[str]) -> dict[str, float]:
+    """``["key=value", ...]`` → {field: float} for :meth:`VesselParams.replace`; unknown fields raise ValueError."""
+    fields = {f.name for f in dataclasses.fields(VesselParams)}
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip()
+        if not sep or key not in fields:
+            raise ValueError(f"bad hull override {pair!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"bad hull override {pair!r}: {value!r} is not a number") from None
+    return out
+
+
 @dataclass
 class VesselRandomisation:
     """Uniform ranges for domain randomisation (low, high); ``None`` keeps the nominal value.

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -11,6 +10,7 @@ import numpy as np
 
 from runtime import constants as C
 from sitl import vessel as V
+from sitl.vessel import parse_overrides  # noqa: F401  (re-exported: usv-eval's --vessel-override)
 from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, NavVecEnv
 
 
@@ -100,19 +100,3 @@ def apply_overrides(env: NavVecEnv, overrides: dict[str, float]) -> None:
         if key == "hull_speed_mps":
             env.state[:, V.U] *= value / np.asarray(arr, float)
         arr[...] = value
-
-
-def parse_overrides(pairs: list[str]) -> dict[str, float]:
-    """``["key=value", ...]`` → {field: float}; unknown VesselParams fields raise ValueError."""
-    fields = {f.name for f in dataclasses.fields(V.VesselParams)}
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        key = key.strip()
-        if not sep or key not in fields:
-            raise ValueError(f"bad --vessel-override {pair!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise ValueError(f"bad --vessel-override {pair!r}: {value!r} is not a number") from None
-    return out
