@@ -31,6 +31,13 @@ into the same autopilot loop (:class:`Hull`):
     It is integrated with explicit sub-steps of at most 5 ms (the source integrates at
     its frame rate the same way).
 
+    Held to a real ArduRover V4.7.0-dev SITL motorboat by ``tests/test_ardurover_traces.py``
+    (traces in ``tests/data/ardurover/``, waves off): in steady turns the yaw rate agrees to
+    0.2 % and the speed to about 1.5 %. The SITL's yaw rate follows a steering change with a
+    lag of about 0.08 s (with 4 % overshoot) that this preset, lag-free like the source's
+    equations, does not have; :attr:`ArduRoverBoatParams.yaw_lag_s` (default 0) models it
+    as a first-order lag.
+
 ArduRover's RC → servo arithmetic in MANUAL (:func:`rc_to_control_in`,
 :func:`control_to_servo`, :func:`manual_rc_to_servo`) lives here too: it is what turns an
 RC override into the servo outputs these hulls consume, and it is reproduced with
@@ -134,6 +141,9 @@ class ArduRoverBoatParams:
     """Thrust per µs of servo 3 above 1500 (the source's ``(throttle_out − 1500)·0.1``)."""
     hull_drag_n_per_mps2: float = 0.5
     """Quadratic hull drag ``0.5·v²``."""
+    yaw_lag_s: float = 0.0
+    """First-order lag of the yaw rate behind ``2·v/d`` (s); 0: the source's instant response.
+    Against the SITL traces 0.08 s fits best (zig-zag yaw-rate RMS 0.23 → 0.08 rad/s)."""
     max_substep_s: float = 0.005
 
 
@@ -179,16 +189,20 @@ def ardurover_step(state, servo1_us, servo3_us, dt_s, p: ArduRoverBoatParams = A
         np.broadcast_to(np.clip(np.asarray(servo3_us, dtype=float), 1000.0, 2000.0), (n,)) - 1500.0)
     substeps = max(1, int(math.ceil(dt_s / p.max_substep_s - 1e-9)))
     h = dt_s / substeps
-    x, y, psi, u = (state[:, i].copy() for i in (0, 1, 2, 3))
+    x, y, psi, u, r = (state[:, i].copy() for i in (0, 1, 2, 3, 5))
     # yaw rate per unit speed, ENU (counter-clockwise): the NED rate 2·v/d changes sign
     r_per_speed = yaw_rate_ned_to_enu(np.asarray(ardurover_yaw_rate_ned_rps(s, 1.0, p), dtype=float))
+    follow = 1.0 - math.exp(-h / p.yaw_lag_s) if p.yaw_lag_s > 0 else 1.0
     for _ in range(substeps):
         # As in Sailboat::update: yaw from the current speed, then speed, then position.
-        psi = psi + r_per_speed * u * h
+        r = r + (r_per_speed * u - r) * follow
+        psi = psi + r * h
         u = u + (force - p.hull_drag_n_per_mps2 * u * np.abs(u)) / p.mass_kg * h
         x = x + u * np.cos(psi) * h
         y = y + u * np.sin(psi) * h
-    return np.stack([x, y, wrap_angle(psi), u, np.zeros(n), r_per_speed * u], axis=-1)
+    if p.yaw_lag_s <= 0:
+        r = r_per_speed * u      # lag-free: the yaw rate of the new speed
+    return np.stack([x, y, wrap_angle(psi), u, np.zeros(n), r], axis=-1)
 
 
 # ------------------------------------------------------------- the Hull interface
