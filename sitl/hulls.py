@@ -34,9 +34,9 @@ into the same autopilot loop (:class:`Hull`):
     Held to a real ArduRover V4.7.0-dev SITL motorboat by ``tests/test_ardurover_traces.py``
     (traces in ``tests/data/ardurover/``, waves off): in steady turns the yaw rate agrees to
     0.2 % and the speed to about 1.5 %. The SITL's yaw rate follows a steering change with a
-    lag of about 0.08 s (with 4 % overshoot) that this preset, lag-free like the source's
-    equations, does not have; :attr:`ArduRoverBoatParams.yaw_lag_s` (default 0) models it
-    as a first-order lag.
+    lag of about 0.08 s (with 4 % overshoot), which the source's equations do not have:
+    :attr:`ArduRoverBoatParams.yaw_lag_s` models it as a first-order lag fitted to the
+    traces (0 gives the source's instant response).
 
 ArduRover's RC → servo arithmetic in MANUAL (:func:`rc_to_control_in`,
 :func:`control_to_servo`, :func:`manual_rc_to_servo`) lives here too: it is what turns an
@@ -141,9 +141,9 @@ class ArduRoverBoatParams:
     """Thrust per µs of servo 3 above 1500 (the source's ``(throttle_out − 1500)·0.1``)."""
     hull_drag_n_per_mps2: float = 0.5
     """Quadratic hull drag ``0.5·v²``."""
-    yaw_lag_s: float = 0.0
-    """First-order lag of the yaw rate behind ``2·v/d`` (s); 0: the source's instant response.
-    Against the SITL traces 0.08 s fits best (zig-zag yaw-rate RMS 0.23 → 0.08 rad/s)."""
+    yaw_lag_s: float = 0.08
+    """First-order lag of the yaw rate behind ``2·v/d`` (s), fitted to the SITL traces (zig-zag
+    yaw-rate RMS 0.23 rad/s lag-free, 0.08 rad/s with it); 0: the source's instant response."""
     max_substep_s: float = 0.005
 
 

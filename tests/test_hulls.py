@@ -76,24 +76,30 @@ def test_ardurover_yaw_rate_sign_positive_steering_turns_clockwise():
     hull = H.make_hull("ardurover")
     moving, _ = run(hull, 1500, 1570, 10.0)             # heading north (MAVLink yaw 0) at 3.7 m/s
     assert heading_enu_to_ned(moving[0, PSI]) == pytest.approx(0.0, abs=1e-12)
-    state, _ = run(hull, 1750, 1570, 0.5, state=moving)
+    state, _ = run(hull, 1750, 1570, 0.6, state=moving)   # 0.6 s: 7.5 of the yaw lag's 0.08 s time constants
     assert state[0, R] < 0                                # ENU: clockwise is negative
     assert 0 < heading_enu_to_ned(state[0, PSI]) < 1.5    # NED yaw grows: turned right, towards east
     assert state[0, X] > 0                                # ... and moved east of the track
     # yaw rate 360·v/(π·d) °/s at s = 0.5
     speed = state[0, U]
     d = 1.8 * math.sin(math.radians(35)) / math.sin(math.radians(17.5))
-    assert -state[0, R] == pytest.approx(math.radians(360 * speed / (math.pi * d)), rel=1e-6)
+    assert -state[0, R] == pytest.approx(math.radians(360 * speed / (math.pi * d)), rel=1e-3)
     assert H.ardurover_yaw_rate_ned_rps(-0.5, speed) == pytest.approx(-H.ardurover_yaw_rate_ned_rps(0.5, speed))
 
 
-def test_ardurover_is_lag_free_and_does_not_turn_at_rest():
+def test_ardurover_turns_after_its_measured_lag_and_does_not_turn_at_rest():
     hull = H.make_hull("ardurover")
     state, _ = run(hull, 2000, 1500, 2.0)
     assert state[0, R] == 0 and state[0, PSI] == pytest.approx(hull.make_state()[0, PSI])
     moving, _ = run(hull, 1500, 1570, 20.0)
     turned = hull.step(moving, 2000, 1570, 0.02)
-    assert 2.0 * turned[0, U] / abs(turned[0, R]) == pytest.approx(1.8, rel=1e-6)   # full rate at once
+    steady_r = 2.0 * turned[0, U] / 1.8                  # full steering: the 1.8 m circle, 2·v/d
+    # first order with T = 0.08 s (fitted to ArduRover SITL traces): 1 − e^(−0.02/0.08) after 0.02 s
+    assert abs(turned[0, R]) / steady_r == pytest.approx(1.0 - math.exp(-0.02 / 0.08), rel=1e-3)
+    settled, _ = run(hull, 2000, 1570, 1.0, state=turned)
+    assert 2.0 * settled[0, U] / abs(settled[0, R]) == pytest.approx(1.8, rel=1e-4)
+    at_once = H.ardurover_step(moving, 2000, 1570, 0.02, H.ArduRoverBoatParams(yaw_lag_s=0.0))
+    assert 2.0 * at_once[0, U] / abs(at_once[0, R]) == pytest.approx(1.8, rel=1e-6)   # the source's equations
 
 
 def test_ardurover_quadratic_coast_down():
