@@ -262,6 +262,16 @@ def _median(vals):
     return statistics.median(vals) if vals else None
 
 
+def _medians(runs: list[dict]) -> dict:
+    """Medians of each figure over the repeats: the lap-based figure only when every repeat has it
+    (else None, and the by-time figure stands for the row), so one row never mixes the two."""
+    out = {}
+    for k in FIGURES:
+        vals = [r.get(k) for r in runs]
+        out[k] = None if any(v is None for v in vals) else statistics.median(vals)
+    return out
+
+
 def summarise(results: list[dict]) -> list[dict]:
     groups = {}
     for r in results:
@@ -269,8 +279,8 @@ def summarise(results: list[dict]) -> list[dict]:
     rows = []
     for (waves, direction, kind), rs in groups.items():
         rows.append({"waves": waves, "direction": direction, "row": kind, "runs": len(rs),
-                     **{k: _median([r.get(k) for r in rs]) for k in (*FIGURES, "speed_mps", "laps_flown")},
-                     "truth": {k: _median([r["truth"].get(k) for r in rs]) for k in FIGURES},
+                     **_medians(rs), **{k: _median([r.get(k) for r in rs]) for k in ("speed_mps", "laps_flown")},
+                     "truth": _medians([r["truth"] for r in rs]),
                      "all_whole_lap_rms_m": [r.get("whole_lap_rms_m") for r in rs],
                      "all_steady_rms_m": [r.get("steady_rms_m") for r in rs],
                      "exit_codes": [r.get("exit_code") for r in rs if r["row"] == "ours"],
@@ -306,7 +316,7 @@ def markdown(rows: list[dict], command: str, repeats: int) -> str:
     return "\n".join(out)
 
 
-def draw_png(results: list[dict], radius: float, path: Path) -> None:
+def draw_png(results: list[dict], radius: float, lap_time_s: float, path: Path) -> None:
     import cv2
     from runtime.plot import BUOY_COLOUR, Chart
 
@@ -318,7 +328,11 @@ def draw_png(results: list[dict], radius: float, path: Path) -> None:
         ch.grid(1.0)
         tr = np.array(r["track"]).reshape(-1, 3)
         t = tr[:, 0]
-        t_in, t_lap, t_end = (r.get(k) or math.inf for k in ("band_entry_t", "lap1_end_t", "steady_end_t"))
+        t_in = r.get("band_entry_t") or math.inf
+        if r.get("steady_end_t") is not None:   # the lap-based windows, else the same windows by time
+            t_lap, t_end = r.get("lap1_end_t"), r["steady_end_t"]
+        else:
+            t_lap, t_end = t_in + lap_time_s, t_in + 2 * lap_time_s
         near = np.hypot(tr[:, 1] - c[0], tr[:, 2] - c[1]) <= radius + 2.5
         ch.polyline(tr[near & (t <= t_in), 1:3], colours["approach"], 1)
         ch.polyline(tr[(t >= t_in) & (t <= t_lap), 1:3], colours["lap"], 1)
@@ -326,7 +340,7 @@ def draw_png(results: list[dict], radius: float, path: Path) -> None:
         ch.circle(c, radius, BUOY_COLOUR, 1)
         ch.circle(c, 0.15, BUOY_COLOUR, -1)
         ch.text(f"{ROW_LABEL[r['row']]}, {r['direction']}, waves {r['waves']}", (8, 16), (0, 0, 0), 0.45)
-        ch.text(f"lap {_m(r.get('whole_lap_rms_m'))}  steady {_m(r.get('steady_rms_m'))}", (8, 34), (60, 60, 60), 0.42)
+        ch.text(f"lap {_fig(r, 'whole_lap')}  steady {_fig(r, 'steady')}", (8, 34), (60, 60, 60), 0.42)
         ch.legend([("approach", colours["approach"]), ("first lap", colours["lap"]), ("to 2 laps", colours["steady"])],
                   top_left=(ch.size - 110, 56))
         panels.append(ch.image)
@@ -425,7 +439,8 @@ def main(argv=None) -> int:
                                          "targets": TARGETS, "rows": rows, "runs": results}, indent=1))
         print(f"wrote {args.json}")
     if args.png and results:
-        draw_png([r for r in results if r.get("repeat") == 0], args.radius, args.png)   # the first repeat
+        draw_png([r for r in results if r.get("repeat") == 0], args.radius, 2 * math.pi * args.radius / args.speed,
+                 args.png)   # the first repeat
         print(f"wrote {args.png}")
     return code
 
