@@ -414,6 +414,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
+    signal.signal(signal.SIGINT, signal.default_int_handler)   # Ctrl-C, even when started in the background
     command = "python bench/bench_ardurover_orbit.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     t0 = time.monotonic()
     results = []
@@ -422,7 +423,7 @@ def main(argv=None) -> int:
         for w in args.waves_list:
             fly_session(args, w == "on", results)
     except (KeyboardInterrupt, Interrupted) as e:
-        print(f"interrupted ({e or 'SIGINT'}): every SITL and child process stopped", file=sys.stderr)
+        print(f"interrupted ({str(e) or 'SIGINT'}): every SITL and child process stopped", file=sys.stderr)
         code = 130
     except Exception:  # noqa: BLE001 - report what was measured before the failure
         traceback.print_exc()
