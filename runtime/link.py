@@ -287,7 +287,10 @@ class VehicleLink:
         return steer_pwm, thr_pwm
 
     def release_rc(self) -> None:
-        """Hand the channels back to the pilot's RC (0 releases channels 1–8)."""
+        """Hand the channels back to the pilot's RC (0 releases channels 1–8); nothing to hand
+        back before a vehicle was found."""
+        if self.target_system is None:
+            return
         channels = [UINT16_IGNORE] * 8
         channels[self.cfg.steering_channel - 1] = 0
         channels[self.cfg.throttle_channel - 1] = 0

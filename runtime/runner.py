@@ -418,6 +418,9 @@ class MissionRunner:
 
     def shutdown(self) -> None:
         """Release the overrides and ask for HOLD (best effort, bounded)."""
+        if self.link.target_system is None:
+            self.event(self.mission_time_s(), "no vehicle was found: nothing to release")
+            return
         try:
             self.link.release_rc()
             self.link.set_mode(ARDUROVER_MODES["HOLD"], timeout_s=3.0)

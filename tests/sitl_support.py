@@ -1,7 +1,5 @@
 """Shared helpers of the ArduRover SITL tests (tests/test_sitl_*.py).
 
-* :data:`SITL_FLAGS`: the runtime flags that fly the SITL motorboat well, in ONE place (to be
-  removed once the bare ``usv-runtime`` command flies it);
 * :func:`require_sitl`: skip with the launcher's reason when no binary or parameter files;
 * :func:`processes` / :func:`leftovers`: what a test left running (read from /proc);
 * :func:`spawn` / :func:`stop_process`: child processes that die with the test process;
@@ -30,8 +28,6 @@ from runtime.mission import load_mission
 from sitl.ardurover import ArduRoverSitl, sitl_available
 
 ROOT = Path(__file__).resolve().parents[1]
-SITL_FLAGS = ("--rudder-filter", "0.6", "--steering-lag", "0")
-"""What ``usv-runtime`` needs, for now, to fly the lag-free SITL motorboat well (README, ArduRover SITL)."""
 SITL_SPEEDUP = 5.0
 """SITL ``--speedup`` of every SITL test (CI budget: all SITL tests together ≤ 12 min)."""
 
@@ -151,20 +147,24 @@ class MissionRun:
         obstacles, buoys = self.closest()
         return sorted(k for k, v in {**obstacles, **buoys}.items() if v is not None and v < C.SAFETY_RADIUS_M)
 
-    def swept_rad(self, buoy_id: str, within_m: float) -> float:
-        """Signed angle (ENU, + counter-clockwise) the true own-ship track sweeps round a buoy
-        while within ``within_m`` of its centre."""
+    def swept_rad(self, buoy_id: str, within_m: float, sense: float = 1.0) -> float:
+        """The largest angle the true own-ship track sweeps round a buoy in one sense (``sense``
+        +1: counter-clockwise, ENU; −1: clockwise), in one stretch of track within ``within_m``
+        of its centre, counted from the stretch's turning-back point (a lap the other way first,
+        before the runtime mirrored its circle policy, does not cancel a lap flown after it)."""
         b = next(b for b in self.record["buoys"] if b["id"] == buoy_id)
-        total, prev = 0.0, None
+        best, total, low, prev = 0.0, 0.0, 0.0, None
         for _t, x, y, _h in self.record["own_track"]:
             if math.hypot(x - b["x"], y - b["y"]) > within_m:
-                prev = None
+                total, low, prev = 0.0, 0.0, None
                 continue
             a = math.atan2(y - b["y"], x - b["x"])
             if prev is not None:
-                total += (a - prev + math.pi) % (2 * math.pi) - math.pi
+                total += sense * ((a - prev + math.pi) % (2 * math.pi) - math.pi)
+                low = min(low, total)
+                best = max(best, total - low)
             prev = a
-        return total
+        return best
 
     def diagnosis(self) -> str:
         return (f"exit {self.code} on SITL instance {self.instance}; work {self.work}\n--- runtime events:\n"
@@ -207,7 +207,7 @@ def fly_on_sitl(work: Path, mission: Path, scenario: Path | None = None, *, runt
                            "--zenoh-listen", zenoh, "--record", record_path, "--quiet"], work / "world.log")
             runtime = spawn([sys.executable, "-m", "runtime.app", "--mission", mission, "--link",
                              connection or sitl.serial0, "--arm", "--zenoh-connect", zenoh, "--position-timeout",
-                             "120", "--log", log_path, *SITL_FLAGS, *runtime_args], work / "runtime.log")
+                             "120", "--log", log_path, *runtime_args], work / "runtime.log")
             deadline = time.monotonic() + wall_timeout_s
             while runtime.poll() is None:
                 sitl.check_alive()

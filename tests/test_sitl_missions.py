@@ -2,11 +2,11 @@
 
 Each test starts its own SITL (a free instance, ``sitl_support.SITL_SPEEDUP``), ``usv-sim-world``
 on SERIAL1 (5762 + 10·I) with ``--record`` and the runtime on SERIAL0 (the link-cut test: on a
-UDP SERIAL2 through a fault proxy), with :data:`sitl_support.SITL_FLAGS`. Skipped, with the
+UDP SERIAL2 through a fault proxy), with the bare command: no steering flags, no vehicle
+profile — the runtime identifies the boat's steering in flight. Skipped, with the
 reason, when no ArduRover SITL is found (``ARDUROVER_SITL`` / ``ARDUROVER_DEFAULTS``).
 
-Wall times (5x) on the development machine are in the docstrings; each test's timeout is set
-with room for a loaded CI machine.
+Each test's timeout is set with room for a loaded CI machine.
 """
 
 from __future__ import annotations

@@ -25,7 +25,8 @@ from runtime.decide.plan import BoatState, DecideConfig, KeepOutTurn, MissionPla
 
 DEAD_AHEAD_M = 0.5
 """A course passing a buoy's centre closer than this has it dead ahead: the keep-out turns the
-way the boat already turns (a swing under way clears sooner than one reversed)."""
+way the boat already turns (a swing under way clears sooner than one reversed) — unless the
+buoy lies inside the circle that turn describes, which the swing would only go round."""
 
 
 def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: float, lookahead_m: float,
@@ -46,11 +47,25 @@ def keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, buoys_xy, pass_m: f
             rel = centre - np.asarray(boat_xy, float)
             side = float(velocity_xy[0] * rel[1] - velocity_xy[1] * rel[0])   # + : buoy to port
             if (passing < DEAD_AHEAD_M and abs(yaw_rate_rps) > 0.05) or side == 0.0:
-                sign = 1.0 if yaw_rate_rps >= 0.0 else -1.0      # dead ahead: keep turning the way it turns
+                sign = 1.0 if yaw_rate_rps >= 0.0 else -1.0      # dead ahead: keep turning the way it turns,
+                if inside_turn(boat_xy, velocity_xy, yaw_rate_rps, centre):   # or out of the circle round it
+                    sign = -sign
             else:
                 sign = -1.0 if side > 0.0 else 1.0
             hit = (ahead, k, sign)
     return None if hit is None else (hit[1], hit[2])
+
+
+def inside_turn(boat_xy, velocity_xy, yaw_rate_rps: float, point_xy) -> bool:
+    """Does ``point_xy`` lie inside the circle the boat describes at its present speed and yaw
+    rate (radius speed/|r|, centre abeam on the side it turns to)?"""
+    speed = float(np.hypot(*velocity_xy))
+    if abs(yaw_rate_rps) < 1e-6 or speed < 1e-9:
+        return False
+    radius = speed / abs(yaw_rate_rps)
+    left = np.array([-velocity_xy[1], velocity_xy[0]], float) / speed
+    centre = np.asarray(boat_xy, float) + (radius if yaw_rate_rps > 0 else -radius) * left
+    return float(np.hypot(*(np.asarray(point_xy, float) - centre))) < radius
 
 
 class KeepOut:
