@@ -220,3 +220,17 @@ def test_the_keep_out_holds_through_blind_spells_and_clutter(policies):
         assert min(unchecked.closest_buoy_m.values()) < C.SAFETY_RADIUS_M
         assert min(shipped.closest_buoy_m.values()) >= C.SAFETY_RADIUS_M
         assert any(m == "blind" for _, _, _, m in shipped.track)
+
+
+def test_a_buoy_dead_ahead_inside_the_turn_is_turned_away_from_not_circled():
+    """Heading east at 2 m/s, turning to port at 1 rad/s: a 2 m circle centred at (0, 2). A buoy
+    dead ahead (0.45 m abeam) at (1, 0.45) lies 1.84 m from that centre — inside the circle, so
+    going on turning would only go round it: the keep-out turns to starboard (−1). The same
+    buoy at (3, 0.45), 3.4 m from the centre, is outside: keep swinging to port (+1)."""
+    from runtime.decide.keep_out import inside_turn
+
+    assert inside_turn((0.0, 0.0), (2.0, 0.0), 1.0, (1.0, 0.45))
+    assert not inside_turn((0.0, 0.0), (2.0, 0.0), 1.0, (3.0, 0.45))
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 1.0, [(1.0, 0.45)], 2.8, 6.0) == (0, -1.0)
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 1.0, [(3.0, 0.45)], 2.8, 6.0) == (0, 1.0)
+    assert keep_out_turn((0.0, 0.0), (2.0, 0.0), -1.0, [(1.0, -0.45)], 2.8, 6.0) == (0, 1.0)   # the mirror image
