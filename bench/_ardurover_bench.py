@@ -154,7 +154,7 @@ class Sitl:
 @dataclass
 class Telemetry:
     pos: list = field(default_factory=list)      # (boot_s, lat, lon, vn, ve) from GLOBAL_POSITION_INT
-    truth: list = field(default_factory=list)    # (wall_s, lat, lon) from SIMSTATE (the simulator's truth)
+    truth: list = field(default_factory=list)    # (boot_s of the last position, lat, lon) from SIMSTATE: truth
     modes: list = field(default_factory=list)    # (boot_s, mode) at each change
     mode: int | None = None
     armed: bool = False

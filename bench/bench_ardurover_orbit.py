@@ -25,7 +25,9 @@ sense. The simulator's true position (SIMSTATE) gives the same figures in the JS
         [--json out/ardurover-orbit.json] [--png out/ardurover-orbit.png]
 
 Needs ``ARDUROVER_SITL`` (and ``ARDUROVER_DEFAULTS``); see sitl/ardurover.py. Every SITL and
-child process is stopped at the end, on error and on Ctrl-C.
+child process is stopped at the end, on error and on Ctrl-C. About 4 minutes of wall time at
+the default speed-up 5 (``--repeats 2``: 7.5 minutes). ``--speedup 10`` gave the same clockwise
+figures within 0.02 m but radar-stale ticks on a loaded two-core machine, so 5 stays the default.
 """
 
 from __future__ import annotations
