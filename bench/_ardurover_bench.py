@@ -26,6 +26,8 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from runtime.children import die_with_parent  # noqa: E402
+
 MAV = mavutil.mavlink
 MODES = {"MANUAL": 0, "HOLD": 4, "CIRCLE": 9, "AUTO": 10, "GUIDED": 15}
 MODE_NAMES = {v: k for k, v in MODES.items()}
@@ -33,26 +35,9 @@ HOME = (22.25, 113.53)   # SITL --home latitude, longitude: the bench's ENU orig
 
 
 # --------------------------------------------------------------------------- processes
-def _pdeathsig():
-    """preexec_fn: the kernel SIGTERMs the child when the bench dies, even by SIGKILL (Linux)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        import ctypes
-
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-
-    def hook():
-        os.setsid()              # own process group: stopped with everything it started
-        prctl(1, int(signal.SIGTERM))
-    return hook
-
-
 def spawn(cmd, log_path: Path, cwd=None, env=None) -> subprocess.Popen:
     return subprocess.Popen([str(c) for c in cmd], cwd=cwd, env=env, stdout=open(log_path, "w"),
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_pdeathsig())
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=die_with_parent(new_group=True))
 
 
 def stop(proc: subprocess.Popen | None, sig=signal.SIGINT, timeout_s: float = 8.0) -> int | None:

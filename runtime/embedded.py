@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -28,6 +27,7 @@ import numpy as np
 import yaml
 
 from runtime import constants as C
+from runtime.children import die_with_parent, stop_process
 from runtime.plot import mission_chart
 from runtime.runner import fly
 from runtime.settings import EXIT_BAD_INPUT, RunSettings
@@ -41,23 +41,6 @@ def check_fault_spec(module: str, spec: str) -> str | None:
     starts; returns the parser's complaint, or None."""
     proc = subprocess.run([sys.executable, "-m", module, "--check", spec], capture_output=True, text=True)
     return None if proc.returncode == 0 else (proc.stderr.strip() or f"{module} refused {spec!r}")
-
-
-def _die_with_parent_hook():
-    """A ``preexec_fn`` that has the kernel SIGTERM the child when the process that started it
-    dies — even by SIGKILL — so no mock autopilot, world or proxy outlives a crashed runtime
-    (Linux ``PR_SET_PDEATHSIG``; elsewhere None). The libc function is looked up here, in the
-    parent: the child only calls it."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        import ctypes
-
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-    pr_set_pdeathsig = 1
-    return lambda: prctl(pr_set_pdeathsig, int(signal.SIGTERM))
 
 
 def free_port(kind=socket.SOCK_DGRAM) -> int:
@@ -93,16 +76,6 @@ def scenario_wind(path: Path) -> tuple[float, float]:
     if "from_deg" in wind:
         return float(wind.get("speed_mps", 0.0)), (float(wind["from_deg"]) + 180.0) % 360.0
     return 0.0, 0.0
-
-
-def _stop(proc: subprocess.Popen, name: str, timeout_s: float = 5.0) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def orbit_cross_track(track, plan_xy, radii) -> dict:
@@ -157,7 +130,7 @@ class EmbeddedWorld:
 
     def _spawn(self, cmd, name):
         return subprocess.Popen(cmd, stdout=open(self.work / f"{name}.log", "a"), stderr=subprocess.STDOUT, env=self.env,
-                                preexec_fn=_die_with_parent_hook())
+                                preexec_fn=die_with_parent())
 
     def start_mock(self) -> None:
         wind_speed, wind_towards = scenario_wind(self.scenario)
@@ -188,13 +161,13 @@ class EmbeddedWorld:
             self.mock.kill()
             self.mock.wait()
         else:
-            _stop(self.mock, "mock")
+            stop_process(self.mock)
         self.start_mock()
 
     def stop(self) -> None:
         for proc, name in ((self.world, "world"), (self.mock, "mock"), (self.proxy, "proxy")):
             if proc is not None:
-                _stop(proc, name)
+                stop_process(proc)
 
     def log_text(self, name: str) -> str:
         path = self.work / f"{name}.log"

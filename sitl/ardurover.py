@@ -36,6 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from runtime.children import die_with_parent
+
 SERIAL0_PORT = 5760
 SERIAL1_PORT = 5762
 SERIAL2_PORT = 5763
@@ -203,25 +205,6 @@ def claim_instance(instances=None, lock_dir: Path = LOCK_DIR, skip=()) -> tuple[
                          + f" (set {INSTANCES_ENV}=A-B to choose others)")
 
 
-def _pdeathsig_and_session():
-    """``preexec_fn``: a new process group (so the whole group can be killed) and, on Linux,
-    SIGTERM from the kernel when the thread that started it dies (a crashed test leaves no SITL)."""
-    prctl = None
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            prctl = ctypes.CDLL(None, use_errno=True).prctl
-        except (OSError, AttributeError):
-            prctl = None
-
-    def hook():
-        os.setpgid(0, 0)
-        if prctl is not None:
-            prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
-    return hook
-
-
 def _mavlink_parser():
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -380,7 +363,7 @@ class ArduRoverSitl:
         self._log.write(f"# {' '.join(self.command)}\n")
         self._log.flush()
         self.proc = subprocess.Popen(self.command, cwd=self.workdir, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, preexec_fn=_pdeathsig_and_session())
+                                     stdin=subprocess.DEVNULL, preexec_fn=die_with_parent(new_group=True))
         self.pgid = self.proc.pid
         deadline = time.monotonic() + timeout_s
         if 0 not in self.serial:

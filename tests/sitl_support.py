@@ -23,7 +23,8 @@ from pathlib import Path
 import pytest
 
 from runtime import constants as C
-from runtime.embedded import _die_with_parent_hook, free_port, orbit_cross_track
+from runtime.children import die_with_parent
+from runtime.embedded import free_port, orbit_cross_track
 from runtime.mission import load_mission
 from sitl.ardurover import ArduRoverSitl, sitl_available
 
@@ -82,7 +83,7 @@ def my_children() -> set[int]:
 def spawn(cmd, log: Path, **kw) -> subprocess.Popen:
     """A child writing to ``log`` that the kernel SIGTERMs if this process dies."""
     return subprocess.Popen([str(c) for c in cmd], stdout=open(log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"), preexec_fn=_die_with_parent_hook(), **kw)
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"), preexec_fn=die_with_parent(), **kw)
 
 
 def stop_process(proc: subprocess.Popen | None, timeout_s: float = 10.0) -> None:
