@@ -102,6 +102,9 @@ class DecideConfig:
     reapproach_after_rad: float = 2 * math.pi
     """Circling this far around the buoy outside the orbit band (θ_total stuck at 0) starts a
     re-approach: a policy that settled into a circle off the band never finishes on its own."""
+    reapproach_progress_rad: float = 0.5
+    """… with |θ_total| no larger than this all the way round (a brief pass through the band,
+    which eq. 11 resets on leaving it, is no progress)."""
     reapproach_distance_m: float = 10.0
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
     avoid_mirror: bool = False

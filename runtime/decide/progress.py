@@ -6,7 +6,11 @@
   ``cw``/``ccw`` while the orbit builds up 0.5 rad the wrong way has the circle policy's
   world mirrored (once per buoy).
 * Off the band: a full lap around the buoy off the orbit band with θ_total stuck at 0 sets
-  a re-approach point 10 m outside the orbit.
+  a re-approach point 10 m outside the orbit. For a buoy that asks for a sense, the circle
+  policy's world is also mirrored then (once per buoy): a policy that cannot hold the orbit
+  in that sense holds the other one, mirrored.
+* The sense the unmirrored circle policy settles into is remembered from any buoy it
+  inspects, so a later buoy that asks for the other sense starts mirrored.
 * Departure watch: after a buoy, while the next target lies beyond it, the boat goes on
   round its orbit (at most one more lap).
 * Home: reached within E_g after the last buoy (§3.2.1).
@@ -57,6 +61,8 @@ def update_inspection(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat
                       f"{'mirrored' if s.mirrored else 'unmirrored'}")
     if progress >= done or abs(theta) >= done:
         flown = "ccw" if theta > 0 else "cw"
+        if not s.mirrored and s.preferred_sense is None:
+            s.preferred_sense = flown                # the sense the policy itself settled into
         events.append(f"buoy {plan.buoy_ids[k]} inspected ({theta:+.2f} rad, {flown})"
                       + ("" if progress >= done else f"; warning: {wanted} was requested"))
         finish_buoy(s, plan, cfg, boat, events)
@@ -90,11 +96,14 @@ def finish_buoy(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: Boat
 def watch_off_band(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: BoatState, bearing: float, d: float,
                    events: list[str]) -> None:
     """Count the angle flown around the buoy while off the orbit band (and near the orbit)
-    with no progress; past :attr:`DecideConfig.reapproach_after_rad` set a re-approach point."""
+    with no lasting progress (|θ_total| within :attr:`DecideConfig.reapproach_progress_rad`:
+    brief passes through the band that eq. 11 resets do not count); past
+    :attr:`DecideConfig.reapproach_after_rad` set a re-approach point."""
     k = s.buoy_index
     radius = float(plan.orbit_radius_m[k])
     near = abs(d - radius) < radius    # circling the buoy, not still on the way to it
-    if s.entering or s.reapproach_xy is not None or s.avoiding or not near or s.orbit.theta_total_rad != 0.0:
+    if s.entering or s.reapproach_xy is not None or s.avoiding or not near \
+            or abs(s.orbit.theta_total_rad) > cfg.reapproach_progress_rad:
         s.off_band_rad, s.off_band_bearing = 0.0, None
         return
     if s.off_band_bearing is not None:
@@ -107,6 +116,14 @@ def watch_off_band(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: B
         s.reapproach_xy = centre + (radius + cfg.reapproach_distance_m) * away
         s.reapproaches += 1
         s.off_band_rad, s.off_band_bearing = 0.0, None
+        wanted = plan.direction(k)
+        if wanted != "either" and s.mirror_flips < 1:
+            if not s.mirrored:
+                s.preferred_sense = "cw" if wanted == "ccw" else "ccw"
+            s.mirrored = not s.mirrored
+            s.mirror_flips += 1
+            events.append(f"{plan.buoy_ids[k]} not held {wanted}: circle policy "
+                          f"{'mirrored' if s.mirrored else 'unmirrored'} for the re-approach")
         events.append(f"a lap around buoy {plan.buoy_ids[k]} off the orbit band "
                       f"(|d_e| {abs(d - radius):.2f} m > {C.ORBIT_TOLERANCE_M} m): re-approaching from "
                       f"({s.reapproach_xy[0]:.1f}, {s.reapproach_xy[1]:.1f})")

@@ -1,0 +1,65 @@
+"""A buoy that asks for the sense the circle policy does not prefer, flown whole in one
+process (sitl/closed_loop.py, shipped policies, our default hull): the unit mirrors the
+policy's world when the orbit is not held, and remembers the preference for later buoys."""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime.decide import MissionPlan
+
+
+@pytest.fixture(scope="module")
+def policies():
+    from runtime.policy import load_policies
+    return load_policies()
+
+
+def swept_ccw_rad(track, centre, within_m):
+    """The largest counter-clockwise sweep of the track round ``centre`` in one stretch within ``within_m``."""
+    best = total = low = 0.0
+    prev = None
+    for _t, x, y, _m in track:
+        if math.hypot(x - centre[0], y - centre[1]) > within_m:
+            total = low = 0.0
+            prev = None
+            continue
+        a = math.atan2(y - centre[1], x - centre[0])
+        if prev is not None:
+            total += (a - prev + math.pi) % (2 * math.pi) - math.pi
+            low = min(low, total)
+            best = max(best, total - low)
+        prev = a
+    return best
+
+
+@pytest.mark.slow
+def test_a_ccw_buoy_is_mirrored_when_not_held_and_inspected_counter_clockwise(policies):
+    from sitl.closed_loop import fly
+
+    plan = MissionPlan.of([(0.0, 25.0)], (0.0, 0.0), directions=["ccw"])
+    f = fly(plan, policies, identify_steering=True, max_time_s=300.0)
+    events = [e for _, e in f.events]
+    assert f.completed and f.mission_time_s < 150.0, events[-5:]
+    assert any("not held ccw: circle policy mirrored" in e or "the wrong way: circle policy mirrored" in e
+               for e in events)
+    assert any(e.startswith("buoy B1 inspected") and e.endswith(", ccw)") for e in events)
+    assert swept_ccw_rad(f.track, (0.0, 25.0), 5.0 + 1.5) >= 0.95 * 2 * math.pi   # truly flown ccw
+    assert min(f.closest_buoy_m.values()) >= 1.0
+
+
+@pytest.mark.slow
+def test_the_sense_flown_on_an_either_buoy_is_remembered_for_a_later_ccw_buoy(policies):
+    from sitl.closed_loop import fly
+
+    plan = MissionPlan.of([(0.0, 25.0), (30.0, 45.0)], (0.0, 0.0), directions=["either", "ccw"])
+    f = fly(plan, policies, identify_steering=True, max_time_s=400.0)
+    events = [e for _, e in f.events]
+    first = next(e for e in events if e.startswith("buoy B1 inspected"))
+    assert f.completed and first.endswith(", cw)")          # the policy's own sense
+    assert any(e.startswith("buoy B2 inspected") and e.endswith(", ccw)") for e in events)
+    # B2 starts mirrored: no wrong-way lap and no re-approach are needed there
+    after_b1 = events[events.index(first) + 1:]
+    assert not any("mirrored" in e or "re-approach" in e for e in after_b1), after_b1
+    assert np.isfinite(f.mission_time_s)
