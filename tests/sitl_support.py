@@ -149,28 +149,34 @@ class MissionRun:
         return sorted(k for k, v in {**obstacles, **buoys}.items() if v is not None and v < C.SAFETY_RADIUS_M)
 
     def swept_rad(self, buoy_id: str, within_m: float, sense: float = 1.0) -> float:
-        """The largest angle the true own-ship track sweeps round a buoy in one sense (``sense``
-        +1: counter-clockwise, ENU; −1: clockwise), in one stretch of track within ``within_m``
-        of its centre, counted from the stretch's turning-back point (a lap the other way first,
-        before the runtime mirrored its circle policy, does not cancel a lap flown after it)."""
+        """:func:`largest_sweep_rad` of the true own-ship track round a buoy."""
         b = next(b for b in self.record["buoys"] if b["id"] == buoy_id)
-        best, total, low, prev = 0.0, 0.0, 0.0, None
-        for _t, x, y, _h in self.record["own_track"]:
-            if math.hypot(x - b["x"], y - b["y"]) > within_m:
-                total, low, prev = 0.0, 0.0, None
-                continue
-            a = math.atan2(y - b["y"], x - b["x"])
-            if prev is not None:
-                total += sense * ((a - prev + math.pi) % (2 * math.pi) - math.pi)
-                low = min(low, total)
-                best = max(best, total - low)
-            prev = a
-        return best
+        return largest_sweep_rad([(x, y) for _t, x, y, _h in self.record["own_track"]], (b["x"], b["y"]),
+                                 within_m, sense)
 
     def diagnosis(self) -> str:
         return (f"exit {self.code} on SITL instance {self.instance}; work {self.work}\n--- runtime events:\n"
                 + "\n".join(self.events[-25:]) + f"\n--- runtime output:\n{tail(self.work / 'runtime.log')}"
                 + f"\n--- world:\n{tail(self.work / 'world.log', 10)}")
+
+
+def largest_sweep_rad(points_xy, centre_xy, within_m: float, sense: float = 1.0) -> float:
+    """The largest angle a track sweeps round a centre in one sense (``sense`` +1:
+    counter-clockwise, ENU; −1: clockwise), in one stretch within ``within_m`` of it, counted
+    from the stretch's turning-back point (a lap the other way first, before the runtime
+    mirrored its circle policy, does not cancel a lap flown after it)."""
+    best, total, low, prev = 0.0, 0.0, 0.0, None
+    for x, y in points_xy:
+        if math.hypot(x - centre_xy[0], y - centre_xy[1]) > within_m:
+            total, low, prev = 0.0, 0.0, None
+            continue
+        a = math.atan2(y - centre_xy[1], x - centre_xy[0])
+        if prev is not None:
+            total += sense * ((a - prev + math.pi) % (2 * math.pi) - math.pi)
+            low = min(low, total)
+            best = max(best, total - low)
+        prev = a
+    return best
 
 
 def _read_log(path: Path) -> list[dict]:

@@ -8,30 +8,13 @@ import numpy as np
 import pytest
 
 from runtime.decide import MissionPlan
+from sitl_support import largest_sweep_rad
 
 
 @pytest.fixture(scope="module")
 def policies():
     from runtime.policy import load_policies
     return load_policies()
-
-
-def swept_ccw_rad(track, centre, within_m):
-    """The largest counter-clockwise sweep of the track round ``centre`` in one stretch within ``within_m``."""
-    best = total = low = 0.0
-    prev = None
-    for _t, x, y, _m in track:
-        if math.hypot(x - centre[0], y - centre[1]) > within_m:
-            total = low = 0.0
-            prev = None
-            continue
-        a = math.atan2(y - centre[1], x - centre[0])
-        if prev is not None:
-            total += (a - prev + math.pi) % (2 * math.pi) - math.pi
-            low = min(low, total)
-            best = max(best, total - low)
-        prev = a
-    return best
 
 
 @pytest.mark.slow
@@ -45,7 +28,7 @@ def test_a_ccw_buoy_is_mirrored_when_not_held_and_inspected_counter_clockwise(po
     assert any("not held ccw: circle policy mirrored" in e or "the wrong way: circle policy mirrored" in e
                for e in events)
     assert any(e.startswith("buoy B1 inspected") and e.endswith(", ccw)") for e in events)
-    assert swept_ccw_rad(f.track, (0.0, 25.0), 5.0 + 1.5) >= 0.95 * 2 * math.pi   # truly flown ccw
+    assert largest_sweep_rad([(x, y) for _t, x, y, _m in f.track], (0.0, 25.0), 5.0 + 1.5) >= 0.95 * 2 * math.pi
     assert min(f.closest_buoy_m.values()) >= 1.0
 
 
