@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime import conventions as cv
-from runtime.identify import NomotoFit, fit_nomoto, resample
+from runtime.identify import NomotoFit, effective_rudder, fit_nomoto, resample
 from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
 from runtime.manoeuvre import ManoeuvreError, Sample, run_manoeuvre, zigzag
@@ -79,7 +79,7 @@ def check_args(args) -> None:
 
 
 def profile_from_samples(samples: list[Sample], cruise_throttle: float, settle_s: float = SETTLE_S,
-                         name: str = "", measured: str = "") -> tuple[VehicleProfile, NomotoFit]:
+                         name: str = "", measured: str = "", dead_zone: float = 0.0) -> tuple[VehicleProfile, NomotoFit]:
     """The profile of a recorded straight run plus zig-zag: the cruise speed over the last
     third of the straight run, K and T fitted over the zig-zag. Raises :class:`NoResponse`."""
     if len(samples) < 20:
@@ -97,7 +97,8 @@ def profile_from_samples(samples: list[Sample], cruise_throttle: float, settle_s
     tt = t[turning]
     _, r = resample(tt, [s.yaw_rate_rps for s in np.array(samples)[turning]], FIT_STEP_S)
     _, u = resample(tt, speed[turning], FIT_STEP_S)
-    _, d = resample(tt, cv.steering_to_rudder([s.steering for s in np.array(samples)[turning]]), FIT_STEP_S, hold=True)
+    _, d = resample(tt, effective_rudder(cv.steering_to_rudder([s.steering for s in np.array(samples)[turning]]),
+                                         dead_zone), FIT_STEP_S, hold=True)
     fit = fit_nomoto(FIT_STEP_S, r, u, d)
     if fit.r_squared < MIN_R_SQUARED or fit.rudder_gain_per_m <= 0:
         raise NoResponse(f"the yaw rate does not follow the rudder as a steerable boat's does (K "
@@ -115,6 +116,7 @@ def calibrate(args, link: VehicleLink, out=print) -> tuple[VehicleProfile, Nomot
     origin = (tel.lat_deg, tel.lon_deg)
     for note in link.read_rc_ranges():
         out(f"usv-calibrate: {note}")
+    dead_zone = link.steering_dead_zone()
     link.set_mode(ARDUROVER_MODES["MANUAL"])
     if args.arm:
         link.arm(args.arm_timeout)
@@ -124,7 +126,7 @@ def calibrate(args, link: VehicleLink, out=print) -> tuple[VehicleProfile, Nomot
                                          args.switches, settle_s=SETTLE_S), origin, max_duration_s=args.max_time)
     measured = (f"usv-calibrate --link {args.link} --cruise-throttle {args.cruise_throttle:g} --steering "
                 f"{args.steering:g} --switch-deg {args.switch_deg:g} --switches {args.switches}, {date.today()}")
-    return profile_from_samples(samples, args.cruise_throttle, name=args.name, measured=measured)
+    return profile_from_samples(samples, args.cruise_throttle, name=args.name, measured=measured, dead_zone=dead_zone)
 
 
 def main(argv=None) -> int:

@@ -62,6 +62,7 @@ class ControlConfig:
     """Fit the boat's steering response from the ticks flown and then set the rudder filter and
     the steering lag from it (no vehicle profile and neither set by hand)."""
 
+
     @property
     def keep_out_lag_s(self) -> float:
         return self.steering_lag_s + self.rudder_filter_s
@@ -103,6 +104,7 @@ class ControlStep:
         self.closest_return_m = math.inf
         """The nearest masked radar return any tick saw (a mission figure)."""
         self.identifier = SteeringIdentifier(self.cfg.period_s) if self.cfg.identify_steering else None
+        """The steering identification while it runs (its ``dead_zone`` is the shell's to set)."""
         self.identified: NomotoFit | None = None
 
     def __call__(self, t_s: float, boat: BoatState | None, scan: RadarScan | None) -> Actuation:

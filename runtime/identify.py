@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from runtime.conventions import RUDDER_LIMIT_RAD
 from runtime.vehicle import VehicleProfile
 
 
@@ -73,6 +74,16 @@ def fit_runs(dt_s: float, runs) -> NomotoFit:
     return NomotoFit(k_gain, t_s, math.sqrt(err / y.size), r2, int(y.size))
 
 
+def effective_rudder(rudder_rad, dead_zone: float = 0.0):
+    """The rudder that acts, given a steering dead zone (a fraction of the full rudder): zero
+    inside it, linear from its edge to the full rudder (ArduPilot's ``pwm_to_angle_dz_trim``)."""
+    d = np.asarray(rudder_rad, float)
+    if dead_zone <= 0.0:
+        return d
+    full = RUDDER_LIMIT_RAD
+    return np.sign(d) * np.maximum(np.abs(d) - dead_zone * full, 0.0) / (1.0 - dead_zone)
+
+
 def resample(t_s, values, dt_s: float, hold: bool = False):
     """``values`` at times ``t_s`` on a uniform grid of step ``dt_s`` from the first time:
     linear interpolation, or the last value held (``hold``, for a commanded input)."""
@@ -87,11 +98,13 @@ def resample(t_s, values, dt_s: float, hold: bool = False):
 
 class SteeringIdentifier:
     """Online identification during a mission: one sample per control tick while a
-    navigation module steers; an estimate once the rudder has moved enough to tell."""
+    navigation module steers; an estimate once the rudder has moved enough to tell.
+    ``dead_zone``: the vehicle's steering dead zone as a fraction of the full rudder (a rudder
+    inside it does not act, and counts as none)."""
 
     def __init__(self, period_s: float, min_samples: int = 50, min_rudder_std_rad: float = 0.05,
-                 min_speed_mps: float = 0.5, min_r_squared: float = 0.6):
-        self.period_s = period_s
+                 min_speed_mps: float = 0.5, min_r_squared: float = 0.8, dead_zone: float = 0.0):
+        self.period_s, self.dead_zone = period_s, dead_zone
         self.min_samples, self.min_rudder_std_rad = min_samples, min_rudder_std_rad
         self.min_speed_mps, self.min_r_squared = min_speed_mps, min_r_squared
         self._run: list[tuple[float, float, float]] = []
@@ -105,7 +118,7 @@ class SteeringIdentifier:
         if rudder_rad is None or speed_mps < self.min_speed_mps or gap:
             self._close_run()
         if rudder_rad is not None and speed_mps >= self.min_speed_mps:
-            self._run.append((yaw_rate_rps, speed_mps, rudder_rad))
+            self._run.append((yaw_rate_rps, speed_mps, float(effective_rudder(rudder_rad, self.dead_zone))))
         self._last_t = t_s
 
     def _close_run(self) -> None:

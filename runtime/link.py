@@ -349,6 +349,15 @@ class VehicleLink:
                 notes.append(f"RC{ch} range {getattr(self.cfg, attr)} µs (vehicle did not report {', '.join(names)})")
         return notes
 
+    def steering_dead_zone(self, timeout_s: float = 3.0) -> float:
+        """The steering channel's dead zone (RCn_DZ) as a fraction of its half range (trim to
+        max): steering commands inside it do not move the rudder. 0 when not reported."""
+        ch = self.cfg.steering_channel
+        got = self.read_params([f"RC{ch}_DZ"], timeout_s)
+        trim, top = self.cfg.steering_pwm_us[1], self.cfg.steering_pwm_us[2]
+        dz = got.get(f"RC{ch}_DZ")
+        return 0.0 if dz is None or top <= trim else min(max(float(dz) / (top - trim), 0.0), 0.5)
+
     def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
         """PARAM_SET ``name`` (REAL32, as ArduPilot's float parameters) and wait until the
         vehicle's PARAM_VALUE reports ``value``; returns the value it had before (None if it

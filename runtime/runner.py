@@ -171,6 +171,11 @@ class MissionRunner:
         if st.pwm is None:
             for note in link.read_rc_ranges():
                 self.event(link.telemetry.boot_s, note)
+        if self.step.identifier is not None:   # a steering command inside it does not move the rudder
+            dead_zone = link.steering_dead_zone()
+            self.step.identifier.dead_zone = dead_zone
+            self.event(link.telemetry.boot_s, f"steering dead zone {100 * dead_zone:.0f} % (RC{st.steering_channel}_DZ): "
+                                              "the identification allows for it")
         if st.override_timeout_s is not None:
             self.event(link.telemetry.boot_s, link.set_override_timeout(st.override_timeout_s))
         self.event(link.telemetry.boot_s, link.check_override_timeout())
