@@ -37,12 +37,12 @@ def stop(proc):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("hull,k_range,t_range", [
-    # ours: sitl/vessel.py's VesselParams defaults K 0.35, T 0.8, less ArduRover's 30 µs steering dead
-    # zone (the default steering 0.3 = 150 µs → 500·120/470 = 128 µs at the servo: K reads 0.35·0.85 ≈ 0.30)
-    ("ours", (0.24, 0.38), (0.5, 1.1)),
+    # ours: sitl/vessel.py's VesselParams defaults K 0.35, T 0.8 (the fit allows for the mock's
+    # ArduRover-like 30 µs steering dead zone, RC1_DZ, read from the vehicle)
+    ("ours", (0.28, 0.42), (0.5, 1.1)),
     # ardurover: SIM_Sailboat's turning circle, K = 2·(35°·π/180)/(1.8·sin 35°)/(π/2) = 0.75 for small
-    # steering, ≈ 0.64 through the dead zone; no yaw inertia (T = 0, plus the link's delay)
-    ("ardurover", (0.45, 0.80), (0.0, 0.3)),
+    # steering; yaw lag 0.08 s (plus the link's delay)
+    ("ardurover", (0.55, 0.95), (0.0, 0.3)),
 ])
 def test_the_profile_measured_on_each_hull_is_that_hull(tmp_path, hull, k_range, t_range):
     port = free_port()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from runtime.identify import SteeringIdentifier, fit_nomoto, resample
+from runtime.identify import SteeringIdentifier, effective_rudder, fit_nomoto, resample
 from runtime.vehicle import (MIN_STEERING_LAG_S, VehicleProfile, VehicleProfileError, load_profile,
                              profile_from_dict, save_profile)
 
@@ -75,6 +75,26 @@ def test_the_online_identifier_waits_for_enough_rudder_and_joins_runs_across_gap
     fit = ident.estimate()
     assert fit is not None and fit.rudder_gain_per_m == pytest.approx(0.5, rel=0.03)
     assert fit.yaw_time_constant_s == pytest.approx(0.4, abs=0.05)
+
+
+def test_a_dead_zone_is_allowed_for_or_it_hides_the_boat():
+    """ArduRover ignores steering within RCn_DZ (30 µs of 500: 6 %) of trim: small rudders do
+    nothing. Fed the rudder commanded, an identifier that knows the dead zone recovers K and T;
+    one that does not reads the boat as stiffer-nosed than it is."""
+    dz = 0.06
+    assert effective_rudder(0.05, dz) == 0.0                                   # inside: no rudder
+    assert effective_rudder(-math.pi / 2, dz) == pytest.approx(-math.pi / 2)  # full stays full
+    assert effective_rudder(0.5, dz) == pytest.approx((0.5 - 0.06 * math.pi / 2) / 0.94)
+    rng = np.random.default_rng(7)
+    commanded = np.repeat(rng.uniform(-0.3, 0.3, 40), 5)                     # many small rudders
+    r = first_order_response(0.35, 0.8, np.full(commanded.size, 2.0), effective_rudder(commanded, dz), 0.2)
+    knows, ignores = SteeringIdentifier(0.2, dead_zone=dz), SteeringIdentifier(0.2, min_r_squared=0.0)
+    for k, (rk, dk) in enumerate(zip(r, commanded)):
+        knows.add(0.2 * k, rk, 2.0, dk)
+        ignores.add(0.2 * k, rk, 2.0, dk)
+    fit = knows.estimate()
+    assert fit.rudder_gain_per_m == pytest.approx(0.35, rel=0.03) and fit.yaw_time_constant_s == pytest.approx(0.8, abs=0.05)
+    assert ignores.estimate().r_squared < fit.r_squared
 
 
 def test_the_rudder_filter_tops_the_hull_lag_up_to_the_minimum():
