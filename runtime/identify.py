@@ -102,6 +102,11 @@ class SteeringIdentifier:
     ``dead_zone``: the vehicle's steering dead zone as a fraction of the full rudder (a rudder
     inside it does not act, and counts as none)."""
 
+    PLAUSIBLE_K = (0.05, 2.0)
+    """/(m·rad): a fit outside is the closed loop fooling the regression (a policy whose rudder
+    follows the yaw rate makes a slow, stiff boat and a quick, soft one look alike), not a boat."""
+    PLAUSIBLE_T_S = (0.0, 2.0)
+
     def __init__(self, period_s: float, min_samples: int = 50, min_rudder_std_rad: float = 0.05,
                  min_speed_mps: float = 0.5, min_r_squared: float = 0.8, dead_zone: float = 0.0):
         self.period_s, self.dead_zone = period_s, dead_zone
@@ -127,8 +132,9 @@ class SteeringIdentifier:
         self._run = []
 
     def estimate(self) -> NomotoFit | None:
-        """The fit over every unbroken run so far, once there is enough and it explains the
-        yaw rate (R² ≥ ``min_r_squared``); else None."""
+        """The fit over every unbroken run so far, once there is enough, it explains the yaw
+        rate (R² ≥ ``min_r_squared``) and its K and T are a boat's; else None (ask again later,
+        with more ticks)."""
         runs = self._runs + ([self._run] if len(self._run) >= 3 else [])
         n = sum(len(run) - 1 for run in runs)
         if n < self.min_samples:
@@ -138,5 +144,7 @@ class SteeringIdentifier:
             return None
         fit = fit_runs(self.period_s, [(np.asarray(run)[:, 0], np.asarray(run)[:, 1] * np.asarray(run)[:, 2])
                                        for run in runs])
-        return fit if fit.r_squared >= self.min_r_squared else None
+        plausible = (self.PLAUSIBLE_K[0] <= fit.rudder_gain_per_m <= self.PLAUSIBLE_K[1]
+                     and self.PLAUSIBLE_T_S[0] <= fit.yaw_time_constant_s <= self.PLAUSIBLE_T_S[1])
+        return fit if fit.r_squared >= self.min_r_squared and plausible else None
 
