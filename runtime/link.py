@@ -147,8 +147,8 @@ def override_timeout_note(value_s: float | None) -> str:
                 f"holds the last rudder until the link returns; {OVERRIDE_TIMEOUT_ADVISED_S:g} s is safer")
     if value_s > OVERRIDE_TIMEOUT_ADVISED_S:
         return (f"warning: {OVERRIDE_TIMEOUT_PARAM} is {value_s:g} s: after a link cut the vehicle holds the last "
-                f"rudder that long (in a bench mission a cut just after a hard turn carried the boat to 1.5 m of a "
-                f"buoy with 3 s); {OVERRIDE_TIMEOUT_ADVISED_S:g} s or less bounds it")
+                f"rudder that long (a hard turn held through a cut can carry the boat onto a buoy); "
+                f"{OVERRIDE_TIMEOUT_ADVISED_S:g} s or less bounds it (--override-timeout {OVERRIDE_TIMEOUT_ADVISED_S:g})")
     return f"{OVERRIDE_TIMEOUT_PARAM} {value_s:g} s: a link cut releases the last rudder after that long"
 
 
