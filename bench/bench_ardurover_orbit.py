@@ -51,7 +51,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _ardurover_bench as B  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_RUNTIME_ARGS = "--rudder-filter 0.6 --steering-lag 0"
+DEFAULT_RUNTIME_ARGS = ""
+"""Ours flies the bare command: the runtime identifies the boat's steering in flight."""
 ROWS = ("ours", "circle", "loiter")
 ROW_LABEL = {"ours": "ours (usv-runtime)", "circle": "ArduRover CIRCLE", "loiter": "ArduRover NAV_LOITER_TURNS"}
 SENSE = {"cw": -1, "ccw": +1}          # ENU: counter-clockwise is the positive sense
@@ -367,7 +368,7 @@ def parse_args(argv):
                     "(loiter flies round ours' buoy, or 18 m ahead without ours)")
     ap.add_argument("--repeats", type=int, default=1, help="each row this many times per SITL run (median)")
     ap.add_argument("--runtime-args", default=DEFAULT_RUNTIME_ARGS,
-                    help=f'extra usv-runtime flags for ours (default "{DEFAULT_RUNTIME_ARGS}"; "" for none)')
+                    help='extra usv-runtime flags for ours, e.g. "--vehicle vehicle.yaml" (default: none, the bare command)')
     ap.add_argument("--speedup", type=float, default=5.0, help="SITL speed-up (default 5)")
     ap.add_argument("--instance", type=int, default=7, help="SITL instance -I (ports 5760 + 10·I …; default 7)")
     ap.add_argument("--radius", type=float, default=5.0)
