@@ -10,6 +10,7 @@ import time
 import pytest
 import yaml
 
+from runtime.children import stop_process
 from runtime.embedded import free_port
 
 
@@ -26,13 +27,8 @@ def calibrate(port, out, *extra, timeout=180):
 
 def stop(proc):
     if proc.poll() is None:
-        proc.send_signal(signal.SIGCONT)
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        proc.send_signal(signal.SIGCONT)      # a mock frozen by a test must be able to answer SIGINT
+    stop_process(proc, timeout_s=10.0)
 
 
 @pytest.mark.slow

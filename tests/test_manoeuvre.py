@@ -16,6 +16,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
+from runtime.children import stop_process
 from runtime.embedded import free_port
 from runtime.link import ARDUROVER_MODES, VehicleLink
 from runtime.manoeuvre import ManoeuvreError, Sample, run_manoeuvre, step_schedule, zigzag
@@ -45,13 +46,7 @@ def start_mock(*extra):
 
 def stop_mock(proc, link):
     link.close()
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    stop_process(proc, timeout_s=10.0)
 
 
 @pytest.fixture(scope="module")
