@@ -12,7 +12,7 @@ mission and ``TIMESYNC``.
 from __future__ import annotations
 
 from sitl.autopilot_params import M
-from sitl.autopilot_telemetry import MESSAGE_NAMES, SEV_INFO, STREAMS, Out
+from sitl.autopilot_telemetry import AVAILABLE_MODES_ID, MESSAGE_NAMES, SEV_INFO, SEV_WARNING, STREAMS, Out
 
 FORCE_ARM_MAGIC = (2989.0, 21196.0)
 """COMMAND_LONG 400 param2 values that skip the arming checks (GCS.h)."""
@@ -107,6 +107,10 @@ class MessageHandlers:
             msg_id = int(p[0])
             if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
                 result, after = self._get_message_interval(link, int(p[1]))
+            elif msg_id == AVAILABLE_MODES_ID:   # param2: the mode's index from 1, 0 = every mode
+                replies = self.available_modes(int(p[1]))
+                result = M.MAV_RESULT_ACCEPTED if replies else M.MAV_RESULT_FAILED
+                after = [(link, m) for m in replies]
             elif msg_id in MESSAGE_NAMES:
                 result = M.MAV_RESULT_ACCEPTED
                 reply = self.message(MESSAGE_NAMES[msg_id])
@@ -222,6 +226,10 @@ class MessageHandlers:
         name = _field_str(msg.param_id)
         if name not in self.params.names:
             return []
+        if not self.params.writable(name) or self.params.canonical(name) in self.refused_params:
+            # GCS_Param.cpp: a read-only parameter is denied, and its old value sent back
+            return [self.statustext(SEV_WARNING, f"Param write denied ({name})", link),
+                    (link, self.params.value_message(name))]
         self.params.set(name, msg.param_value)
         return [(None, self.params.value_message(name))]   # ArduPilot announces the new value on every link
 

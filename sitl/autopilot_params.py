@@ -52,14 +52,15 @@ class Params:
     def __contains__(self, name: str) -> bool:
         return self.canonical(name) is not None
 
-    def set(self, name: str, value: float) -> bool:
-        """Set (cast to the parameter's type); False when unknown, read-only or out of range."""
+    def set(self, name: str, value: float, force: bool = False) -> bool:
+        """Set (cast to the parameter's type); False when unknown, read-only (unless ``force``:
+        the vehicle's own configuration at boot) or out of range."""
         c = self.canonical(name)
         if c is None:
             return False
         spec = self.specs[c]
         value = float(value)
-        if spec.readonly or not math.isfinite(value):
+        if (spec.readonly and not force) or not math.isfinite(value):
             return False
         if spec.ptype in _INT_RANGES:
             lo, hi = _INT_RANGES[spec.ptype]
@@ -68,6 +69,10 @@ class Params:
             return False
         self.values[c] = value
         return True
+
+    def writable(self, name: str) -> bool:
+        c = self.canonical(name)
+        return c is not None and not self.specs[c].readonly
 
     def value_message(self, name: str) -> Any:
         c = self.canonical(name)

@@ -77,6 +77,15 @@ class VehicleConfig:
     throttle_map: str = "speed"
     rc_input_us: tuple[int, ...] = (1500,) * 16
     """The virtual receiver: what a channel reads without an override."""
+    param_values: tuple[tuple[str, float], ...] = ()
+    """Parameters set at boot, read-only ones too (``FRAME_CLASS`` 1 makes a ground rover)."""
+    refused_params: tuple[str, ...] = ()
+    """Parameters whose PARAM_SET is refused, as ArduPilot refuses a read-only one."""
+    without_modes: tuple[int, ...] = ()
+    """Modes the firmware was built without: not in AVAILABLE_MODES, "No such mode" when asked for."""
+    firmware_version: tuple[int, int, int] = (4, 7, 0)
+    autopilot_type: int = M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    """HEARTBEAT ``autopilot`` (MAV_AUTOPILOT): 3 ArduPilot; another value plays another firmware."""
 
     def resolved_ready_after_s(self) -> float:
         if self.ready_after_s is not None:

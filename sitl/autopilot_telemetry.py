@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import development as D
 
 from runtime.conventions import (enu_to_geodetic, geodetic_to_enu, heading_enu_to_ned, velocity_enu_to_ned,
                                  yaw_rate_enu_to_ned)
@@ -43,6 +44,14 @@ MESSAGE_NAMES = {v: k for k, v in MESSAGE_IDS.items()}
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = (M.MAV_SEVERITY_CRITICAL, M.MAV_SEVERITY_WARNING,
                                                    M.MAV_SEVERITY_NOTICE, M.MAV_SEVERITY_INFO)
 FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_DEV
+"""AUTOPILOT_VERSION ``flight_sw_version`` of the default firmware (4.7.0-dev)."""
+AVAILABLE_MODES_ID = 435
+"""AVAILABLE_MODES: MAVLink's development dialect, which pymavlink's ardupilotmega does not include."""
+
+
+def flight_sw_version(version: tuple[int, int, int]) -> int:
+    major, minor, patch = version
+    return (major << 24) | (minor << 16) | (patch << 8) | M.FIRMWARE_VERSION_TYPE_DEV
 
 Out = tuple  # (link id or None for every link, pymavlink message)
 
@@ -105,6 +114,15 @@ class TelemetryStreams:
                     out.append((link_id, cache[name]))
         return out
 
+    def available_modes(self, index: int) -> list:
+        """AVAILABLE_MODES for mode ``index`` (1-based), or every mode for 0, in mode-number order
+        (``GCS_MAVLINK::send_available_modes``; ArduRover lists DOCK last)."""
+        modes = sorted(self.modes.items())
+        picked = list(enumerate(modes, 1)) if index == 0 else (
+            [(index, modes[index - 1])] if 0 < index <= len(modes) else [])
+        return [D.MAVLink_available_modes_message(len(modes), i, 0, number, 0, info.short_name.encode())
+                for i, (number, info) in picked]
+
     # -------------------------------------------------------------- outgoing messages
     def statustext(self, severity: int, text: str, link: int | None = None) -> Out:
         return (link, M.MAVLink_statustext_message(severity, _text(text)))
@@ -148,7 +166,9 @@ class TelemetryStreams:
         """Build telemetry message ``name`` from the current state (None when there is nothing to send)."""
         boot_ms, boot_us = self.time_boot_ms, self.time_us
         if name == "HEARTBEAT":
-            return M.MAVLink_heartbeat_message(M.MAV_TYPE_SURFACE_BOAT, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            # Rover::is_boat(): FRAME_CLASS 2 reports a surface boat, any other frame a ground rover
+            kind = M.MAV_TYPE_SURFACE_BOAT if int(self.params["FRAME_CLASS"]) == 2 else M.MAV_TYPE_GROUND_ROVER
+            return M.MAVLink_heartbeat_message(kind, self.config.autopilot_type,
                                                self.base_mode(), self.mode, self.system_status(), 3)
         x, y, vn, ve, vd, yaw, yaw_rate = self._kinematics()
         ground_speed = math.hypot(vn, ve)
@@ -211,6 +231,6 @@ class TelemetryStreams:
         if name == "AUTOPILOT_VERSION":
             caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
-            return M.MAVLink_autopilot_version_message(caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+            return M.MAVLink_autopilot_version_message(caps, flight_sw_version(self.config.firmware_version), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                        0, 0, 0)
         raise KeyError(name)

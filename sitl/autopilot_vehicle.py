@@ -28,6 +28,11 @@ from sitl.vessel import X, Y
 
 PREARM_DISPLAY_PERIOD_S = 30.0
 FIRMWARE_TEXT = "ArduRover V4.7.0-dev (usv-mock-autopilot)"
+"""The boot text of the default firmware version (:func:`firmware_text`)."""
+
+
+def firmware_text(version: tuple[int, int, int]) -> str:
+    return "ArduRover V{}.{}.{}-dev (usv-mock-autopilot)".format(*version)
 PREARM_NOT_READY = "AHRS: not using configured AHRS type"
 """What ArduPilot's SITL reports while its EKF is still starting."""
 
@@ -49,6 +54,12 @@ class Vehicle(MessageHandlers, TelemetryStreams):
         self.params.set("SIM_SPEEDUP", cfg.speedup)
         self.sysid, self.compid = cfg.sysid, cfg.compid
         self.params.set("MAV_SYSID", cfg.sysid)
+        for name, value in cfg.param_values:
+            if not self.params.set(name, value, force=True):
+                raise ValueError(f"parameter {name} = {value:g}: unknown or out of range")
+        self.refused_params = {self.params.canonical(n) or n for n in cfg.refused_params}
+        self.modes = {n: info for n, info in MODES.items() if n not in cfg.without_modes}
+        """The modes this firmware has (``--without-mode`` removes some)."""
         self.ready_after_s = cfg.resolved_ready_after_s()
 
         self.time_us = 0
@@ -170,7 +181,7 @@ class Vehicle(MessageHandlers, TelemetryStreams):
     def set_mode(self, number: int) -> tuple[bool, list[Out]]:
         """Rover::set_mode: unknown → "No such mode", INITIALISING / needs-position-while-armed → failed."""
         number = int(number)
-        if number not in MODES:
+        if number not in self.modes:
             return False, [self.statustext(SEV_WARNING, f"No such mode {number & 0xFF}")]
         if number == self.mode:
             return True, []
@@ -220,13 +231,13 @@ class Vehicle(MessageHandlers, TelemetryStreams):
         out: list[Out] = []
         if not self._boot_texts_sent:
             self._boot_texts_sent = True
-            out.append(self.statustext(SEV_INFO, FIRMWARE_TEXT))
+            out.append(self.statustext(SEV_INFO, firmware_text(self.config.firmware_version)))
             out.append((None, self.message("HEARTBEAT")))
         self.time_us += int(round(dt_s * 1e6))
         t = self.time_s
         if self.mode == INITIALISING and t >= self.config.init_time_s:
             initial = int(self.params["INITIAL_MODE"])
-            if initial in MODES and initial != INITIALISING:
+            if initial in self.modes and initial != INITIALISING:
                 self.mode = initial
                 out.append((None, self.message("HEARTBEAT")))
         if not self.ready and t >= self.ready_after_s:

@@ -86,6 +86,27 @@ def _mode(text: str) -> int:
     raise argparse.ArgumentTypeError(f"unknown mode {text!r}; one of {', '.join(MODE_NUMBERS)}")
 
 
+def _version(text: str) -> tuple[int, int, int]:
+    try:
+        major, minor, patch = (int(v) for v in text.split("."))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a version X.Y.Z, got {text!r}")
+    return major, minor, patch
+
+
+def _param_values(items: list[str]) -> tuple[tuple[str, float], ...]:
+    out = []
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out.append((name.strip(), float(value)))
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
+    return tuple(out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="usv-mock-autopilot",
@@ -123,6 +144,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="stop after this many seconds of simulation time")
     ap.add_argument("--log", default=None, metavar="FILE", help="append every message sent and received as a .tlog")
+    fail = ap.add_argument_group("a vehicle set up to fail a preflight check (usv-preflight, docs/preflight.md)")
+    fail.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                      help="set a parameter at boot, read-only ones too: FRAME_CLASS=1 is a ground rover, "
+                           "MAV_GCS_SYSID=254 ignores the runtime's overrides; repeatable")
+    fail.add_argument("--refuse-param", action="append", default=[], metavar="NAME",
+                      help="refuse PARAM_SET of this parameter as ArduPilot refuses a read-only one; repeatable")
+    fail.add_argument("--without-mode", action="append", default=[], type=_mode, metavar="NAME",
+                      help="a firmware built without this mode (not listed, not entered); repeatable")
+    fail.add_argument("--firmware-version", type=_version, default=(4, 7, 0), metavar="X.Y.Z",
+                      help="the ArduRover version reported (default 4.7.0)")
+    fail.add_argument("--autopilot-type", type=int, default=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, metavar="N",
+                      help="HEARTBEAT autopilot (MAV_AUTOPILOT: 3 ArduPilot, 12 PX4; default 3)")
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing: sign everything sent and refuse incoming packets not signed with this key "
                          "(RADIO_STATUS/RADIO excepted, as ArduPilot). FILE holds 64 hex digits or a passphrase "
@@ -155,13 +188,25 @@ def main(argv: list[str] | None = None) -> int:
     if hull_params and args.hull != "ours":
         print("usv-mock-autopilot: --hull-param sets the ours hull's parameters", file=sys.stderr)
         return 2
+    try:
+        param_values = _param_values(args.param)
+    except ValueError as e:
+        print(f"usv-mock-autopilot: {e}", file=sys.stderr)
+        return 2
     cfg = VehicleConfig(hull=args.hull, home_lat_deg=args.home[0], home_lon_deg=args.home[1],
                         heading_deg=args.heading, wind_speed_mps=args.wind[0], wind_from_deg=args.wind[1],
                         ready_after_s=args.ready_after, init_time_s=args.init_time, initial_mode=args.initial_mode,
                         position_before_ready=args.position_before_ready, stream_rate_hz=args.stream_rate,
                         speedup=args.speedup, sysid=args.sysid,
-                        vessel_params=VesselParams().replace(**hull_params) if hull_params else None)
-    vehicle = Vehicle(cfg)
+                        vessel_params=VesselParams().replace(**hull_params) if hull_params else None,
+                        param_values=param_values, refused_params=tuple(args.refuse_param),
+                        without_modes=tuple(args.without_mode), firmware_version=args.firmware_version,
+                        autopilot_type=args.autopilot_type)
+    try:
+        vehicle = Vehicle(cfg)
+    except ValueError as e:
+        print(f"usv-mock-autopilot: --param: {e}", file=sys.stderr)
+        return 2
     shell = MockAutopilot(vehicle, endpoints, physics_hz=args.physics_hz, duration_s=args.duration,
                           log_path=args.log, out=lambda s: print(s, flush=True), signing_key=signing_key)
     try:

@@ -285,6 +285,45 @@ def test_parameters_list_read_set():
     assert v.params["FS_ACTION"] == 1.0                                        # integer parameter
 
 
+def test_read_only_and_refused_parameters_are_denied_with_the_old_value():
+    """GCS_Param.cpp: "Param write denied (NAME)" and the unchanged value, on the asking link only."""
+    v = make_vehicle(refused_params=("SYSID_MYGCS",))
+    out = v.handle(M.MAVLink_param_set_message(1, 1, b"FRAME_CLASS", 1, M.MAV_PARAM_TYPE_REAL32), 0, GCS, 190)
+    assert texts(out) == ["Param write denied (FRAME_CLASS)"] and msgs(out, "PARAM_VALUE")[0].param_value == 2
+    out = v.handle(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 200, M.MAV_PARAM_TYPE_REAL32), 0, GCS, 190)
+    assert texts(out) == ["Param write denied (SYSID_MYGCS)"] and v.params["MAV_GCS_SYSID"] == 255
+    assert all(link == 0 for link, _m in out)
+
+
+def test_boot_parameters_frame_class_and_firmware_options():
+    v = make_vehicle(param_values=(("FRAME_CLASS", 1), ("MAV_GCS_SYSID", 254)), firmware_version=(3, 9, 1),
+                     autopilot_type=M.MAV_AUTOPILOT_PX4)
+    assert v.params["FRAME_CLASS"] == 1 and v.params["SYSID_MYGCS"] == 254   # read-only set at boot
+    hb = v.message("HEARTBEAT")
+    assert (hb.type, hb.autopilot) == (M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_PX4)   # Rover::is_boat()
+    assert v.message("AUTOPILOT_VERSION").flight_sw_version == 0x03090100   # 3.9.1, type DEV (0)
+    assert "ArduRover V3.9.1-dev (usv-mock-autopilot)" in texts(run(v, 0.1))
+    with pytest.raises(ValueError, match="NO_SUCH"):
+        make_vehicle(param_values=(("NO_SUCH", 1),))
+
+
+def test_available_modes_as_arduRover_lists_them():
+    """REQUEST_MESSAGE 435: param2 0 lists every mode (index from 1, of number_modes), N the Nth."""
+    v = make_vehicle()
+    out = cmd(v, M.MAV_CMD_REQUEST_MESSAGE, 435, 0)
+    assert ack(out) == M.MAV_RESULT_ACCEPTED
+    listed = [m for _l, m in out if m.get_type() == "AVAILABLE_MODES"]
+    assert [(m.mode_index, m.custom_mode, m.mode_name) for m in listed[:2]] == [(1, 0, "MANU"), (2, 1, "ACRO")]
+    assert {m.number_modes for m in listed} == {14} and (4, "HOLD") in {(m.custom_mode, m.mode_name) for m in listed}
+    v = make_vehicle(without_modes=(MA.HOLD,))
+    listed = [m for _l, m in cmd(v, M.MAV_CMD_REQUEST_MESSAGE, 435, 0) if m.get_type() == "AVAILABLE_MODES"]
+    assert len(listed) == 13 and MA.HOLD not in {m.custom_mode for m in listed}
+    run(v, 1.5)
+    out = cmd(v, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MA.HOLD)
+    assert ack(out) == M.MAV_RESULT_FAILED and texts(out) == ["No such mode 4"]
+    assert ack(cmd(v, M.MAV_CMD_REQUEST_MESSAGE, 435, 14)) == M.MAV_RESULT_FAILED
+
+
 def test_mission_protocol_answers_an_empty_mission():
     v = make_vehicle()
     out = v.handle(M.MAVLink_mission_request_list_message(1, 1, 0), 0, GCS, 190)
