@@ -49,3 +49,9 @@ STEERING_LAG_S = 0.8
 """The steering lag the runtime assumes for the boat it steers unless told otherwise: the
 yaw time constant (Nomoto T) of the training hull. The keep-out checks the course as it
 will be after this lag (:class:`runtime.control.ControlConfig`)."""
+
+TRAINED_RUDDER_GAIN_PER_M = (0.2, 0.8)
+"""Nomoto K of the randomised hulls the policies are trained on, /(m·rad) (low, high)."""
+
+TRAINED_YAW_TIME_CONSTANT_S = (0.0, 1.5)
+"""Nomoto T of those hulls, s (low, high)."""

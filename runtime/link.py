@@ -130,26 +130,36 @@ OVERRIDE_TIMEOUT_PARAM = "RC_OVERRIDE_TIME"
 OVERRIDE_TIMEOUT_ADVISED_S = 1.0
 
 
-def override_timeout_note(value_s: float | None) -> str:
-    """What the vehicle's RC_OVERRIDE_TIME means for a link cut (ArduPilot ``RC_Channels``:
-    an override lasts this many seconds after its last message; 0 disables overrides, a
-    negative value never times out). Raises :class:`LinkError` for 0: the runtime steers by
-    overrides alone, so it could not steer at all."""
+def override_timeout_verdict(value_s: float | None) -> tuple[str, str]:
+    """What the vehicle's RC_OVERRIDE_TIME means for a link cut, as (level, text) with level
+    ``"pass"``, ``"warn"`` or ``"fail"`` (ArduPilot ``RC_Channels``: an override lasts this many
+    seconds after its last message; 0 disables overrides, a negative value never times out).
+    0 fails: the runtime steers by overrides alone, so it could not steer at all."""
     if value_s is None:
-        return (f"warning: {OVERRIDE_TIMEOUT_PARAM} not reported: after a link cut the vehicle holds the last rudder for its "
-                "override timeout (ArduRover's default is 3 s)")
+        return "warn", (f"{OVERRIDE_TIMEOUT_PARAM} not reported: after a link cut the vehicle holds the last rudder "
+                        "for its override timeout (ArduRover's default is 3 s)")
     if value_s == 0:
-        raise LinkError(f"{OVERRIDE_TIMEOUT_PARAM} is 0 on the vehicle: it ignores RC overrides, so the runtime "
+        return "fail", (f"{OVERRIDE_TIMEOUT_PARAM} is 0 on the vehicle: it ignores RC overrides, so the runtime "
                         f"cannot steer it; set {OVERRIDE_TIMEOUT_PARAM} to a positive number of seconds "
                         f"({OVERRIDE_TIMEOUT_ADVISED_S:g} s bounds how long a link cut carries the last command)")
     if value_s < 0:
-        return (f"warning: {OVERRIDE_TIMEOUT_PARAM} is {value_s:g} (never times out): after a link cut the vehicle "
-                f"holds the last rudder until the link returns; {OVERRIDE_TIMEOUT_ADVISED_S:g} s is safer")
+        return "warn", (f"{OVERRIDE_TIMEOUT_PARAM} is {value_s:g} (never times out): after a link cut the vehicle "
+                        f"holds the last rudder until the link returns; {OVERRIDE_TIMEOUT_ADVISED_S:g} s is safer")
     if value_s > OVERRIDE_TIMEOUT_ADVISED_S:
-        return (f"warning: {OVERRIDE_TIMEOUT_PARAM} is {value_s:g} s: after a link cut the vehicle holds the last "
-                f"rudder that long (a hard turn held through a cut can carry the boat onto a buoy); "
-                f"{OVERRIDE_TIMEOUT_ADVISED_S:g} s or less bounds it (--override-timeout {OVERRIDE_TIMEOUT_ADVISED_S:g})")
-    return f"{OVERRIDE_TIMEOUT_PARAM} {value_s:g} s: a link cut releases the last rudder after that long"
+        return "warn", (f"{OVERRIDE_TIMEOUT_PARAM} is {value_s:g} s: after a link cut the vehicle holds the last "
+                        f"rudder that long (a hard turn held through a cut can carry the boat onto a buoy); "
+                        f"{OVERRIDE_TIMEOUT_ADVISED_S:g} s or less bounds it (--override-timeout "
+                        f"{OVERRIDE_TIMEOUT_ADVISED_S:g})")
+    return "pass", f"{OVERRIDE_TIMEOUT_PARAM} {value_s:g} s: a link cut releases the last rudder after that long"
+
+
+def override_timeout_note(value_s: float | None) -> str:
+    """:func:`override_timeout_verdict` as a line for the log ("warning: …" for a warning);
+    raises :class:`LinkError` where it fails."""
+    level, text = override_timeout_verdict(value_s)
+    if level == "fail":
+        raise LinkError(text)
+    return f"warning: {text}" if level == "warn" else text
 
 
 class VehicleLink:

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime.conventions import RUDDER_LIMIT_RAD, wrap_angle
+from runtime.constants import TRAINED_RUDDER_GAIN_PER_M, TRAINED_YAW_TIME_CONSTANT_S
 
 STATE_FIELDS = ("x", "y", "psi", "u", "v", "r")
 X, Y, PSI, U, V, R = range(6)
@@ -143,8 +144,8 @@ class VesselRandomisation:
 
     hull_speed_mps: tuple[float, float] | None = (1.5, 3.0)
     surge_time_constant_s: tuple[float, float] | None = (0.5, 3.0)
-    yaw_time_constant_s: tuple[float, float] | None = (0.0, 1.5)
-    rudder_gain_per_m: tuple[float, float] | None = (0.2, 0.8)
+    yaw_time_constant_s: tuple[float, float] | None = TRAINED_YAW_TIME_CONSTANT_S
+    rudder_gain_per_m: tuple[float, float] | None = TRAINED_RUDDER_GAIN_PER_M
     turn_speed_loss: tuple[float, float] | None = (0.0, 0.3)
     sway_gain_s: tuple[float, float] | None = (0.0, 0.3)
     sway_time_constant_s: tuple[float, float] | None = (0.2, 1.0)
