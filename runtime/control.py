@@ -15,7 +15,8 @@ keep-out                           a course into a known buoy: full rudder away,
                                    module steers (the policy is not run)
 non-finite policy output           rudder amidships for that tick, a fault reported
 rudder filter                      first-order low-pass of the rudder
-                                   (:class:`runtime.actuation.RudderFilter`)
+                                   (:class:`runtime.actuation.RudderFilter`); a stop's
+                                   rudder amidships bypasses it
 steering identification            without a vehicle profile: K and T fitted from the ticks
                                    flown (:mod:`runtime.identify`), then the rudder filter
                                    and the keep-out's lag set from them (:mod:`runtime.vehicle`)
@@ -36,6 +37,7 @@ from runtime import constants as C
 from runtime.actuation import RudderFilter
 from runtime.decide import HOLD, BoatState, DecideAndEncode, DecideConfig, Decision, MissionPlan, RadarScan
 from runtime.identify import NomotoFit, SteeringIdentifier
+from runtime.vehicle import INTERIM_RUDDER_FILTER_S
 
 RADAR_STALE_S = 1.0
 """Mission-clock seconds after its stamp that a scan stops counting as the radar's picture."""
@@ -60,7 +62,9 @@ class ControlConfig:
     """False only for a loop with no radar at all: a missing scan is then not blindness."""
     identify_steering: bool = False
     """Fit the boat's steering response from the ticks flown and then set the rudder filter and
-    the steering lag from it (no vehicle profile and neither set by hand)."""
+    the steering lag from it (no vehicle profile and neither set by hand). Until then the
+    rudder filter is :data:`runtime.vehicle.INTERIM_RUDDER_FILTER_S` (``rudder_filter_s`` is
+    not used)."""
 
 
     @property
@@ -95,9 +99,13 @@ class ControlStep:
     def __init__(self, plan: MissionPlan, policies: dict, decide_config: DecideConfig | None = None,
                  config: ControlConfig | None = None):
         self.cfg = config or ControlConfig()
+        if self.cfg.identify_steering:
+            self.cfg = replace(self.cfg, rudder_filter_s=INTERIM_RUDDER_FILTER_S)
         decide_config = decide_config or DecideConfig(
             image_size_px=policies["avoid"].image_size_px if "avoid" in policies else DecideConfig.image_size_px)
-        self.decide = DecideAndEncode(plan, replace(decide_config, keep_out_lag_s=self.cfg.keep_out_lag_s))
+        circle_sense = decide_config.circle_sense or getattr(policies.get("circle"), "orbit_sense", None)
+        self.decide = DecideAndEncode(plan, replace(decide_config, keep_out_lag_s=self.cfg.keep_out_lag_s,
+                                                    circle_sense=circle_sense))
         self.policies = policies
         self.rudder_filter = RudderFilter(self.cfg.rudder_filter_s, self.cfg.period_s)
         self.blind = False
@@ -109,7 +117,7 @@ class ControlStep:
 
     def __call__(self, t_s: float, boat: BoatState | None, scan: RadarScan | None) -> Actuation:
         if boat is None:
-            return Actuation(Outcome.SAFETY_STOP, "no position", 0.0, 0.0, stop_reason="no valid position")
+            return Actuation(Outcome.SAFETY_STOP, "no position", self._amidships(), 0.0, stop_reason="no valid position")
         act = self._act(t_s, boat, scan)
         if self.identifier is not None:
             identified = self._identify(t_s, boat, act)
@@ -129,7 +137,7 @@ class ControlStep:
         if decision.mission_complete:
             return Actuation(Outcome.COMPLETE, HOLD, 0.0, 0.0, tuple(events), decision)
         if decision.safety_stop is not None:
-            return Actuation(Outcome.SAFETY_STOP, HOLD, self.rudder_filter(0.0), 0.0, tuple(events), decision,
+            return Actuation(Outcome.SAFETY_STOP, HOLD, self._amidships(), 0.0, tuple(events), decision,
                              stop_reason=decision.safety_stop)
         self.closest_return_m = min(self.closest_return_m, decision.min_range_m)
         rudder, fault = self._module_rudder(decision)
@@ -170,6 +178,11 @@ class ControlStep:
             return 0.0, f"{decision.module} policy returned {rudder}"
         return rudder, None
 
+    def _amidships(self) -> float:
+        """A stop's rudder: amidships at once, not through the filter."""
+        self.rudder_filter.reset(0.0)
+        return 0.0
+
     def _blind(self, boat: BoatState, events: list[str]) -> Actuation:
         """Radar stale: coast to a stop, turning off a known buoy if the course runs into one."""
         if not self.blind:
@@ -177,6 +190,6 @@ class ControlStep:
             events.append(f"radar stale for more than {self.cfg.radar_stale_s:g} s: blind, stopping (throttle "
                           "neutral, rudder amidships unless the keep-out turns off a buoy)")
         turn = self.decide.keep_out_on_blind(boat, events)
-        rudder = self.rudder_filter(turn.rudder_rad if turn is not None else 0.0)
+        rudder = self.rudder_filter(turn.rudder_rad) if turn is not None else self._amidships()
         return Actuation(Outcome.SAFETY_STOP, "blind", rudder, 0.0, tuple(events),
                          keep_out_buoy=None if turn is None else turn.buoy_index, stop_reason="radar stale")

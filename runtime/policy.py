@@ -157,6 +157,9 @@ class OnnxPolicy:
         self.module = module
         data = self._read(expected_sha256)
         self.sha256 = hashlib.sha256(data).hexdigest()
+        self.orbit_sense: str | None = None
+        """Circle policy: the orbit sense it flies when free to choose, as its evaluation in the
+        manifest shows (:func:`evaluated_orbit_sense`); None when unknown."""
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(intra_op_threads)
         opts.inter_op_num_threads = 1
@@ -380,6 +383,30 @@ class OnnxPolicy:
         return float(out[0]) if single else out
 
 
+ORBIT_SENSE_SHARE = 0.9
+"""A sense counts as the circle policy's own when it flew it in this share of its evaluated
+successes (``ccw_fraction_of_successes`` of ``usv-eval circle``)."""
+
+
+def evaluated_orbit_sense(manifest: dict | None) -> str | None:
+    """``cw`` or ``ccw``: the sense the circle policy settled into in at least
+    :data:`ORBIT_SENSE_SHARE` of the successful episodes of its PPO evaluation rows in the
+    manifest (``modules.circle.evaluation.results[].metrics.ccw_fraction_of_successes``);
+    None when the manifest has no such row or the policy flies both."""
+    entry = (manifest or {}).get("modules", {}).get("circle") or {}
+    rows = (entry.get("evaluation") or {}).get("results") or []
+    shares = [r.get("metrics", {}).get("ccw_fraction_of_successes") for r in rows
+              if isinstance(r, dict) and r.get("controller") == "ppo"]
+    shares = [float(x) for x in shares if isinstance(x, (int, float)) and math.isfinite(x)]
+    if not shares:
+        return None
+    if min(shares) >= ORBIT_SENSE_SHARE - 1e-9:
+        return "ccw"
+    if max(shares) <= 1.0 - ORBIT_SENSE_SHARE + 1e-9:
+        return "cw"
+    return None
+
+
 def load_policy(path, module: str, *, image_size_px: int | None = None, n_beams: int | None = None, encoder=None,
                 intra_op_threads: int = 1, verify_manifest: bool = True) -> OnnxPolicy:
     """One policy file, checked (see the module docstring) against the manifest in its folder, if any."""
@@ -392,8 +419,11 @@ def load_policy(path, module: str, *, image_size_px: int | None = None, n_beams:
         if not path.exists():
             raise PolicyFileError(path, f"file is missing (the {module} policy is expected there)")
         expected = manifest_sha256(manifest, path.parent / MANIFEST_NAME, path, module)
-    return OnnxPolicy(path, module, image_size_px=image_size_px, n_beams=n_beams, encoder=encoder,
-                      intra_op_threads=intra_op_threads, expected_sha256=expected)
+    policy = OnnxPolicy(path, module, image_size_px=image_size_px, n_beams=n_beams, encoder=encoder,
+                        intra_op_threads=intra_op_threads, expected_sha256=expected)
+    if module == "circle":
+        policy.orbit_sense = evaluated_orbit_sense(manifest)
+    return policy
 
 
 def load_policies(models_dir=None, modules=MODULES, image_size_px: int | None = None, n_beams: int | None = None,

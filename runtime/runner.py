@@ -216,8 +216,8 @@ class MissionRunner:
         return origin
 
     def _steering_note(self) -> str:
-        st = self.settings
-        shaping = f"rudder filter {st.rudder_filter_s:g} s, steering lag {st.steering_lag_s:g} s"
+        st, cfg = self.settings, self.step.cfg
+        shaping = f"rudder filter {cfg.rudder_filter_s:g} s, steering lag {cfg.steering_lag_s:g} s"
         if st.vehicle is not None:
             return f"vehicle profile {st.vehicle.name or ''} ({st.vehicle.describe()}): {shaping}"
         if st.identify_steering:

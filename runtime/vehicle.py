@@ -35,6 +35,12 @@ MIN_STEERING_LAG_S = 0.6
 time constant that stops the circle policy's rudder swings on a lag-free K ≈ 0.7 hull
 (docs/runtime.md, "Rudder filter for lag-free hulls")."""
 
+INTERIM_RUDDER_FILTER_S = 0.3
+"""The rudder filter while the steering response is still being identified in flight (no
+profile, no flags): half the lag-free hull's, so that neither a lag-free hull (which needs
+0.6 s) nor a slow one (T 1.5 s, which needs none) swings on an orbit entered before the fit
+is in (tests/test_vehicle.py flies both; docs/vehicle.md)."""
+
 KEYS = ("rudder_gain_per_m", "yaw_time_constant_s", "cruise_throttle", "cruise_speed_mps", "name", "measured")
 
 

@@ -106,6 +106,26 @@ def test_the_rudder_filter_is_a_first_order_lag_at_the_control_period():
     assert second == pytest.approx(first + alpha * (0.5 - first))
 
 
+def test_a_stop_puts_the_rudder_amidships_at_once_and_the_filter_starts_again_from_there():
+    step = ControlStep(FAR, policies(0.5), config=ControlConfig(period_s=0.2, rudder_filter_s=0.6))
+    alpha = 1.0 - math.exp(-0.2 / 0.6)
+    for k in range(10):                                   # the filtered rudder builds up to near 0.5
+        held = step(0.2 * k, north(0.2 * k), clear_scan(0.2 * k)).rudder_rad
+    assert held > 0.4
+    assert step(2.0, None, clear_scan(2.0)).rudder_rad == 0.0                      # no position
+    assert step(2.2, north(2.2), clear_scan(2.2)).rudder_rad == pytest.approx(alpha * 0.5)
+    assert step(3.6, north(3.6), clear_scan(2.2)).rudder_rad == 0.0                # blind
+    assert step(3.8, north(3.8), clear_scan(3.8)).rudder_rad == pytest.approx(alpha * 0.5)
+
+
+def test_without_a_profile_the_filter_is_the_interim_one_until_the_steering_is_identified():
+    from runtime.vehicle import INTERIM_RUDDER_FILTER_S
+    step = ControlStep(FAR, policies(0.5), config=ControlConfig(period_s=0.2, identify_steering=True))
+    assert step.cfg.rudder_filter_s == INTERIM_RUDDER_FILTER_S
+    alpha = 1.0 - math.exp(-0.2 / INTERIM_RUDDER_FILTER_S)
+    assert step(0.0, north(0.0), clear_scan(0.0)).rudder_rad == pytest.approx(alpha * 0.5)
+
+
 def test_the_keep_out_allows_for_the_steering_lag_plus_the_rudder_filter():
     step = ControlStep(FAR, policies(), config=ControlConfig(rudder_filter_s=0.6, steering_lag_s=0.25))
     assert step.decide.cfg.keep_out_lag_s == pytest.approx(0.85)

@@ -254,3 +254,21 @@ def test_loader_works_without_torch(models):
 def test_error_carries_path_and_problem(models):
     e = expect_error(lambda: P.load_policy(models / "nope.onnx", "goal", verify_manifest=False), "nope.onnx")
     assert e.path == models / "nope.onnx" and "missing" in e.problem
+
+
+@pytest.mark.parametrize("shares, sense", [
+    ([0.0], "cw"), ([0.05, 0.1], "cw"), ([0.95], "ccw"), ([0.9, 1.0], "ccw"),
+    ([0.5], None), ([0.05, 0.95], None), ([], None), ([float("nan")], None), (["0.0"], None),
+])
+def test_the_circle_policys_own_sense_is_the_one_it_flew_in_nine_of_ten_evaluated_successes(shares, sense):
+    from runtime.policy import evaluated_orbit_sense
+    rows = [{"controller": "ppo", "metrics": {"ccw_fraction_of_successes": x}} for x in shares]
+    rows.append({"controller": "los", "metrics": {"ccw_fraction_of_successes": 0.99}})   # a baseline: not the policy
+    assert evaluated_orbit_sense({"modules": {"circle": {"evaluation": {"results": rows}}}}) == sense
+
+
+def test_no_manifest_or_no_circle_evaluation_means_the_sense_is_unknown():
+    from runtime.policy import evaluated_orbit_sense
+    assert evaluated_orbit_sense(None) is None
+    assert evaluated_orbit_sense({"modules": {"circle": {"sha256": "x"}}}) is None
+    assert evaluated_orbit_sense({"modules": {}}) is None

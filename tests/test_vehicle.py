@@ -149,6 +149,44 @@ def test_the_bare_command_flies_a_stiff_lag_free_hull_by_identifying_it():
     assert bare.keep_out_turns <= 5
 
 
+def first_lap_rms_m(track, centre, radius_m, band_m=1.5):
+    """Cross-track RMS |d − R| over the first full lap swept about ``centre`` from the first
+    sample within ``band_m`` of the orbit (the orbit benchmark's first-lap figure)."""
+    xy = np.array([(x, y) for _t, x, y, _m in track])
+    e = np.hypot(xy[:, 0] - centre[0], xy[:, 1] - centre[1]) - radius_m
+    i0 = int(np.flatnonzero(np.abs(e) <= band_m)[0])
+    swept = np.unwrap(np.arctan2(xy[i0:, 1] - centre[1], xy[i0:, 0] - centre[0]))
+    swept = np.abs(swept - swept[0])
+    lap = int(np.flatnonzero(swept >= 2 * math.pi)[0])
+    return float(np.sqrt(np.mean(e[i0:i0 + lap + 1] ** 2)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("t_s,k_gain", [(0.0, 0.75), (1.5, 0.35)])
+def test_an_orbit_entered_before_the_identification_is_in_is_flown_clean_on_a_lag_free_and_a_slow_hull(t_s, k_gain):
+    """The buoy 18 m ahead: the boat is on the orbit (~7 s) before the fit has its 10 s of
+    ticks, so the interim filter flies the entry and the fit then changes the filter
+    mid-orbit. Whole first lap within 0.35 m RMS on both hulls (a straight tangent entry
+    alone costs about 0.25 m by this measure; a filter that jumps from none to 0.6 s
+    mid-entry costs the lag-free hull 1.0 m)."""
+    from runtime.decide import MissionPlan
+    from runtime.policy import load_policies
+    from sitl import vessel as V
+    from sitl.closed_loop import fly
+
+    centre = (0.0, 18.0)
+    plan = MissionPlan.of([centre], (0.0, 0.0), laps=2, directions=["cw"])
+    policies = load_policies()
+    hull = V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0).replace(yaw_time_constant_s=t_s,
+                                                                               rudder_gain_per_m=k_gain)
+    bare = fly(plan, policies, params=hull, identify_steering=True, max_time_s=200.0)
+    assert bare.completed
+    identified_at = next(t for t, e in bare.events if e.startswith("steering identified"))
+    entered_at = next(t for t, x, y, _m in bare.track if abs(math.hypot(x - centre[0], y - centre[1]) - 5.0) <= 1.5)
+    assert entered_at < identified_at                     # the entry is the interim filter's
+    assert first_lap_rms_m(bare.track, centre, 5.0) <= 0.35
+
+
 def test_usv_runtime_refuses_a_bad_vehicle_profile_before_anything_starts(tmp_path):
     import subprocess
     import sys

@@ -107,6 +107,11 @@ class DecideConfig:
     which eq. 11 resets on leaving it, is no progress)."""
     reapproach_distance_m: float = 10.0
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
+    circle_sense: str | None = None
+    """``cw``/``ccw``: the sense the circle policy flies when free to choose (its evaluation,
+    :attr:`runtime.policy.OnnxPolicy.orbit_sense`; the control step fills it in). A buoy
+    that asks for the other sense starts with the policy's world mirrored. None: learnt from
+    the first buoy the policy holds, or from a wrong-way or off-band lap."""
     avoid_mirror: bool = False
     """Fly avoidance mirrored when a known buoy lies to starboard. Off by default: beside the
     keep-out it makes no measured difference to contacts (docs/results.md), it only spares

@@ -78,8 +78,7 @@ def finish_buoy(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: Boat
     s.mirror_flips = 0
     flown_mirrored = s.mirrored
     n = len(plan.buoy_ids)
-    nxt = plan.direction(s.buoy_index) if s.buoy_index < n else "either"
-    s.mirrored = s.preferred_sense is not None and nxt not in ("either", s.preferred_sense)
+    s.mirrored = s.starts_mirrored(plan)
     # the inspected buoy turns from masked target into an obstacle: its sudden appearance is
     # not a closing obstacle, so the closing-speed history restarts
     s.min_ranges.clear()

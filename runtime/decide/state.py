@@ -43,7 +43,7 @@ class DecideState:
     mirrored: bool = False
     mirror_flips: int = 0
     preferred_sense: str | None = None
-    """The sense the unmirrored circle policy settled into, once seen."""
+    """The sense the unmirrored circle policy flies: known from its evaluation, or once seen."""
     # ---- avoidance (§3.4)
     avoiding: bool = False
     reference: tuple[float, float, float] = (0.0, 0.0, math.pi / 2)
@@ -59,8 +59,19 @@ class DecideState:
     """(time, from module, to module, reason) of every module switch."""
 
     @classmethod
-    def start(cls, plan: MissionPlan, image_size_px: int) -> "DecideState":
-        return cls(RadarImageEncoder(image_size_px), phase=CIRCLE if len(plan.buoy_ids) else HOME)
+    def start(cls, plan: MissionPlan, image_size_px: int, circle_sense: str | None = None) -> "DecideState":
+        """The state at the mission's start; ``circle_sense``: the circle policy's own sense, if
+        known (:attr:`runtime.decide.DecideConfig.circle_sense`)."""
+        s = cls(RadarImageEncoder(image_size_px), phase=CIRCLE if len(plan.buoy_ids) else HOME,
+                preferred_sense=circle_sense)
+        s.mirrored = s.starts_mirrored(plan)
+        return s
+
+    def starts_mirrored(self, plan: MissionPlan) -> bool:
+        """Should the circle policy's world be mirrored for the current buoy from its start: the
+        buoy asks for a sense and the policy is known to prefer the other one."""
+        wanted = plan.direction(self.buoy_index) if self.buoy_index < len(plan.buoy_ids) else "either"
+        return self.preferred_sense is not None and wanted not in ("either", self.preferred_sense)
 
     def target_xy(self, plan: MissionPlan) -> np.ndarray:
         return plan.buoy_xy[self.buoy_index] if self.phase == CIRCLE else plan.home_xy

@@ -24,7 +24,7 @@ from runtime.decide.state import DecideState
 class DecideAndEncode:
     def __init__(self, plan: MissionPlan, config: DecideConfig | None = None):
         self.plan, self.cfg = plan, config or DecideConfig()
-        self.state = DecideState.start(plan, self.cfg.image_size_px)
+        self.state = DecideState.start(plan, self.cfg.image_size_px, self.cfg.circle_sense)
         self.keep_out = KeepOut(plan, self.cfg)
 
     @property
