@@ -403,6 +403,7 @@ def orbit_figures(track: np.ndarray, centre, radius: float, sense: int, band_m: 
         out["whole_lap_rms_m"] = float(np.sqrt(np.mean(e[:lap1 + 1] ** 2)))
         out["whole_lap_max_m"] = float(np.max(np.abs(e[:lap1 + 1])))
         out["lap1_end_t"] = float(seg[lap1, 0])
+        out["whole_lap_floor_m"] = whole_lap_floor_m(seg[:lap1 + 1], band_m)
     a, b = upto(math.pi), upto(4 * math.pi)
     if a is not None and b is not None:
         w = e[a:b + 1]
@@ -425,6 +426,21 @@ def orbit_figures(track: np.ndarray, centre, radius: float, sense: int, band_m: 
         if out["speed_mps"] is None and seg.shape[1] >= 5 and steady.any():
             out["speed_mps"] = float(np.mean(np.hypot(seg[steady, 3], seg[steady, 4])))
     return out
+
+
+def whole_lap_floor_m(lap: np.ndarray, band_m: float = BAND_M) -> float | None:
+    """The least first-lap RMS any path could score over this lap window (t, x, y[, vx, vy] rows
+    from band entry to one lap): the boat closes on the orbit no faster than its own speed, so
+    |d − R| ≥ band − v_max·t after band entry, and the RMS over the window's duration T is at
+    least √(band³ / (3·v_max·T)). For R = 5 m at 2 m/s: about 0.18 m."""
+    duration = float(lap[-1, 0] - lap[0, 0])
+    if duration <= 0 or len(lap) < 3:
+        return None
+    if lap.shape[1] >= 5:
+        v_max = float(np.max(np.hypot(lap[:, 3], lap[:, 4])))
+    else:
+        v_max = float(np.max(np.hypot(np.diff(lap[:, 1]), np.diff(lap[:, 2])) / np.maximum(np.diff(lap[:, 0]), 1e-9)))
+    return float(math.sqrt(band_m ** 3 / (3.0 * max(v_max, 1e-9) * duration)))
 
 
 def fit_circle(xy: np.ndarray) -> tuple[tuple[float, float], float]:

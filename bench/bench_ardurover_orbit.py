@@ -57,7 +57,7 @@ ROWS = ("ours", "circle", "loiter")
 ROW_LABEL = {"ours": "ours (usv-runtime)", "circle": "ArduRover CIRCLE", "loiter": "ArduRover NAV_LOITER_TURNS"}
 SENSE = {"cw": -1, "ccw": +1}          # ENU: counter-clockwise is the positive sense
 TARGETS = {"whole_lap_rms_m": 0.12, "steady_rms_m": 0.05}
-FIGURES = ("whole_lap_rms_m", "steady_rms_m", "steady_max_m", "whole_lap_by_time_rms_m", "steady_by_time_rms_m")
+FIGURES = ("whole_lap_rms_m", "whole_lap_floor_m", "steady_rms_m", "steady_max_m", "whole_lap_by_time_rms_m", "steady_by_time_rms_m")
 BUOY_AHEAD_M = 18.0
 
 
@@ -297,21 +297,23 @@ def summarise(results: list[dict]) -> list[dict]:
 def markdown(rows: list[dict], command: str, repeats: int) -> str:
     med = " (median of %d)" % repeats if repeats > 1 else ""
     out = [f"`{command}`", "",
-           f"| waves | sense | row | whole first lap RMS{med} | steady RMS, ½ → 2 laps{med} | steady max | "
-           "steady RMS, true position | laps flown | speed |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           f"| waves | sense | row | whole first lap RMS{med} | its floor | steady RMS, ½ → 2 laps{med} | "
+           "steady max | steady RMS, true position | laps flown | speed |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         mark = ""
         if r["row"] == "ours":
             ok = all(r[k] is not None and r[k] <= TARGETS[k] for k in TARGETS)
             mark = " ✓" if ok else " ✗"
         out.append(f"| {r['waves']} | {r['direction']} | {ROW_LABEL[r['row']]}{mark} | {_fig(r, 'whole_lap')} | "
-                   f"{_fig(r, 'steady')} | {_m(r['steady_max_m'])} | {_fig(r['truth'], 'steady')} | "
+                   f"{_m(r['whole_lap_floor_m'])} | {_fig(r, 'steady')} | {_m(r['steady_max_m'])} | {_fig(r['truth'], 'steady')} | "
                    f"{_f(r['laps_flown'], '')}| {_f(r['speed_mps'], 'm/s')} |")
     out += ["", f"Targets for ours: whole lap ≤ {TARGETS['whole_lap_rms_m']} m, steady ≤ {TARGETS['steady_rms_m']} m "
             "(✓ both met, ✗ not). Laps: angle swept about the centre in the requested sense from the first "
             "sample within 1.5 m of the orbit to the end of the row. † the row did not fly the laps in that "
-            "sense: the same window by time (one lap = 2πR / 2 m/s after band entry)."]
+            "sense: the same window by time (one lap = 2πR / 2 m/s after band entry). Its floor: the least "
+            "whole-lap RMS any path could score in that window, since the boat closes on the orbit no faster "
+            "than its own speed (|d − R| ≥ 1.5 m − v_max·t after band entry): √(1.5³ / (3·v_max·T_lap))."]
     for r in rows:
         if r["row"] == "ours":
             out.append(f"Ours, waves {r['waves']}, {r['direction']}: usv-runtime exit {r['exit_codes']}, "

@@ -48,3 +48,42 @@ def test_time_to_target_by_hand(tmp_path):
     # 1000/100 + 2000/200 + 1000/50 = 40 s to the first row at ≥ 98 %
     assert bench.time_to_target(path, 0.98) == (4000, 40.0)
     assert bench.time_to_target(path, 1.01) is None
+
+
+def _ardurover_bench():
+    spec = importlib.util.spec_from_file_location("_ardurover_bench", ROOT / "bench" / "_ardurover_bench.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_first_lap_floor_is_what_a_radial_entry_with_an_instant_turn_would_score():
+    """A path no boat can fly: straight at the centre at 2 m/s from 3 m outside a 5 m orbit,
+    then exactly on the orbit. Its first-lap RMS, worked out by hand, equals the floor, and a
+    tangent entry (which a boat can fly) scores above it."""
+    import math
+
+    import numpy as np
+    B = _ardurover_bench()
+    radius, speed, dt = 5.0, 2.0, 0.01
+    radial = [(k * dt, 0.0, -(radius + 3.0) + speed * k * dt) for k in range(int(3.0 / speed / dt) + 1)]
+    t0 = radial[-1][0]
+    n_lap = int(2 * math.pi * radius / speed / dt) + 2
+    circle = [(t0 + k * dt, radius * math.sin(k * dt * speed / radius), -radius * math.cos(k * dt * speed / radius))
+              for k in range(1, n_lap)]
+    track = np.array(radial + circle)
+    fig = B.orbit_figures(track, (0.0, 0.0), radius, +1)
+    lap_s = fig["lap1_end_t"] - fig["band_entry_t"]
+    # by hand: |d − R| = 1.5 − 2t for 0.75 s after band entry, then 0: RMS² = 1.5³ / (3·2) / lap_s
+    by_hand = math.sqrt(1.5 ** 3 / (3 * speed) / lap_s)
+    assert fig["whole_lap_rms_m"] == pytest.approx(by_hand, rel=0.02)
+    assert fig["whole_lap_floor_m"] == pytest.approx(by_hand, rel=0.02)
+    assert 0.17 < by_hand < 0.20                     # R = 5 m at 2 m/s
+    # a straight tangent line onto the same orbit: above the floor
+    s = np.arange(-8.0, 0.0, speed * dt)
+    tangent = [((x + 8.0) / speed, x, -radius) for x in s]
+    tangent += [(8.0 / speed + k * dt, radius * math.sin(k * dt * speed / radius),
+                 -radius * math.cos(k * dt * speed / radius)) for k in range(1, n_lap)]
+    fig_t = B.orbit_figures(np.array(tangent), (0.0, 0.0), radius, +1)
+    assert fig_t["whole_lap_rms_m"] > 1.1 * fig_t["whole_lap_floor_m"]
