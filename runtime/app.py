@@ -12,7 +12,7 @@ watchdog, autopilot restarts, signals and resuming are :mod:`runtime.runner`'s; 
 table for users is docs/runtime.md, "Safety behaviour".
 
 Exit codes: 0 mission completed; 2 bad mission file, policy files or signing key file; 3 vehicle refused
-(no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 5 mission not
+(a failed preflight check, no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 5 mission not
 complete within --max-mission-time (overrides released, HOLD requested); 130/143 interrupted.
 Safety behaviour in each situation: docs/runtime.md.
 """
@@ -27,6 +27,7 @@ from runtime.embedded import run_embedded
 from runtime.link import LinkConfig
 from runtime.mission import MissionError, load_mission
 from runtime.policy import PolicyFileError, default_models_dir, file_sha256, load_policies
+from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url
 from runtime.resume import ResumeError, read_resume_state
 from runtime.runner import fly
 from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, RunSettings
@@ -86,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--link-lost-timeout", type=float, default=60.0, help="give up after the link is lost this long")
     ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--fly-despite-failed-preflight", action="store_true",
+                    help="fly even when a preflight check fails (the same checks as usv-preflight, run before "
+                         "arming; docs/preflight.md): a boat without position, overrides it ignores, no radar …")
     sim = ap.add_argument_group("embedded simulator (no --link)")
     sim.add_argument("--scenario", type=Path, help="world scenario (default: the scenario next to the mission "
                                                    "that flies it, else the mission's buoys and no traffic)")
@@ -165,7 +169,9 @@ def main(argv=None) -> int:
             raise BadInput("--link-faults and --radar-faults belong to the embedded simulator (no --link); on a "
                            "vehicle link put usv-fault-proxy between the autopilot and the runtime")
         resume = checked_resume(args)
-    except (BadInput, PolicyFileError, VehicleProfileError) as e:
+        if args.link is not None:
+            mavsdk_url(args.link)   # the preflight's MAVSDK client must take it too
+    except (BadInput, PolicyFileError, VehicleProfileError, ConnectionStringError) as e:
         print(f"usv-runtime: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     settings = RunSettings.from_args(args, pwm, vehicle)

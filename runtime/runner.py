@@ -25,6 +25,7 @@ from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
 from runtime.mission import MissionError
 from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.policy import control_period_s, file_sha256
+from runtime.preflight.gate import preflight_gate
 from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session
 from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
 from runtime.signing import refused_count
@@ -447,9 +448,14 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
         link_cfg.steering_pwm_us = link_cfg.throttle_pwm_us = st.pwm
     session = open_session(list(st.zenoh_connect), list(st.zenoh_listen), st.zenoh_config)
     radar = RadarSubscriber(session, st.radar_key)
+    log = open(st.log, "a") if st.log else None
+    refused = preflight_gate(st, policies, radar, signing_key is not None, log) if st.preflight else None
+    if refused is not None:   # nothing was sent to the vehicle: MAVSDK only read it
+        for closing in (radar.close, session.close, log.close if log else None):
+            closing and closing()
+        return refused
     status = StatusPublisher(session, st.status_key)
     link = VehicleLink(st.link, link_cfg)
-    log = open(st.log, "a") if st.log else None
     runner = MissionRunner(st, mission, policies, link, radar, status, log)
     runner.mission_sha256 = file_sha256(st.mission_path)
     runner.resume_state = resume

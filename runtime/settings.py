@@ -47,6 +47,12 @@ class RunSettings:
     link_lost_timeout_s: float = 60.0
     max_mission_time_s: float = 1800.0
     quiet: bool = False
+    preflight: bool = True
+    """Run the preflight checks (:mod:`runtime.preflight.gate`) before the runtime opens its link."""
+    fly_despite_failed_preflight: bool = False
+    """Go on when a preflight check fails (warned, not refused)."""
+    models_dir: Path | None = None
+    """The policy folder the policies were loaded from (named in the preflight's table)."""
 
     @classmethod
     def from_args(cls, args, pwm: tuple[int, int, int] | None = None,
@@ -70,4 +76,5 @@ class RunSettings:
             vehicle=vehicle, override_timeout_s=args.override_timeout, radar_timeout_s=args.radar_timeout,
             connect_timeout_s=args.connect_timeout, position_timeout_s=args.position_timeout,
             arm_timeout_s=args.arm_timeout, link_lost_timeout_s=args.link_lost_timeout,
-            max_mission_time_s=args.max_mission_time, quiet=args.quiet)
+            max_mission_time_s=args.max_mission_time, quiet=args.quiet,
+            fly_despite_failed_preflight=args.fly_despite_failed_preflight, models_dir=args.models)
