@@ -1,0 +1,117 @@
+"""One radar scan into detections: the returns grouped into objects, known buoys apart.
+
+==================  =====================================================================
+step                rule
+==================  =====================================================================
+returns             beams with a range below the scan's maximum (NaN, inf: none)
+known buoys         a return within R_buoy + ``buoy_margin_m`` of a known buoy's centre
+                    is that buoy's (its position is known: it is never a vessel)
+grouping            neighbouring beams whose points lie within ``join_max_m`` of each other,
+                    with the same owner (a buoy, or none), are one object; the last beam
+                    neighbours the first when the scan closes the circle
+clutter             an object of fewer than ``min_returns`` returns is dropped (a single
+                    beam is what a spurious return looks like)
+centre              the nearest return pushed away from the own ship by half the visible
+                    chord (a round hull seen from one side shows about its diameter)
+==================  =====================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from runtime import constants as C
+from runtime.radar_image import CONTOUR_JOIN_MAX_M, sanitize_ranges, scan_to_points
+
+MIN_RETURNS = 3
+"""Returns an object needs to count (at 1° beams a 0.75 m hull at 10 m shows about 8)."""
+MAX_HALF_CHORD_M = 2.0
+"""The half chord used to place a centre is capped here (a long object, a wall of clutter)."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One object in one scan, world ENU metres."""
+
+    x_m: float
+    y_m: float
+    """Estimated centre."""
+    range_m: float
+    """Nearest return from the own ship."""
+    chord_m: float
+    """Distance between the object's first and last return."""
+    returns: int
+    buoy_index: int | None = None
+    """The known buoy these returns lie on, or None (a vessel or anything unknown)."""
+
+
+def _closes(angles: np.ndarray) -> bool:
+    if angles.size < 3:
+        return False
+    step = float(np.median(np.diff(angles)))
+    gap = 2 * math.pi - float(angles[-1] - angles[0])
+    return step > 0 and gap <= 1.5 * step
+
+
+def _owners(points: np.ndarray, buoy_xy: np.ndarray, radius_m: float) -> np.ndarray:
+    if buoy_xy.size == 0:
+        return np.full(len(points), -1)
+    dist = np.hypot(points[:, None, 0] - buoy_xy[None, :, 0], points[:, None, 1] - buoy_xy[None, :, 1])
+    nearest = np.argmin(dist, axis=1)
+    return np.where(dist[np.arange(len(points)), nearest] <= radius_m, nearest, -1)
+
+
+def _groups(valid: np.ndarray, points: np.ndarray, owner: np.ndarray, join_max_m: float, closes: bool):
+    """Runs of beam indices, each one object."""
+    idx = np.flatnonzero(valid)
+    if idx.size == 0:
+        return []
+    runs, current = [], [int(idx[0])]
+    for a, b in zip(idx[:-1], idx[1:]):
+        joined = b == a + 1 and owner[a] == owner[b] and math.dist(points[a], points[b]) <= join_max_m
+        if joined:
+            current.append(int(b))
+        else:
+            runs.append(current)
+            current = [int(b)]
+    runs.append(current)
+    first, last = runs[0], runs[-1]
+    n = len(valid)
+    if closes and len(runs) > 1 and first[0] == 0 and last[-1] == n - 1 and owner[0] == owner[n - 1] \
+            and math.dist(points[0], points[n - 1]) <= join_max_m:
+        runs = [last + first] + runs[1:-1]
+    return runs
+
+
+def detect(ranges_m, angles_rad, pose, range_max_m: float, buoy_xy=(), *,
+           buoy_radius_m: float = C.BUOY_RADIUS_M, buoy_margin_m: float = 0.5,
+           join_max_m: float = CONTOUR_JOIN_MAX_M, min_returns: int = MIN_RETURNS) -> list[Detection]:
+    """The objects in one scan (see the module docstring). ``pose``: own ship (x, y, heading)
+    when the scan was taken; ``buoy_xy``: the known buoys' centres (K, 2)."""
+    x0, y0, heading = pose
+    angles = np.asarray(angles_rad, dtype=float)
+    r = sanitize_ranges(ranges_m, range_max_m)
+    valid = r < range_max_m
+    points = scan_to_points(r, angles, heading) + np.array([x0, y0])
+    buoys = np.asarray(buoy_xy, dtype=float).reshape(-1, 2)
+    owner = _owners(points, buoys, buoy_radius_m + buoy_margin_m)
+    out = []
+    for run in _groups(valid, points, owner, join_max_m, _closes(angles)):
+        if len(run) < min_returns:
+            continue
+        pts, rng = points[run], r[run]
+        k = int(owner[run[0]])
+        if k >= 0:
+            out.append(Detection(float(buoys[k, 0]), float(buoys[k, 1]), float(rng.min()),
+                                 float(math.dist(pts[0], pts[-1])), len(run), k))
+            continue
+        chord = float(math.dist(pts[0], pts[-1]))
+        nearest = pts[int(np.argmin(rng))]
+        away = pts.mean(axis=0) - np.array([x0, y0])
+        away /= max(float(np.hypot(*away)), 1e-9)
+        centre = nearest + min(chord / 2, MAX_HALF_CHORD_M) * away
+        out.append(Detection(float(centre[0]), float(centre[1]), float(rng.min()), chord, len(run)))
+    return out

@@ -1,0 +1,188 @@
+"""Radar target tracking (runtime/tracking/): CPA/TCPA by hand, detections from scans cast by
+the world's ray-caster (sitl/radar.py, a second implementation of the scan geometry), and
+the tracker's course, speed, confirmation and loss rules on targets moved here in closed
+form."""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime import constants as C
+from runtime.tracking import (BUOY, COASTING, CONFIRMED, Tracker, TrackerConfig, closest_point_of_approach, detect,
+                              range_rate_mps)
+from sitl.radar import beam_angles, cast_radar
+
+
+# --------------------------------------------------------------------------- CPA
+def test_cpa_of_a_head_on_target_offset_abeam_is_the_offset_at_the_time_it_takes_to_close():
+    # target 20 m ahead (north), 3 m to the east, closing at 3 m/s
+    cpa, tcpa = closest_point_of_approach((3.0, 20.0), (0.0, -3.0))
+    assert cpa == pytest.approx(3.0) and tcpa == pytest.approx(20.0 / 3.0)
+
+
+def test_cpa_of_a_right_angle_crossing_by_hand():
+    # target 10 m east moving north at 1 m/s, own ship still: the line x = 10 passes 10 m away
+    # at the moment the target is due east (t = 0); from (10, -10): closest at t = 10 s
+    assert closest_point_of_approach((10.0, -10.0), (0.0, 1.0)) == pytest.approx((10.0, 10.0))
+    # own ship north at 1 m/s as well, target at (10, -10) moving north-west at sqrt(2):
+    # relative velocity (-1, 0): passes (0, -10) at t = 10 s
+    assert closest_point_of_approach((10.0, -10.0), (-1.0, 0.0)) == pytest.approx((10.0, 10.0))
+
+
+def test_an_opening_target_has_negative_tcpa_and_its_present_distance_as_cpa():
+    cpa, tcpa = closest_point_of_approach((0.0, 5.0), (0.0, 1.0))
+    assert tcpa == pytest.approx(-5.0) and cpa == pytest.approx(5.0)
+    assert range_rate_mps((0.0, 5.0), (0.0, 1.0)) == pytest.approx(1.0)
+    assert range_rate_mps((3.0, 4.0), (-3.0, -4.0)) == pytest.approx(-5.0)
+
+
+def test_no_relative_motion_never_closes():
+    cpa, tcpa = closest_point_of_approach((3.0, 4.0), (0.0, 0.0))
+    assert cpa == pytest.approx(5.0) and tcpa == math.inf
+
+
+# --------------------------------------------------------------------------- detections
+def cast(own_xy, heading, centres, radii, n_beams=360):
+    centres = np.asarray(centres, float).reshape(1, -1, 2)
+    radii = np.asarray(radii, float).reshape(1, -1)
+    ranges = cast_radar(np.asarray(own_xy, float)[None], np.array([heading]), centres, radii, n_beams=n_beams)[0]
+    return ranges, beam_angles(n_beams)
+
+
+@pytest.mark.parametrize("heading", [0.0, 1.0, -2.5])
+def test_a_hull_is_one_detection_near_its_centre_whatever_the_own_heading(heading):
+    ranges, angles = cast((2.0, 3.0), heading, [(8.0, 6.0)], [C.OBSTACLE_RADIUS_M])
+    dets = detect(ranges, angles, (2.0, 3.0, heading), C.RADAR_RANGE_M)
+    assert len(dets) == 1 and dets[0].buoy_index is None
+    assert math.dist((dets[0].x_m, dets[0].y_m), (8.0, 6.0)) < 0.3
+    assert dets[0].range_m == pytest.approx(math.dist((2, 3), (8, 6)) - C.OBSTACLE_RADIUS_M, abs=0.05)
+
+
+def test_returns_on_a_known_buoy_are_the_buoy_and_a_vessel_beside_it_stays_a_vessel():
+    buoy, vessel = (6.0, 0.0), (6.0, 1.9)          # surfaces 0.35 m apart: one contour on the scan
+    ranges, angles = cast((0.0, 0.0), 0.0, [buoy, vessel], [C.BUOY_RADIUS_M, C.OBSTACLE_RADIUS_M])
+    dets = detect(ranges, angles, (0.0, 0.0, 0.0), C.RADAR_RANGE_M, buoy_xy=[buoy])
+    kinds = sorted((d.buoy_index is not None) for d in dets)
+    assert kinds == [False, True]
+    b = next(d for d in dets if d.buoy_index == 0)
+    v = next(d for d in dets if d.buoy_index is None)
+    assert (b.x_m, b.y_m) == buoy                               # a known buoy is where it is known to be
+    assert math.dist((v.x_m, v.y_m), vessel) < 0.4
+
+
+def test_single_beam_clutter_and_invalid_ranges_detect_nothing():
+    ranges = np.full(360, np.nan)
+    ranges[[10, 100, 250]] = [3.0, 7.0, 5.0]                    # three isolated returns
+    ranges[200] = np.inf
+    assert detect(ranges, beam_angles(360), (0.0, 0.0, 0.0), C.RADAR_RANGE_M) == []
+
+
+def test_a_target_across_the_first_and_last_beam_is_one_detection():
+    ranges, angles = cast((0.0, 0.0), 0.0, [(6.0, 0.0)], [C.OBSTACLE_RADIUS_M])   # dead ahead: beam 0
+    assert ranges[0] < C.RADAR_RANGE_M and ranges[-1] < C.RADAR_RANGE_M
+    assert len(detect(ranges, angles, (0.0, 0.0, 0.0), C.RADAR_RANGE_M)) == 1
+
+
+# --------------------------------------------------------------------------- tracker
+def fly_target(tracker, start_xy, velocity, own=lambda t: ((0.0, 0.0), (0.0, 0.0)), seconds=10.0, period_s=0.2,
+               dropped=lambda k: False, hidden=lambda k: False, buoys=(), noise_m=0.0, seed=0):
+    """The target moved in closed form, scans cast at each period; the tracker fed each scan
+    (``dropped``: no scan that period; ``hidden``: a scan without the target)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(int(round(seconds / period_s)) + 1):
+        t = k * period_s
+        pos = np.asarray(start_xy, float) + np.asarray(velocity, float) * t
+        own_xy, own_v = own(t)
+        if not dropped(k):
+            centres = ([] if hidden(k) else [pos]) + [b for b in buoys]
+            radii = ([] if hidden(k) else [C.OBSTACLE_RADIUS_M]) + [C.BUOY_RADIUS_M] * len(buoys)
+            ranges, angles = cast(own_xy, 0.0, centres, radii)
+            ranges = np.where(ranges < C.RADAR_RANGE_M, ranges + rng.normal(0, noise_m, ranges.shape), ranges)
+            tracker.update(t, detect(ranges, angles, (*own_xy, 0.0), C.RADAR_RANGE_M, buoy_xy=list(buoys)),
+                           own_xy, C.RADAR_RANGE_M)
+        out.append((t, pos, tracker.tracks(t, (*own_xy, *own_v))))
+    return out
+
+
+def test_a_crossing_target_is_confirmed_on_its_third_scan_with_its_course_speed_and_cpa():
+    # target 8 m east, 6 m south, moving north at 1 m/s past a still own ship: CPA 8 m at t = 6 s
+    history = fly_target(Tracker(), (8.0, -6.0), (0.0, 1.0), seconds=6.0)
+    first = next(i for i, (_t, _p, tracks) in enumerate(history) if tracks)
+    assert first == 2                                                # 3 hits of 4
+    t, pos, tracks = history[-1]
+    (tr,) = tracks
+    assert tr.status == CONFIRMED and tr.is_vessel
+    assert tr.speed_mps == pytest.approx(1.0, abs=0.1)
+    assert abs(math.remainder(tr.course_rad - math.pi / 2, 2 * math.pi)) < math.radians(6)
+    assert math.dist((tr.x_m, tr.y_m), pos) < 0.3
+    assert tr.cpa_m == pytest.approx(8.0, abs=0.4)
+    assert abs(tr.tcpa_s) < 0.8                                      # the closest point is now
+
+
+def test_cpa_is_relative_to_a_moving_own_ship():
+    # own ship north at 2 m/s from the origin; a vessel 9 m north coming south at 1 m/s, 1 m east
+    own = lambda t: ((0.0, 2.0 * t), (0.0, 2.0))                     # noqa: E731
+    history = fly_target(Tracker(), (1.0, 9.0), (0.0, -1.0), own=own, seconds=1.6)
+    (tr,) = history[-1][2]
+    t = history[-1][0]
+    gap = 9.0 - 3.0 * t                                              # along-track distance left, closing at 3 m/s
+    assert tr.cpa_m == pytest.approx(1.0, abs=0.4)
+    assert tr.tcpa_s == pytest.approx(gap / 3.0, abs=0.4)
+
+
+def test_a_target_that_leaves_the_radar_disc_keeps_a_coasting_track_and_is_dropped_later():
+    cfg = TrackerConfig()
+    tracker = Tracker(cfg)
+    # starts 6 m east, runs east at 1 m/s: leaves the 10 m disc after about 3.3 s
+    history = fly_target(tracker, (6.0, 0.0), (1.0, 0.0), seconds=3.0 + cfg.out_of_cover_coast_s + 2.0)
+    by_time = {round(t, 1): tracks for t, _p, tracks in history}
+    assert by_time[8.0] and by_time[8.0][0].status == COASTING          # out of range, still tracked
+    assert by_time[8.0][0].x_m == pytest.approx(14.0, abs=0.8)          # predicted on, at 1 m/s
+    assert history[-1][2] == []                                          # dropped at last
+
+
+def test_a_target_lost_inside_the_radar_disc_is_dropped_after_the_coast_time():
+    cfg = TrackerConfig()
+    tracker = Tracker(cfg)
+    history = fly_target(tracker, (5.0, 0.0), (0.0, 0.3), seconds=6.0, hidden=lambda k: k > 10)
+    by_time = {round(t, 1): tracks for t, _p, tracks in history}
+    assert by_time[2.0] and by_time[2.0][0].status in (CONFIRMED, COASTING)
+    assert by_time[round(2.0 + cfg.coast_s + 0.4, 1)] == []
+
+
+def test_drop_outs_and_frozen_scans_do_not_break_a_track():
+    tracker = Tracker()
+    # every third scan lost
+    history = fly_target(tracker, (7.0, -5.0), (-0.5, 1.0), seconds=8.0, dropped=lambda k: k % 3 == 2,
+                         noise_m=0.05)
+    tracks = history[-1][2]
+    assert len(tracks) == 1 and tracks[0].track_id == "T1"
+    assert tracks[0].speed_mps == pytest.approx(math.hypot(0.5, 1.0), abs=0.15)
+    # a frozen driver re-sends the last scan with its old stamp: not used again
+    assert not tracker.update(tracker.last_scan_s, [], (0.0, 0.0), C.RADAR_RANGE_M)
+
+
+def test_a_known_buoy_is_a_fixed_target_and_a_vessel_passing_it_keeps_one_track():
+    buoy = (5.0, 2.0)
+    # the vessel passes 1.6 m from the buoy's centre, moving west at 1 m/s
+    history = fly_target(Tracker(buoy_ids=["B1"]), (9.0, 3.6), (-1.0, 0.0), seconds=8.0, buoys=[buoy])
+    ids = {tr.track_id for _t, _p, tracks in history for tr in tracks}
+    assert ids == {"B1", "T1"}
+    b = next(tr for tr in history[-1][2] if tr.track_id == "B1")
+    assert b.status == BUOY and (b.x_m, b.y_m) == buoy and b.speed_mps == 0.0
+
+
+def test_clutter_confirms_no_track():
+    rng = np.random.default_rng(3)
+    tracker = Tracker()
+    confirmed = 0
+    for k in range(3000):                                           # 10 minutes of scans at 5 Hz
+        ranges = np.full(360, C.RADAR_RANGE_M)
+        spurious = rng.random(360) < 0.05
+        ranges[spurious] = rng.uniform(0.5, C.RADAR_RANGE_M, spurious.sum())
+        tracker.update(0.2 * k, detect(ranges, beam_angles(360), (0.0, 0.0, 0.0), C.RADAR_RANGE_M),
+                       (0.0, 0.0), C.RADAR_RANGE_M)
+        confirmed = max(confirmed, tracker.confirmed_total)
+    assert confirmed == 0
