@@ -44,6 +44,7 @@ from sitl.scenario_model import (
     DEFAULT_FRAME_ID, DEFAULT_RATE_HZ, MIN_ASSUMED_OWN_SPEED_MPS, ConstantObstacle, EncounterObstacle, Obstacle,
     RadarConfig, ResolvedConstant, ResolvedEncounter, ResolvedScenario, Scenario, ScenarioError, Trigger, Wind,
 )
+from sitl.traffic import BEHAVIOURS
 from sitl.world import ENCOUNTERS
 
 __all__ = [
@@ -63,9 +64,9 @@ MAX_RATE_HZ = 100.0
 MAX_DURATION_S = 86_400.0
 
 TOP_KEYS = ("mission", "buoys", "origin", "buoy_radius_m", "obstacles", "radar", "wind", "duration_s")
-CONSTANT_KEYS = ("id", "start", "course_deg", "speed_mps", "radius_m")
+CONSTANT_KEYS = ("id", "start", "course_deg", "speed_mps", "radius_m", "behaviour")
 ENCOUNTER_KEYS = ("id", "encounter", "trigger", "distance_m", "speed_mps", "course_offset_deg", "miss_m",
-                  "radius_m", "assumed_own_speed_mps")
+                  "radius_m", "assumed_own_speed_mps", "behaviour")
 ALL_OBSTACLE_KEYS = tuple(dict.fromkeys(CONSTANT_KEYS + ENCOUNTER_KEYS))
 TRIGGER_KEYS = ("x", "y", "lat", "lon", "radius_m")
 RADAR_KEYS = ("beams", "range_m", "rate_hz", "frame_id")
@@ -76,6 +77,8 @@ _ENCOUNTER_ALIASES = {
     "starboardcrossing": "right_crossing", "portcrossing": "left_crossing", "overtake": "overtaking",
     "rightcrossing": "right_crossing", "leftcrossing": "left_crossing",
 }
+_BEHAVIOUR_ALIASES = {"giveway": "give_way", "colregs": "give_way", "constant": "hold", "standon": "hold",
+                      "ignores": "ignore", "rogue": "ignore"}
 
 
 # ------------------------------------------------------------------ field checks
@@ -116,6 +119,14 @@ def _mapping(chk: _Checker, value: Any, path: str, what: str) -> Mapping | None:
 
 def _check_encounter(chk: _Checker, value: Any, path: str) -> str | None:
     return _check_choice(chk, value, path, ENCOUNTERS, _ENCOUNTER_ALIASES, underscores=True)
+
+
+def _check_behaviour(chk: _Checker, raw: Mapping, path: str) -> str | None:
+    """The obstacle's ``behaviour`` (:data:`sitl.traffic.BEHAVIOURS`), ``hold`` when absent."""
+    if "behaviour" not in raw:
+        return "hold"
+    return _check_choice(chk, raw["behaviour"], f"{path}.behaviour", BEHAVIOURS, _BEHAVIOUR_ALIASES,
+                         underscores=True)
 
 
 def _check_trigger(chk: _Checker, value: Any, path: str) -> Trigger | None:
@@ -171,15 +182,16 @@ def _check_obstacle(chk: _Checker, raw: Any, path: str) -> Obstacle | None:
 
     radius = _range_number(chk, raw["radius_m"], f"{path}.radius_m", "metres", lo=0, lo_open=True,
                            hi=MAX_RADIUS_M) if "radius_m" in raw else OBSTACLE_RADIUS_M
+    behaviour = _check_behaviour(chk, raw, path)
     if has_start:
         start = _check_position(chk, raw["start"], f"{path}.start")
         course = required("course_deg", "a compass course in degrees (clockwise from north)")
         course = None if course is _MISSING else chk.number(course, f"{path}.course_deg",
                                                             "a compass course in degrees (clockwise from north)")
         spd = speed("speed_mps", lo_open=False)
-        if None in (oid, start, course, spd, radius):
+        if None in (oid, start, course, spd, radius, behaviour):
             return None
-        return ConstantObstacle(oid, start, course, spd, radius)
+        return ConstantObstacle(oid, start, course, spd, radius, behaviour)
 
     encounter = _check_encounter(chk, raw["encounter"], f"{path}.encounter")
     trig = required("trigger", "a mapping {x, y, radius_m}")
@@ -205,10 +217,10 @@ def _check_obstacle(chk: _Checker, raw: Any, path: str) -> Obstacle | None:
         chk.add(f"{path}.speed_mps", f"expected less than assumed_own_speed_mps ({own:g} m/s): an overtaken "
                                      f"vessel must be slower than the own ship, got {_describe(spd)}")
         spd = None
-    if None in (oid, encounter, trig, dist, spd, offset, miss, radius) or ("assumed_own_speed_mps" in raw
-                                                                           and own is None):
+    if None in (oid, encounter, trig, dist, spd, offset, miss, radius, behaviour) or (
+            "assumed_own_speed_mps" in raw and own is None):
         return None
-    return EncounterObstacle(oid, encounter, trig, dist, spd, offset, miss, radius, own)
+    return EncounterObstacle(oid, encounter, trig, dist, spd, offset, miss, radius, own, behaviour)
 
 
 def _check_radar(chk: _Checker, value: Any) -> RadarConfig | None:

@@ -80,6 +80,8 @@ class ConstantObstacle:
     """Compass course (clockwise from north)."""
     speed_mps: float
     radius_m: float = OBSTACLE_RADIUS_M
+    behaviour: str = "hold"
+    """How it behaves towards the own ship: one of :data:`sitl.traffic.BEHAVIOURS`."""
 
     @property
     def course_enu_rad(self) -> float:
@@ -107,6 +109,8 @@ class EncounterObstacle:
     assumed_own_speed_mps: float | None = None
     """Own speed the geometry assumes; None: the measured speed, at least
     :data:`MIN_ASSUMED_OWN_SPEED_MPS`."""
+    behaviour: str = "hold"
+    """How it behaves towards the own ship once spawned: one of :data:`sitl.traffic.BEHAVIOURS`."""
 
     @property
     def course_offset_enu_rad(self) -> float:
@@ -127,6 +131,7 @@ class ResolvedConstant:
     """ENU course, CCW from east."""
     speed_mps: float
     radius_m: float
+    behaviour: str = "hold"
 
     @property
     def velocity_xy(self) -> tuple[float, float]:
@@ -146,6 +151,7 @@ class ResolvedEncounter:
     miss_m: float
     radius_m: float
     assumed_own_speed_mps: float | None
+    behaviour: str = "hold"
 
 
 @dataclass(frozen=True)
@@ -230,12 +236,12 @@ class Scenario:
         for i, o in enumerate(self.obstacles):
             if isinstance(o, ConstantObstacle):
                 obstacles.append(ResolvedConstant(o.id, place(o.start, f"obstacles[{i}].start"), o.course_enu_rad,
-                                                  o.speed_mps, o.radius_m))
+                                                  o.speed_mps, o.radius_m, o.behaviour))
             else:
                 obstacles.append(ResolvedEncounter(
                     o.id, o.encounter, place(o.trigger.position, f"obstacles[{i}].trigger"), o.trigger.radius_m,
                     o.distance_m, o.speed_mps, o.course_offset_enu_rad, o.miss_m, o.radius_m,
-                    o.assumed_own_speed_mps))
+                    o.assumed_own_speed_mps, o.behaviour))
         if chk.issues:
             raise ScenarioError(self.source, chk.issues)
         xy = np.array(buoy_xy, dtype=float).reshape(-1, 2)

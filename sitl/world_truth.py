@@ -6,7 +6,9 @@ times, closest approaches). No sockets, no clocks: tests drive it by hand, and
 :class:`sitl.world_publisher.WorldSim` drives it from the vehicle's telemetry.
 
 Encounter geometry is :func:`sitl.world.encounter_course` and
-:func:`sitl.world.collision_course_start`; the radar is :func:`sitl.radar.cast_radar`.
+:func:`sitl.world.collision_course_start`; the radar is :func:`sitl.radar.cast_radar`. A
+vessel's ``behaviour`` towards the own ship is :func:`sitl.traffic.steer`, given the own
+ship's true pose at each ``advance``: between two calls every vessel moves in a straight line.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from runtime import conventions as cv
 from sitl.closest_approach import CLOSEST_APPROACH_REPORT_M, ClosestApproach, segment_enters
 from sitl.radar import cast_radar
+from sitl import traffic as tr
 from sitl.scenario_model import MIN_ASSUMED_OWN_SPEED_MPS, ResolvedConstant, ResolvedEncounter, ResolvedScenario
 from sitl.world import collision_course_start, encounter_course
 
@@ -46,7 +49,8 @@ class OwnPose:
 class WorldEvent:
     t_s: float
     kind: str
-    """``trigger`` (an encounter spawned), ``spawn_failed``, ``closest_approach``."""
+    """``trigger`` (an encounter spawned), ``spawn_failed``, ``closest_approach``, ``give_way``
+    (a vessel starts a give-way manoeuvre), ``resume`` (past and clear, it resumes its course)."""
     obstacle_id: str
     message: str
 
@@ -78,10 +82,37 @@ class _Obstacle:
             self.course_rad, self.speed_mps = math.nan, spec.speed_mps
         self.fired = False
         self.xy = self.xy0.copy()
+        self.behaviour = tr.behaviour(spec.behaviour)
+        self._behaviour_arrays = tr.BehaviourArrays.of([[self.behaviour]])
+        self.steering: tr.TrafficState | None = None
 
     def move_to(self, t: float) -> None:
         if self.active:
             self.xy = self.xy0 + self.v * (t - self.t0)
+
+    def steer(self, t: float, dt_s: float, own: OwnPose) -> WorldEvent | None:
+        """Its velocity from ``t`` on (:func:`sitl.traffic.steer`); a ``hold`` or ``ignore``
+        vessel is never touched. Re-anchors the straight motion where the velocity changes."""
+        if not (self.active and self.behaviour.gives_way):
+            return None
+        if self.steering is None:
+            self.steering = tr.TrafficState.of(self.v[None, None])
+        was = bool(self.steering.manoeuvring[0, 0])
+        self.steering = tr.steer(self.steering, self._behaviour_arrays, self.xy[None, None], own.xy[None],
+                                 np.array([[own.vx_mps, own.vy_mps]]), dt_s)
+        v = self.steering.velocity_xy[0, 0]
+        if not np.array_equal(v, self.v):
+            self.xy0, self.t0, self.v = self.xy.copy(), t, v.copy()
+        now = bool(self.steering.manoeuvring[0, 0])
+        if now == was:
+            return None
+        if now:
+            turn = math.degrees(float(cv.wrap_angle(self.steering.nominal_course_rad[0, 0]
+                                                    - self.steering.target_course_rad[0, 0])))
+            return WorldEvent(t, "give_way", self.id, f"{self.id}: gives way ({self.behaviour.name}), {turn:.0f}° to "
+                                                      f"starboard at {self.steering.target_speed_mps[0, 0]:.2f} m/s")
+        return WorldEvent(t, "resume", self.id, f"{self.id}: past and clear, resumes course "
+                                                f"{_compass_deg(self.steering.nominal_course_rad[0, 0]):.0f}°")
 
 
 class World:
@@ -135,6 +166,9 @@ class World:
             if isinstance(o.spec, ResolvedEncounter) and not o.fired and segment_enters(
                     self._prev_own, own_xy, np.array(o.spec.trigger_xy), o.spec.trigger_radius_m):
                 events.append(self._fire(o, t, own))
+        for o in self.obstacles:
+            if (event := o.steer(t, 0.0 if self.t_s is None else t - self.t_s, own)) is not None:
+                events.append(event)
         self.own_track.append((t, own.x_m, own.y_m, own.heading_rad))
         for o in self.obstacles:
             if not o.active:
@@ -197,7 +231,7 @@ class World:
         for o in self.obstacles:
             spec = o.spec
             item = {"id": o.id, "kind": "constant" if isinstance(spec, ResolvedConstant) else "encounter",
-                    "radius_m": o.radius_m, "speed_mps": spec.speed_mps,
+                    "behaviour": o.behaviour.name, "radius_m": o.radius_m, "speed_mps": spec.speed_mps,
                     "course_deg": None if not math.isfinite(o.course_rad) else _compass_deg(o.course_rad),
                     "start_time_s": None if not math.isfinite(o.t0) else o.t0,
                     "track": [list(p) for p in o.track], "closest_approach": o.closest.best}
