@@ -250,7 +250,7 @@ def check_radar(r: RadarFacts, policies: PolicyFacts | None) -> Check:
     beams = policies.radar_beams if policies and policies.radar_beams else C.RADAR_BEAMS
     if r.scans == 0:
         bad = f" ({r.malformed} malformed: {r.last_error})" if r.malformed else ""
-        return Check("radar", FAIL, f"no radar scan on {r.key!r} within {r.waited_s:.0f} s{bad}; the runtime stops "
+        return Check("radar", FAIL, f"no radar scan on {r.key!r} within {r.waited_s:.1f} s{bad}; the runtime stops "
                      "the boat when its radar is stale", "start the radar driver; check --zenoh-connect and --radar-key")
     if r.rate_hz is not None and r.rate_hz < 1.0 / RADAR_STALE_S:
         return Check("radar", FAIL, f"{r.rate_hz:.1f} scans/s on {r.key!r}: slower than one per {RADAR_STALE_S:g} s, "
@@ -276,12 +276,18 @@ def check_policies(p: PolicyFacts) -> Check:
 
 # --------------------------------------------------------------------------- the table
 def vehicle_checks(v: VehicleFacts, e: Expectations) -> list[Check]:
+    """The vehicle's checks; only those MAVSDK answers alike for any firmware when it is not
+    ArduPilot (another firmware's parameters mean other things)."""
     found = check_found(v)
     if not v.found:
         return [found]
-    return [found, check_boat(v), check_firmware(v), check_system_id(v, e), check_gps(v), check_global_position(v),
-            check_home(v), check_armable(v), check_gcs_sysid(v, e), check_override_timeout(v, e),
-            check_gcs_failsafe(v), check_rc_ranges(v, e), check_modes(v), check_cruise_throttle(v, e)]
+    firmware = check_firmware(v)
+    position = [check_gps(v), check_global_position(v), check_home(v), check_armable(v)]
+    if v.autopilot != "ardupilot":
+        return [found, firmware, check_system_id(v, e), *position]
+    return [found, check_boat(v), firmware, check_system_id(v, e), *position, check_gcs_sysid(v, e),
+            check_override_timeout(v, e), check_gcs_failsafe(v), check_rc_ranges(v, e), check_modes(v),
+            check_cruise_throttle(v, e)]
 
 
 def run_checks(vehicle: VehicleFacts | None, e: Expectations, radar: RadarFacts | None = None,
@@ -303,7 +309,7 @@ def run_checks(vehicle: VehicleFacts | None, e: Expectations, radar: RadarFacts 
 
 def recommended_changes(v: VehicleFacts, e: Expectations) -> list[ParamChange]:
     """The parameters that make the vehicle pass what a parameter can fix (``--fix``)."""
-    if not v.found:
+    if not v.found or v.autopilot != "ardupilot":
         return []
     p, out = v.params, []
     name = gcs_sysid_param(p)

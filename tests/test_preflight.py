@@ -1,0 +1,392 @@
+"""Preflight (``usv-preflight`` and the checks before ``usv-runtime`` arms).
+
+First every check as a pure function: its pass path and its fail (or warn) path, on facts
+written by hand from what ArduRover SITL reports. Then the whole command through MAVSDK
+against the mock autopilot, each fail made by a mock set up to fail it (``--param``,
+``--without-mode``, ``--refuse-param``, ``--ready-after``, ``--sysid``, ``--autopilot-type``),
+``--fix`` read back, bad input, and no process left behind. ArduRover SITL:
+tests/test_sitl_preflight.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from runtime.embedded import free_port
+from runtime.preflight import checks as K
+from runtime.preflight.facts import FAIL, PASS, WARN, Expectations, PolicyFacts, RadarFacts, VehicleFacts
+from runtime.preflight.mavsdk_client import ConnectionStringError, gather_vehicle, mavsdk_url
+from runtime.preflight.onboard import load_policy_facts, sample_radar
+from runtime.vehicle import VehicleProfile
+from sitl_support import ROOT, leftovers, my_children, spawn, stop_process
+
+# what MAVSDK read from ArduRover SITL 4.7.0-dev, motorboat frame (rover.parm + motorboat.parm)
+SITL_PARAMS = {"FRAME_CLASS": 2, "MAV_GCS_SYSID": 255, "RC_OVERRIDE_TIME": 3.0, "FS_GCS_ENABLE": 0, "FS_ACTION": 2,
+               "FS_TIMEOUT": 1.5, "FS_GCS_TIMEOUT": 5.0, "MOT_THR_MAX": 100, "RC1_MIN": 1000, "RC1_TRIM": 1500,
+               "RC1_MAX": 2000, "RC1_DZ": 30, "RC3_MIN": 1000, "RC3_TRIM": 1500, "RC3_MAX": 2000, "RC3_DZ": 30}
+ARDUROVER_MODES = (0, 1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15, 16)
+
+
+def boat(**over) -> VehicleFacts:
+    params = {k: v for k, v in {**SITL_PARAMS, **over.pop("params", {})}.items() if v is not None}   # None: not reported
+    facts = VehicleFacts(found=True, connection="tcpout://127.0.0.1:5770", waited_s=6.0, system_id=1,
+                         autopilot="ardupilot", mav_type=11, version=(4, 7, 0), version_type="dev", gps_fix_type=6,
+                         satellites=10, global_position_ok=True, home_ok=True, armable=True, params=params,
+                         modes=ARDUROVER_MODES)
+    return replace(facts, **over)
+
+
+def by_id(checks) -> dict:
+    return {c.id: c for c in checks}
+
+
+# ============================================================ pure checks
+def test_a_sitl_boat_passes_everything_but_the_two_defaults_arduRover_ships():
+    checks = by_id(K.run_checks(boat(), Expectations()))
+    assert {i for i, c in checks.items() if c.level != PASS} == {"runtime.override_timeout", "runtime.gcs_failsafe"}
+    assert checks["runtime.override_timeout"].level == WARN and "3 s" in checks["runtime.override_timeout"].reason
+    assert checks["vehicle.firmware"].reason == "ArduRover 4.7.0-dev"
+    # 0.1 → 1550 µs; past the 30 µs dead zone 20 of 470 µs: 4 % of the motor's range
+    assert "1550 µs, 4 %" in checks["runtime.cruise_throttle"].reason
+    ready, blocking = K.verdict(list(checks.values()))
+    assert ready and not blocking
+    assert not K.verdict(list(checks.values()), strict=True)[0]
+
+
+@pytest.mark.parametrize("facts, check_id, level, says", [
+    (boat(found=False), "vehicle.found", FAIL, "no autopilot answered"),
+    (boat(params={"FRAME_CLASS": 1}, mav_type=10), "vehicle.boat", FAIL, "FRAME_CLASS 1 (rover): not a boat"),
+    (boat(params={"FRAME_CLASS": None}), "vehicle.boat", FAIL, "not reported"),
+    (boat(autopilot="px4"), "vehicle.firmware", FAIL, "autopilot px4, not ArduPilot"),
+    (boat(mav_type=2), "vehicle.firmware", FAIL, "no rover or boat"),
+    (boat(version=(3, 6, 12)), "vehicle.firmware", WARN, "older than 4.0.0"),
+    (boat(version=None), "vehicle.firmware", WARN, "version not reported"),
+    (boat(system_id=255), "vehicle.system_id", FAIL, "the runtime's own id"),
+    (boat(gps_fix_type=1, satellites=0), "position.gps_fix", FAIL, "no 3D GPS fix"),
+    (boat(global_position_ok=False), "position.global", FAIL, "no global position"),
+    (boat(home_ok=False), "position.home", WARN, "home is not set"),
+    (boat(armable=False, prearm_texts=("PreArm: EKF3 waiting for GPS config data",)), "position.armable", FAIL,
+     "'PreArm: EKF3 waiting for GPS config data'"),
+    (boat(params={"MAV_GCS_SYSID": 254}), "runtime.gcs_sysid", FAIL, "MAV_GCS_SYSID is 254: ArduRover ignores"),
+    (boat(params={"RC_OVERRIDE_TIME": 0.0}), "runtime.override_timeout", FAIL, "ignores RC overrides"),
+    (boat(params={"RC_OVERRIDE_TIME": -1.0}), "runtime.override_timeout", WARN, "never times out"),
+    (boat(params={"FS_GCS_ENABLE": 1, "FS_ACTION": 1}), "runtime.gcs_failsafe", WARN, "does RTL (FS_ACTION 1)"),
+    (boat(params={"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 10.0}), "runtime.gcs_failsafe", WARN, "11.5 s"),
+    (boat(params={"RC1_TRIM": 900}), "runtime.rc_ranges", FAIL, "RC1 min/trim/max 1000/900/2000"),
+    (boat(params={"RC3_DZ": 500}), "runtime.rc_ranges", FAIL, "RC3 dead zone 500 µs covers"),
+    (boat(params={"RC3_MAX": None}), "runtime.rc_ranges", WARN, "RC3 range not reported"),
+    (boat(modes=(0, 1, 3)), "runtime.modes", FAIL, "no HOLD"),
+    (boat(params={"RC3_DZ": 60}), "runtime.cruise_throttle", FAIL, "1550 µs lies inside RC3's dead zone (1500 ± 60"),
+    (boat(params={"MOT_THR_MAX": 3}), "runtime.cruise_throttle", WARN, "MOT_THR_MAX caps it at 3 %"),
+])
+def test_each_check_fails_or_warns_on_the_vehicle_that_should(facts, check_id, level, says):
+    got = by_id(K.run_checks(facts, Expectations()))[check_id]
+    assert got.level == level and says in got.reason, got
+
+
+def test_pass_paths_the_defaults_do_not_show():
+    assert K.check_gcs_failsafe(boat(params={"FS_GCS_ENABLE": 1})).reason == \
+        "on a link cut: HOLD after 6.5 s (FS_GCS_TIMEOUT + FS_TIMEOUT)"
+    assert K.check_override_timeout(boat(params={"RC_OVERRIDE_TIME": 1.0}), Expectations()).level == PASS
+    told = K.check_override_timeout(boat(), Expectations(override_timeout_s=1.0))   # the runtime sets it first
+    assert told.level == PASS and "--override-timeout" in told.reason
+    assert K.check_rc_ranges(boat(params={"RC1_TRIM": 900}), Expectations(pwm=(1100, 1500, 1900))).level == PASS
+    assert K.check_modes(boat(modes=None)).level == PASS                     # firmware that lists no modes
+    assert K.check_home(boat(armed=True, armable=False)).level == PASS
+    assert K.check_armable(boat(armed=True, armable=False)).reason == "armed"
+    assert K.check_gcs_sysid(boat(params={"MAV_GCS_SYSID": None, "SYSID_MYGCS": 255}), Expectations()).reason \
+        .startswith("SYSID_MYGCS 255")                                       # the name before ArduPilot 4.7
+    assert K.check_system_id(boat(system_id=2), Expectations(target_system=1)).level == FAIL
+
+
+def test_another_firmware_gets_no_parameter_checks():
+    checks = by_id(K.run_checks(boat(autopilot="px4"), Expectations()))
+    assert set(checks) == {"vehicle.found", "vehicle.firmware", "vehicle.system_id", "position.gps_fix",
+                           "position.global", "position.home", "position.armable"}
+    assert K.recommended_changes(boat(autopilot="px4"), Expectations()) == []
+
+
+def test_profile_against_the_trained_hulls():
+    sitl = VehicleProfile(0.74, 0.05, cruise_throttle=0.1, name="SITL motorboat")
+    assert K.check_profile(Expectations(profile=sitl)).level == PASS
+    stiff = K.check_profile(Expectations(profile=VehicleProfile(1.6, 2.0)))
+    assert stiff.level == WARN and "K 1.60 /(m·rad) (trained 0.2–0.8)" in stiff.reason and "T 2.00 s" in stiff.reason
+    slow = by_id(K.run_checks(boat(), Expectations(profile=sitl, cruise_throttle=0.05, cruise_throttle_source="profile")))
+    assert slow["runtime.cruise_throttle"].level == FAIL and "(profile) → 1525 µs" in slow["runtime.cruise_throttle"].reason
+
+
+def _radar(**kw):
+    return RadarFacts("usv/radar/scan", **{"scans": 21, "beam_counts": (360,), "rate_hz": 10.0, **kw})
+
+
+POLICIES = PolicyFacts("models", modules=("goal", "circle", "avoid"), control_period_s=0.2, radar_beams=360)
+
+
+@pytest.mark.parametrize("radar, level, says", [
+    (_radar(), PASS, "10.0 scans/s, 360 beams"),
+    (_radar(scans=0, rate_hz=None, beam_counts=(), malformed=3, last_error="not CDR"), FAIL, "3 malformed: not CDR"),
+    (_radar(rate_hz=0.5), FAIL, "slower than one per 1 s"),
+    (_radar(rate_hz=3.0), WARN, "below the control rate (5 Hz)"),
+    (_radar(beam_counts=(180,)), WARN, "180 beams"),
+])
+def test_radar_rate_and_beams(radar, level, says):
+    got = K.check_radar(radar, POLICIES)
+    assert got.level == level and says in got.reason, got
+
+
+def test_policy_files_load_or_fail_naming_the_problem(tmp_path):
+    good = load_policy_facts(ROOT / "models")
+    assert good.error is None and good.radar_beams == 360 and good.control_period_s == pytest.approx(0.2)
+    assert K.check_policies(good).level == PASS
+    bad = load_policy_facts(tmp_path)
+    assert K.check_policies(bad).level == FAIL and "goal.onnx" in bad.error
+
+
+def test_recommended_changes_are_what_the_checks_ask_for():
+    changes = {c.name: (c.current, c.value) for c in K.recommended_changes(
+        boat(params={"MAV_GCS_SYSID": 254, "FS_ACTION": 1}), Expectations())}
+    assert changes == {"MAV_GCS_SYSID": (254, 255.0), "RC_OVERRIDE_TIME": (3.0, 1.0), "FS_GCS_ENABLE": (0, 1.0),
+                       "FS_ACTION": (1, 2.0)}
+    assert K.recommended_changes(boat(params={"RC_OVERRIDE_TIME": 1.0, "FS_GCS_ENABLE": 1}), Expectations()) == []
+
+
+@pytest.mark.parametrize("conn, url", [
+    ("udpin:0.0.0.0:14550", "udpin://0.0.0.0:14550"), ("udp:127.0.0.1:14550", "udpin://127.0.0.1:14550"),
+    ("udpout:192.0.2.1:14550", "udpout://192.0.2.1:14550"), ("tcp:127.0.0.1:5760", "tcpout://127.0.0.1:5760"),
+    ("tcpin:0.0.0.0:5760", "tcpin://0.0.0.0:5760"), ("/dev/ttyUSB0,57600", "serial:///dev/ttyUSB0:57600"),
+    ("/dev/ttyACM0", "serial:///dev/ttyACM0:115200"),
+])
+def test_connection_strings_of_usv_runtime_become_mavsdk_urls(conn, url):
+    assert mavsdk_url(conn) == url
+
+
+@pytest.mark.parametrize("conn", ["foo:bar", "tcp:127.0.0.1", "tcp:127.0.0.1:99999", "udpin::14550",
+                                  "/dev/ttyUSB0,fast", "tcp:127.0.0.1:port"])
+def test_connection_strings_mavsdk_cannot_take(conn):
+    with pytest.raises(ConnectionStringError):
+        mavsdk_url(conn)
+
+
+class ScriptedRadar:
+    """A RadarSubscriber's surface, fed 10 scans/s stamped on the radar's clock, 90 beams."""
+
+    key = "usv/radar/scan"
+
+    def __init__(self, clock):
+        self.clock = clock
+
+    def _n(self):
+        return int(self.clock() * 10)   # scans so far: one every 0.1 s of the clock
+
+    def latest(self):
+        return (type("Scan", (), {"n_beams": 90, "stamp_s": 100 + self._n() / 10})(), self.clock())
+
+    def stats(self):
+        n = self._n()
+        return {"received": n + 2, "malformed": 2, "duplicates": 0, "out_of_order": 0, "clock_resets": 0,
+                "last_error": "not CDR", "stamp_s": 100 + n / 10}
+
+
+def test_radar_rate_is_counted_on_the_radar_clock():
+    now = [0.05]
+
+    def sleep(dt):
+        now[0] += dt
+    facts = sample_radar(ScriptedRadar(lambda: now[0]), 1.0, 2.0, clock=lambda: now[0], sleep=sleep)
+    assert facts.rate_hz == pytest.approx(10.0, rel=0.06) and facts.beam_counts == (90,)
+    assert facts.scans == pytest.approx(21, abs=1) and facts.malformed == 0
+
+
+# ============================================================ the command against the mock
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+@pytest.fixture
+def mock(tmp_path):
+    """start(*mock args) → the tcp: connection of a mock ArduRover boat at 5× (stopped after the test)."""
+    procs = []
+
+    def start(*args):
+        port = free_port(socket.SOCK_STREAM)
+        proc = spawn([sys.executable, "-m", "sitl.mock_autopilot", "--hull", "ardurover", "--speedup", "5",
+                      "--listen", f"tcpin:127.0.0.1:{port}", *args], tmp_path / f"mock-{port}.log")
+        procs.append(proc)
+        deadline = time.monotonic() + 15
+        while not _listening(port):
+            assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / f"mock-{port}.log").read_text()
+            time.sleep(0.05)
+        return f"tcp:127.0.0.1:{port}"
+    yield start
+    for p in procs:
+        stop_process(p)
+
+
+@pytest.fixture(scope="module")
+def radar_endpoint():
+    """A radar publishing 10 LaserScans/s of 360 beams, stamped with Unix time, on a Zenoh listener."""
+    from runtime.laserscan import encode_laserscan
+    from runtime.radar_input import open_session
+    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    session = open_session(listen=[endpoint])
+    pub, stop = session.declare_publisher("usv/radar/scan"), threading.Event()
+
+    def publish():
+        while not stop.wait(0.1):
+            pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, time.time()))
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    yield endpoint
+    stop.set()
+    thread.join()
+    session.close()
+
+
+def preflight(link, *args, radar=None, timeout=120):
+    """usv-preflight in its own process group: (exit code, JSON or None, stderr, what it left running)."""
+    zenoh = ["--zenoh-connect", radar] if radar else ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}",
+                                                      "--radar-timeout", "0.5"]
+    before = my_children()
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.preflight.cli", "--link", link, *zenoh, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            start_new_session=True)
+    out, err = proc.communicate(timeout=timeout)
+    left = leftovers(before, pgids=(proc.pid,))
+    data = json.loads(out) if "--json" in args and out.strip().startswith("{") else None
+    return proc.returncode, data, err if data is not None else out + err, left
+
+
+def levels(data) -> dict:
+    return {c["id"]: c["level"] for c in data["checks"]}
+
+
+def test_mock_boat_is_ready_with_the_two_warnings_and_nothing_is_written(mock, radar_endpoint):
+    link = mock()
+    code, data, _err, left = preflight(link, "--json", radar=radar_endpoint)
+    assert code == 0 and not left, (data, left)
+    assert {i for i, lv in levels(data).items() if lv != PASS} == {"runtime.override_timeout", "runtime.gcs_failsafe"}
+    assert [c["name"] for c in data["recommended"]] == ["RC_OVERRIDE_TIME", "FS_GCS_ENABLE"] and data["fixed"] is None
+    radar = next(c for c in data["checks"] if c["id"] == "radar")
+    assert "360 beams" in radar["reason"] and radar["reason"].startswith(("9.", "10."))
+    code, data, _err, _left = preflight(link, "--json", "--strict", radar=radar_endpoint)
+    assert code == 1 and levels(data)["runtime.override_timeout"] == WARN      # still 3 s: nothing was written
+
+
+def test_fix_writes_the_recommended_parameters_and_reads_them_back(mock, radar_endpoint):
+    link = mock()
+    code, data, err, left = preflight(link, "--json", "--fix", "--strict", radar=radar_endpoint)
+    assert code == 0 and not left, (err, data)
+    assert data["fixed"] == {"RC_OVERRIDE_TIME": {"written": 1.0, "read_back": 1.0, "error": None},
+                             "FS_GCS_ENABLE": {"written": 1.0, "read_back": 1.0, "error": None}}
+    assert set(levels(data).values()) == {PASS} and data["recommended"] == []
+    assert "RC_OVERRIDE_TIME: 3 → 1" in err and "FS_GCS_ENABLE set (read back 1)" in err
+    code, _data, table, _left = preflight(link, radar=radar_endpoint)          # a new run reads the stored values
+    assert code == 0 and "on a link cut: HOLD after 6.5 s" in table and "ready for usv-runtime" in table
+
+
+def test_a_parameter_that_refuses_to_be_set_is_named(mock):
+    link = mock("--refuse-param", "RC_OVERRIDE_TIME")
+    code, data, err, _left = preflight(link, "--json", "--fix")
+    assert code == 1
+    assert data["fixed"]["RC_OVERRIDE_TIME"]["read_back"] == 3.0 and data["fixed"]["FS_GCS_ENABLE"]["read_back"] == 1.0
+    assert "RC_OVERRIDE_TIME NOT set" in err and "it reads 3" in err
+
+
+def test_a_vehicle_set_up_to_fail_the_runtime_checks(mock):
+    link = mock("--param", "FRAME_CLASS=1", "--param", "MAV_GCS_SYSID=254", "--param", "RC_OVERRIDE_TIME=0",
+                "--param", "RC1_TRIM=900", "--param", "RC3_DZ=60", "--without-mode", "HOLD")
+    code, data, _err, _left = preflight(link, "--json")
+    assert code == 1
+    got = levels(data)
+    for check_id in ("vehicle.boat", "runtime.gcs_sysid", "runtime.override_timeout", "runtime.rc_ranges",
+                     "runtime.modes", "runtime.cruise_throttle", "radar"):
+        assert got[check_id] == FAIL, (check_id, data["checks"])
+    reasons = {c["id"]: c["reason"] for c in data["checks"]}
+    assert "FRAME_CLASS 1 (rover)" in reasons["vehicle.boat"] and "no HOLD" in reasons["runtime.modes"]
+    assert got["vehicle.firmware"] == PASS                                      # still ArduRover (a ground rover)
+
+
+def test_a_vehicle_without_position_and_with_the_runtimes_system_id(mock):
+    link = mock("--ready-after", "100000", "--sysid", "255")
+    code, data, _err, _left = preflight(link, "--json", "--wait", "2")
+    got = levels(data)
+    assert code == 1 and got["position.gps_fix"] == got["position.global"] == got["position.armable"] == FAIL
+    assert got["position.home"] == WARN and got["vehicle.system_id"] == FAIL
+
+
+def test_another_firmware_and_an_old_arduRover(mock):
+    code, data, _err, _left = preflight(mock("--autopilot-type", "12"), "--json")
+    assert code == 1 and levels(data)["vehicle.firmware"] == FAIL and "runtime.gcs_sysid" not in levels(data)
+    _code, data, _err, _left = preflight(mock("--firmware-version", "3.6.0"), "--json")
+    firmware = next(c for c in data["checks"] if c["id"] == "vehicle.firmware")
+    assert firmware["level"] == WARN and "ArduRover 3.6.0-dev: older than 4.0.0" in firmware["reason"]
+
+
+def test_no_vehicle_and_bad_input(tmp_path):
+    code, data, _err, _left = preflight(f"udpin:127.0.0.1:{free_port()}", "--json", "--connect-timeout", "1")
+    assert code == 1 and levels(data)["vehicle.found"] == FAIL
+    for bad in (["--link", "serial:oops"], ["--link", "tcp:127.0.0.1:5760", "--pwm", "2000,1500,1000"],
+                ["--link", "tcp:127.0.0.1:5760", "--vehicle", str(tmp_path / "none.yaml")]):
+        proc = subprocess.run([sys.executable, "-m", "runtime.preflight.cli", *bad], capture_output=True, text=True,
+                              cwd=ROOT, timeout=60)
+        assert proc.returncode == 2 and proc.stderr.startswith("usv-preflight: ") and "Traceback" not in proc.stderr
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    try:   # a UDP port already bound by another program: MAVSDK cannot open it
+        code, _data, err, _left = preflight(f"udpin:127.0.0.1:{taken.getsockname()[1]}")
+        assert code == 2 and "MAVSDK cannot open udpin://127.0.0.1" in err and "Traceback" not in err
+    finally:
+        taken.close()
+
+
+def test_mavsdk_lets_go_of_the_connection_and_leaves_no_process(tmp_path):
+    """MAVSDK runs in this process (no mavsdk_server): after a gather, no child process, and the
+    runtime can bind the same UDP port at once."""
+    before = my_children()
+    port = free_port()
+    mock = spawn([sys.executable, "-m", "sitl.mock_autopilot", "--out", f"udpout:127.0.0.1:{port}", "--speedup", "5"],
+                 tmp_path / "mock.log")
+    try:
+        facts = gather_vehicle(f"udpin://127.0.0.1:{port}", 10.0, 5.0)
+        assert facts.found and facts.params["FRAME_CLASS"] == 2
+        assert my_children() == before | {mock.pid}
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", port))
+        s.close()
+    finally:
+        stop_process(mock)
+    assert not leftovers(before)
+
+
+# ============================================================ usv-runtime runs the same checks
+def test_usv_runtime_refuses_a_failed_check_unless_told_to_fly_anyway(mock, tmp_path):
+    link = mock("--param", "MAV_GCS_SYSID=254")
+    port = link.rsplit(":", 1)[1]
+    args = [sys.executable, "-m", "runtime.app", "--mission", "examples/buoys.yaml", "--link", f"tcp:127.0.0.1:{port}",
+            "--zenoh-listen", f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}", "--radar-timeout", "1",
+            "--log", str(tmp_path / "run.jsonl")]
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert "preflight FAILED: runtime.gcs_sysid: MAV_GCS_SYSID is 254" in proc.stdout
+    assert "preflight failed (runtime.gcs_sysid, radar): refusing to start" in proc.stdout
+    assert "vehicle system 1 found" not in proc.stdout                        # the runtime never opened its link
+    record = next(json.loads(line) for line in (tmp_path / "run.jsonl").read_text().splitlines() if "preflight" in line)
+    assert {c["id"] for c in record["preflight"]["checks"] if c["level"] == FAIL} == {"runtime.gcs_sysid", "radar"}
+    proc = subprocess.run([*args, "--fly-despite-failed-preflight"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert "flying anyway (--fly-despite-failed-preflight)" in proc.stdout and "vehicle system 1 found" in proc.stdout
+    assert proc.returncode == 3 and "no radar scan" in proc.stdout            # then the runner's own refusal
