@@ -1,0 +1,99 @@
+"""``usv-preflight`` against ArduRover SITL (motorboat frame), through MAVSDK.
+
+A fresh SITL boat with ArduRover's shipped defaults is ready with exactly the two warnings those
+defaults earn (RC_OVERRIDE_TIME 3 s, GCS failsafe off); ``--fix`` writes the two parameters,
+reads them back and leaves a boat that passes ``--strict``. A SITL set up to fail (MAV_GCS_SYSID
+254) fails that check. No process is left behind.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from runtime.embedded import free_port
+from sitl.ardurover import ArduRoverSitl
+from sitl_support import ROOT, SITL_SPEEDUP, leftovers, my_children, require_sitl
+
+pytestmark = pytest.mark.sitl
+
+
+@pytest.fixture
+def radar_endpoint():
+    from runtime.laserscan import encode_laserscan
+    from runtime.radar_input import open_session
+    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    session = open_session(listen=[endpoint])
+    pub, stop = session.declare_publisher("usv/radar/scan"), threading.Event()
+
+    def publish():   # 10 Hz, 360 beams, Unix-time stamps as a ROS driver's
+        while not stop.wait(0.1):
+            pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, time.time()))
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    yield endpoint
+    stop.set()
+    thread.join()
+    session.close()
+
+
+def run_preflight(link, radar, *args):
+    before = my_children()
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.preflight.cli", "--link", link, "--zenoh-connect", radar,
+                             "--json", "--wait", "90", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT, start_new_session=True)
+    out, err = proc.communicate(timeout=240)
+    assert not leftovers(before, pgids=(proc.pid,)), "usv-preflight left a process behind"
+    assert out.strip().startswith("{"), err[-2000:]
+    return proc.returncode, json.loads(out), err
+
+
+def report(capsys, name, data, wall_s):
+    with capsys.disabled():
+        print(f"\n[sitl] preflight {name}: exit {data['exit_code']} in {wall_s:.1f} s wall; "
+              + "; ".join(f"{c['id']} {c['level']}" for c in data["checks"] if c["level"] != "pass")
+              + f"; firmware: {next(c['reason'] for c in data['checks'] if c['id'] == 'vehicle.firmware')}", flush=True)
+
+
+@pytest.mark.timeout(400)
+def test_sitl_boat_is_ready_with_arduRovers_two_warnings_and_fix_makes_it_strict_ready(tmp_path, radar_endpoint,
+                                                                                       capsys):
+    require_sitl()
+    with ArduRoverSitl(speedup=SITL_SPEEDUP, workdir=tmp_path) as sitl:
+        t0 = time.monotonic()
+        code, data, err = run_preflight(sitl.serial0, radar_endpoint)
+        report(capsys, "fresh SITL", data, time.monotonic() - t0)
+        levels = {c["id"]: c["level"] for c in data["checks"]}
+        assert code == 0, data["checks"]
+        assert {i for i, lv in levels.items() if lv != "pass"} == {"runtime.override_timeout", "runtime.gcs_failsafe"}
+        reasons = {c["id"]: c["reason"] for c in data["checks"]}
+        assert reasons["vehicle.boat"] == "FRAME_CLASS 2 (boat)" and reasons["vehicle.firmware"].startswith("ArduRover 4.")
+        assert reasons["runtime.gcs_sysid"].startswith("MAV_GCS_SYSID 255")   # 4.7's name; SYSID_MYGCS before it
+        assert "MANUAL and HOLD among the vehicle's 14 modes" == reasons["runtime.modes"]
+        t0 = time.monotonic()
+        code, data, err = run_preflight(sitl.serial0, radar_endpoint, "--fix", "--strict")
+        report(capsys, "--fix --strict", data, time.monotonic() - t0)
+        assert code == 0, (err[-2000:], data["checks"])
+        assert data["fixed"] == {"RC_OVERRIDE_TIME": {"written": 1.0, "read_back": 1.0, "error": None},
+                                 "FS_GCS_ENABLE": {"written": 1.0, "read_back": 1.0, "error": None}}
+    assert not leftovers(pgids=(sitl.pgid,))
+
+
+@pytest.mark.timeout(300)
+def test_sitl_set_up_to_ignore_the_runtimes_overrides_fails(tmp_path, radar_endpoint, capsys):
+    require_sitl()
+    with ArduRoverSitl(speedup=SITL_SPEEDUP, workdir=tmp_path, params={"MAV_GCS_SYSID": 254}) as sitl:
+        t0 = time.monotonic()
+        code, data, _err = run_preflight(sitl.serial0, radar_endpoint)
+        report(capsys, "MAV_GCS_SYSID 254", data, time.monotonic() - t0)
+    gcs = next(c for c in data["checks"] if c["id"] == "runtime.gcs_sysid")
+    assert code == 1 and gcs["level"] == "fail" and "MAV_GCS_SYSID is 254" in gcs["reason"]
+    assert {c["name"] for c in data["recommended"]} >= {"MAV_GCS_SYSID"}
