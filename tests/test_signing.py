@@ -295,8 +295,10 @@ def test_usv_runtime_signing_key_reaches_the_link(tmp_path, mocks, mock_signs):
     mocks([port], *(["--signing-key", str(key_file)] if mock_signs else []))
     r = _run(["runtime.app", "--mission", "examples/buoys.yaml", "--link", f"udpin:127.0.0.1:{port}",
               "--signing-key", str(key_file), "--zenoh-listen", f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}",
-              "--connect-timeout", "4", "--position-timeout", "10", "--radar-timeout", "1"])
+              "--connect-timeout", "4", "--position-timeout", "10", "--radar-timeout", "1",
+              "--fly-despite-failed-preflight"])   # past the preflight's radar fail, on to the runtime's own link
     assert r.returncode == 3, r.stdout + r.stderr
+    assert "vehicle not checked: the link is signed (--signing-key) and MAVSDK's client cannot sign" in r.stdout
     if mock_signs:
         assert "vehicle system 1 found" in r.stdout and "no radar scan" in r.stdout, r.stdout
     else:
