@@ -115,6 +115,10 @@ class BehaviourArrays:
     slow_speed_fraction: np.ndarray
     turn_rate_rps: np.ndarray
 
+    def take(self, index) -> "BehaviourArrays":
+        """The vessels at ``index`` (fancy indexing of the leading axes)."""
+        return BehaviourArrays(*(getattr(self, f.name)[index] for f in fields(self)))
+
     @classmethod
     def of(cls, behaviours) -> "BehaviourArrays":
         """From a nested (N, M) sequence of behaviours or preset names."""
@@ -148,6 +152,15 @@ class TrafficState:
         course, speed = np.arctan2(v[..., 1], v[..., 0]), np.hypot(v[..., 0], v[..., 1])
         return cls(v, course, speed, course.copy(), speed.copy(), course.copy(), speed.copy(),
                    np.zeros(course.shape, dtype=bool))
+
+    def put(self, index, velocity_xy) -> None:
+        """Restart the vessels at ``index`` (into the leading axes) steaming at ``velocity_xy``."""
+        fresh = TrafficState.of(np.asarray(velocity_xy, float))
+        for f in fields(self):
+            getattr(self, f.name)[index] = getattr(fresh, f.name)
+
+    def take(self, index) -> "TrafficState":
+        return TrafficState(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
 def cpa_tcpa(offset_xy, relative_velocity_xy) -> tuple[np.ndarray, np.ndarray]:

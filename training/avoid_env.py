@@ -21,6 +21,10 @@ Start state        own ship at (0, 0) heading north at its hull speed; reference
                    curriculum may draw a share of them from the slow-turning corner,
                    ``slow_hull_fraction``, and a share with little time to contact,
                    ``short_contact_fraction``).
+Traffic            the obstacle moves by its behaviour (:mod:`sitl.traffic`): ``hold`` (course
+                   and speed) unless ``traffic_behaviours`` names several, one drawn per
+                   episode (e.g. ``give_way`` gives way where COLREGs make it the give-way
+                   vessel: head-on and left-crossing here)
 Episode end        terminated: any beam < R_usv = 1 m (collision) or every beam reads
                    R_radar = 10 m (clear); truncated after 100 steps
 =================  =======================================================================
@@ -53,6 +57,7 @@ import numpy as np
 from runtime import constants as C
 from runtime import observations as ob
 from runtime.radar_image import BatchRadarImageEncoder
+from sitl import traffic as tr
 from sitl import vessel as V
 from runtime.conventions import wrap_angle
 from sitl.radar import beam_angles, cast_radar
@@ -139,7 +144,7 @@ class AvoidVecEnv:
                  image_size_px: int = 64, max_steps: int = 100, n_beams: int = C.RADAR_BEAMS,
                  dt_s: float = V.CONTROL_PERIOD_S, nominal: V.VesselParams | None = None,
                  encounter_weights=None, slow_hull_fraction: float = 0.0, short_contact_fraction: float = 0.0,
-                 critic_state: bool = False):
+                 critic_state: bool = False, traffic_behaviours=None):
         self.n_envs, self.max_steps, self.dt_s = n_envs, max_steps, dt_s
         self.image_size_px = image_size_px
         self.randomisation = V.VesselRandomisation() if randomisation is None else randomisation
@@ -156,6 +161,14 @@ class AvoidVecEnv:
         to contact at first sight is under :data:`SHORT_CONTACT_S`; 0 as in evaluation."""
         self.with_critic_state = bool(critic_state)
         """Add ``obs["critic_state"]`` (:meth:`critic_state`) for an asymmetric critic in training."""
+        self.traffic_behaviours = tuple(traffic_behaviours or ("hold",))
+        """Behaviours of :data:`sitl.traffic.BEHAVIOURS` drawn per episode, equally (one: always it)."""
+        for name in self.traffic_behaviours:
+            tr.behaviour(name)                     # refuses an unknown name here, not mid-training
+        self._presets = tr.BehaviourArrays.of([tr.BEHAVIOURS])
+        self.behaviour = np.zeros(n_envs, dtype=int)
+        """Per slot, the obstacle's behaviour: an index into :data:`sitl.traffic.BEHAVIOURS`."""
+        self.traffic = tr.TrafficState.of(np.zeros((n_envs, 1, 2)))
         self.nominal = nominal or V.VesselParams()
         self.encounter_p = None if encounter_weights is None else np.asarray(encounter_weights) / np.sum(encounter_weights)
         self.beam_angles = beam_angles(n_beams)
@@ -191,16 +204,24 @@ class AvoidVecEnv:
                 self.place(i, enc, *encounter_start(rng, enc, v0), own_speed_mps=v0)
                 if short and self.time_to_contact_s([i])[0] < SHORT_CONTACT_S:
                     break
+            if len(self.traffic_behaviours) > 1:       # no draw otherwise: the random stream stays as it was
+                self.behaviour[i] = tr.BEHAVIOURS.index(self.traffic_behaviours[rng.integers(len(self.traffic_behaviours))])
+            else:
+                self.behaviour[i] = tr.BEHAVIOURS.index(self.traffic_behaviours[0])
 
     def place(self, i: int, encounter: int, obstacle_xy, course_rad: float, speed_mps: float, radius_m: float,
-              own_speed_mps: float | None = None) -> None:
+              own_speed_mps: float | None = None, behaviour: str | None = None) -> None:
         """Start episode ``i`` with a chosen obstacle (validation scenarios); the next
-        observation of ``i`` is its first radar frame."""
+        observation of ``i`` is its first radar frame. ``behaviour``: the obstacle's (None:
+        the slot's, as drawn)."""
         v0 = float(self.params.hull_speed_mps[i]) if own_speed_mps is None else own_speed_mps
         self.state[i] = (0.0, 0.0, REFERENCE_HEADING_RAD, v0, 0.0, 0.0)
         self.obstacle_xy[i] = obstacle_xy
         self.obstacle_v[i] = (speed_mps * math.cos(course_rad), speed_mps * math.sin(course_rad))
         self.obstacle_r[i] = radius_m
+        if behaviour is not None:
+            self.behaviour[i] = tr.BEHAVIOURS.index(tr.behaviour(behaviour).name)
+        self.traffic.put(i, self.obstacle_v[i][None])
         self.encounter[i] = encounter
         self.best_advance[i] = 0.0
         self.heading_change[i] = 0.0
@@ -270,9 +291,24 @@ class AvoidVecEnv:
         self._last_images[idx] = self._encode(np.asarray(idx))
         return self._observation(self._last_images)
 
+    def _steer_traffic(self) -> None:
+        """The obstacles' velocities for this step (:func:`sitl.traffic.steer`, from the own
+        ship's pose and velocity over ground now); ``hold``/``ignore`` obstacles untouched."""
+        b = self._presets.take((0, self.behaviour))
+        steered = np.flatnonzero(b.gives_way)
+        if steered.size == 0:
+            return
+        vx, vy = V.world_velocity(self.state[steered], V.take_params(self.params, steered))
+        state = tr.steer(self.traffic.take(steered), b.take((steered, None)), self.obstacle_xy[steered, None],
+                         self.state[steered, :2], np.stack([vx, vy], axis=1), self.dt_s)
+        for f in dataclasses.fields(state):
+            getattr(self.traffic, f.name)[steered] = getattr(state, f.name)
+        self.obstacle_v[steered] = state.velocity_xy[:, 0]
+
     def step(self, rudder_rad):
         rudder = np.broadcast_to(np.asarray(rudder_rad, dtype=float).reshape(-1), (self.n_envs,))
         heading_before = self.state[:, V.PSI].copy()
+        self._steer_traffic()
         self.state = V.step(self.state, self.params, rudder, 1.0, self.dt_s)
         self.heading_change += wrap_angle(self.state[:, V.PSI] - heading_before)
         self.obstacle_xy = self.obstacle_xy + self.obstacle_v * self.dt_s
@@ -292,7 +328,7 @@ class AvoidVecEnv:
         done = terminated | truncated
         self._last_images = images
         info = {"success": clear, "collision": collision, "compliant": compliant,
-                "encounter": self.encounter.copy(), "episode_steps": self.steps.copy(),
+                "encounter": self.encounter.copy(), "behaviour": self.behaviour.copy(), "episode_steps": self.steps.copy(),
                 "heading_change_rad": self.heading_change.copy(),
                 "clearance_m": np.linalg.norm(self.obstacle_xy - self.state[:, :2], axis=1) - self.obstacle_r}
         if done.any():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from sitl.traffic import BEHAVIOURS
 from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, parse_orbit_rudder_limit
 
 TASKS = ("goal", "circle", "avoid")
@@ -32,6 +33,16 @@ def fraction(value) -> str | None:
 def encounter_weights(value) -> str | None:
     ok = value is None or (len(value) == 4 and min(value) >= 0 and sum(value) > 0)
     return None if ok else "needs four non-negative numbers, not all zero;"
+
+
+def behaviour_names(text: str) -> tuple[str, ...]:
+    """``give_way,hold`` → ("give_way", "hold"): the ``--traffic-behaviours`` flag."""
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def known_behaviours(value) -> str | None:
+    ok = value is None or (len(value) >= 1 and set(value) <= set(BEHAVIOURS))
+    return None if ok else f"needs names among {', '.join(BEHAVIOURS)};"
 
 
 def lo_hi(value) -> str | None:
@@ -115,6 +126,10 @@ class PPOConfig:
         0.0, "avoid: share of training encounters redrawn until the time to contact at first sight is under "
         "training.avoid_env.SHORT_CONTACT_S (3 s). A curriculum; usv-eval does not", metavar="F", check=fraction,
         resume="given")
+    traffic_behaviours: tuple[str, ...] | None = hp(
+        None, "avoid: the obstacle's behaviour, one drawn per training episode, equally "
+        "(sitl.traffic.BEHAVIOURS: hold, give_way, late, ignore; none: hold, the paper's obstacles)",
+        metavar="NAME,NAME", parse=behaviour_names, check=known_behaviours, resume="given")
     privileged_critic: bool = hp(
         False, "avoid: an asymmetric critic that also reads simulator truth "
         "(training.avoid_env.AvoidVecEnv.critic_state: obstacle offset and relative velocity, hull response, "

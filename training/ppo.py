@@ -87,6 +87,8 @@ def make_env(cfg: PPOConfig, n_envs: int | None = None, seed: int | None = None)
         extra["slow_hull_fraction"] = cfg.slow_hull_fraction
     if cfg.task == "avoid" and cfg.short_contact_fraction:
         extra["short_contact_fraction"] = cfg.short_contact_fraction
+    if cfg.task == "avoid" and cfg.traffic_behaviours:
+        extra["traffic_behaviours"] = tuple(cfg.traffic_behaviours)
     if cfg.task == "avoid" and cfg.privileged_critic:
         extra["critic_state"] = True
     if cfg.task in ("goal", "circle") and cfg.actuation_delay_range_s is not None:
