@@ -113,10 +113,21 @@ def test_obstacle_appearing_mid_orbit_triggers_avoidance_and_orbit_resumes():
             assert u.state.reference == pytest.approx((b.x_m, b.y_m, b.heading_rad))
         t += 0.2
     assert locked is not None and cmd.module == "avoid" and u.state.switches[-1][2] == "avoid"
-    # clear radar: back to circling the same buoy
+    assert cmd.avoid_track == "T1" and cmd.tracks[0].track_id == "T1"
+    # the vessel gone from the scan while its track still closes: avoidance goes on (it coasts)
     b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
     cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, []))
+    assert cmd.module == "avoid"
+    # it runs on past the boat: once its track opens, back to circling the same buoy
+    for k in range(8, 20):
+        t += 0.2
+        b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
+        obstacle = start - 3.0 * ahead * (k * 0.2)
+        cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(*obstacle, 0.75)]))
+        if cmd.module != "avoid":
+            break
     assert cmd.module == "circle" and cmd.buoy_index == 0
+    assert any("tracks clear" in e for e in cmd.events)
     assert cmd.theta_total_rad > theta_before  # still in the band: the count went on
 
 
@@ -128,8 +139,10 @@ def test_opening_returns_do_not_trigger_but_imminent_ones_do():
         cmd = u.update(BoatState(t, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0),
                        scan_at(t, (0.0, 0.0), math.pi / 2, [(8.0 + 0.2 * k, 0.0, 0.75)]))
         assert cmd.module == "circle" and cmd.obstacle
-    # a still object 2 m away is imminent
-    cmd = u.update(BoatState(2.2, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), scan_at(2.2, (0.0, 0.0), math.pi / 2, [(2.75, 0.0, 0.75)]))
+    # a still object 2 m away, on two scans in a row, is imminent
+    for t in (2.2, 2.4):
+        cmd = u.update(BoatState(t, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0),
+                       scan_at(t, (0.0, 0.0), math.pi / 2, [(2.75, 0.0, 0.75)]))
     assert cmd.module == "avoid"
 
 
@@ -149,16 +162,18 @@ def test_obstacle_during_return_home_and_the_inspected_buoy_stays_an_obstacle():
     assert cmd.module == "goal"
 
 
-def test_a_return_in_a_single_scan_is_confirmed_before_avoiding():
-    u = unit(buoys=((0.0, 100.0),))
+@pytest.mark.parametrize("trigger, scans", [("range", 2), ("tracks", 3)])
+def test_a_return_in_a_single_scan_is_confirmed_before_avoiding(trigger, scans):
+    u = unit(buoys=((0.0, 100.0),), avoid_trigger=trigger)
     boat = lambda t: BoatState(t, 0.0, 2.0 * t, math.pi / 2, 0.0, 2.0, 0.0)
     clutter = [(0.0, 2.5, 0.3)]       # 2.2 m ahead: "imminent" if it were real
     assert u.update(boat(0.0), scan_at(0.0, (0.0, 0.0), math.pi / 2, [])).module == "circle"
     assert u.update(boat(0.2), scan_at(0.2, (0.0, 0.4), math.pi / 2, clutter)).module == "circle"   # one scan only
     assert u.update(boat(0.4), scan_at(0.4, (0.0, 0.8), math.pi / 2, [])).module == "circle"        # gone again
-    # a real obstacle: seen in two consecutive scans, closing → avoidance on the second
-    assert u.update(boat(0.6), scan_at(0.6, (0.0, 1.2), math.pi / 2, [(0.0, 10.9, 0.75)])).module == "circle"
-    assert u.update(boat(0.8), scan_at(0.8, (0.0, 1.6), math.pi / 2, [(0.0, 10.7, 0.75)])).module == "avoid"
+    # a real obstacle, closing: avoidance once confirmed (range: two scans; tracks: three of four)
+    modules = [u.update(boat(t), scan_at(t, (0.0, 2.0 * t), math.pi / 2, [(0.0, 11.1 - t, 0.75)])).module
+               for t in (0.6, 0.8, 1.0)]
+    assert modules == ["circle"] * (scans - 1) + ["avoid"] * (4 - scans)
 
 
 def test_radar_blind_during_avoidance_stops():

@@ -148,7 +148,9 @@ def cw_orbit_boat(t, centre=(0.0, 50.0), radius=5.0, omega=0.4, phase0=math.pi):
 
 @pytest.mark.parametrize("clockwise", [True, False])
 def test_avoidance_beside_a_buoy_on_the_starboard_hand_is_mirrored(clockwise):
-    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64, avoid_mirror=True))
+    # a vessel keeping station off the bow: the range trigger's case (its CPA never closes)
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)),
+                        DecideConfig(image_size_px=64, avoid_mirror=True, avoid_trigger="range"))
     if clockwise:
         boats = [cw_orbit_boat(0.2 * k) for k in range(3)]
     else:   # the same place, flying the other way round: the buoy to port
@@ -166,7 +168,8 @@ def test_avoidance_beside_a_buoy_on_the_starboard_hand_is_mirrored(clockwise):
 
 
 def test_no_mirror_when_the_obstacle_lies_well_to_port():
-    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64, avoid_mirror=True))
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)),
+                        DecideConfig(image_size_px=64, avoid_mirror=True, avoid_trigger="range"))
     for k in range(3):    # clockwise orbit, buoy to starboard; the vessel 2.5 m off, 60° to port
         b = cw_orbit_boat(0.2 * k)
         a = b.heading_rad + math.radians(60.0)
@@ -203,9 +206,10 @@ def test_a_head_on_vessel_met_in_a_clockwise_orbit_no_longer_puts_the_boat_on_th
 
 @pytest.mark.slow
 def test_the_keep_out_holds_through_blind_spells_and_clutter(policies):
-    """The fault model of the world simulator's ``radar`` setting: as trained, clutter starts
-    avoidance beside an inspected buoy and the boat hits it in some missions; with the keep-out
-    (asked on blind ticks too) none does."""
+    """The fault model of the world simulator's ``radar`` setting: with the range trigger and no
+    keep-out, clutter starts avoidance beside an inspected buoy and the boat hits it in some
+    missions; with the keep-out (asked on blind ticks too) none does; with the tracks trigger
+    clutter confirms no track and starts no avoidance at all."""
     from sitl.closed_loop import fly
     from sitl.radar_faults import RadarFaults
     plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
@@ -213,13 +217,17 @@ def test_the_keep_out_holds_through_blind_spells_and_clutter(policies):
     spec = "dropout=0.2,freeze=0.01+2,nan=0.01+1.5,spurious=0.005+0.3,beams=100+720,seed={}"
     seeds = (10, 28)     # two of the 60 seeds where the unchecked policy touched a buoy
     for seed in seeds:
-        unchecked = fly(plan, policies, DecideConfig(image_size_px=size, keep_out=False),
-                        radar_faults=RadarFaults.parse(spec.format(seed)))
-        shipped = fly(plan, policies, DecideConfig(image_size_px=size), radar_faults=RadarFaults.parse(spec.format(seed)))
-        assert unchecked.completed and shipped.completed
+        faults = RadarFaults.parse(spec.format(seed))
+        unchecked = fly(plan, policies, DecideConfig(image_size_px=size, keep_out=False, avoid_trigger="range"),
+                        radar_faults=faults)
+        shipped = fly(plan, policies, DecideConfig(image_size_px=size, avoid_trigger="range"), radar_faults=faults)
+        tracks = fly(plan, policies, DecideConfig(image_size_px=size, keep_out=False), radar_faults=faults)
+        assert unchecked.completed and shipped.completed and tracks.completed
         assert min(unchecked.closest_buoy_m.values()) < C.SAFETY_RADIUS_M
         assert min(shipped.closest_buoy_m.values()) >= C.SAFETY_RADIUS_M
         assert any(m == "blind" for _, _, _, m in shipped.track)
+        assert not any(m == "avoid" for _, _, _, m in tracks.track)
+        assert min(tracks.closest_buoy_m.values()) >= C.SAFETY_RADIUS_M
 
 
 def test_a_buoy_dead_ahead_inside_the_turn_is_turned_away_from_not_circled():

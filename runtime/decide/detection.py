@@ -14,6 +14,10 @@
   closes on the buoy it circled without being on a course into it.
 * On start the reference (x_ref, y_ref, θ_ref) is locked and the radar history cleared.
 * End: every masked beam reads R_radar.
+
+That is the ``range`` trigger (:attr:`DecideConfig.avoid_trigger`). The default ``tracks``
+trigger feeds each new scan to the radar target tracker and decides start and end per
+tracked target (:mod:`runtime.decide.encounters`); masking and the reference lock are the same.
 """
 
 from __future__ import annotations
@@ -26,10 +30,12 @@ import numpy as np
 from runtime import constants as C
 from runtime import observations as ob
 from runtime.conventions import wrap_angle
+from runtime.decide.encounters import Assessment, assess, avoidance_may_end, avoidance_start
 from runtime.decide.geometry import mask_known_buoy, pass_geometry
 from runtime.decide.plan import CIRCLE, BoatState, DecideConfig, MissionPlan, RadarScan
 from runtime.decide.state import DecideState
 from runtime.radar_image import sanitize_ranges
+from runtime.tracking import TargetTrack, detect
 
 
 @dataclass(frozen=True)
@@ -40,6 +46,8 @@ class RadarPicture:
     ranges_m: np.ndarray | None
     min_range_m: float
     obstacle: bool
+    tracks: tuple[TargetTrack, ...] = ()
+    """The radar target tracks at this tick (``tracks`` trigger)."""
 
 
 def scan_pose(scan: RadarScan, boat: BoatState) -> tuple[float, float, float]:
@@ -65,19 +73,58 @@ def watch_obstacles(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: 
     ranges = masked_ranges(s, plan, cfg, boat, scan)
     min_range = float(ranges.min()) if ranges.size else math.inf
     obstacle = min_range < scan.range_max_m
+    if cfg.avoid_trigger == "tracks":
+        tracks = watch_tracks(s, plan, cfg, boat, scan, ranges, events)
+        return RadarPicture(scan, ranges, min_range, obstacle or any(t.is_vessel for t in tracks), tracks)
     if not s.avoiding and should_avoid(s, plan, cfg, boat, scan, ranges, min_range):
-        s.avoiding = True
-        s.lock_reference(boat.x_m, boat.y_m, boat.heading_rad)
-        beside = mirrored_manoeuvre(plan, cfg, boat, scan, ranges) if cfg.avoid_mirror else None
-        s.avoid_mirrored = beside is not None
-        events.append(f"obstacle at {min_range:.1f} m: reference locked at "
-                      f"({boat.x_m:.1f}, {boat.y_m:.1f}) heading {math.degrees(wrap_angle(boat.heading_rad)):.0f}°"
-                      + ("" if beside is None else f"; buoy {plan.buoy_ids[beside]} on the starboard hand: "
-                         "mirrored manoeuvre (turn to port)"))
+        start_avoidance(s, plan, cfg, boat, scan, ranges, f"obstacle at {min_range:.1f} m", events)
     elif s.avoiding and not obstacle:
         s.avoiding = False
         events.append("radar clear")
     return RadarPicture(scan, ranges, min_range, obstacle)
+
+
+def start_avoidance(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: BoatState, scan: RadarScan,
+                    ranges: np.ndarray, why: str, events: list[str], may_mirror: bool = True) -> None:
+    """Lock the reference (§3.4) and say why."""
+    s.avoiding = True
+    s.lock_reference(boat.x_m, boat.y_m, boat.heading_rad)
+    beside = mirrored_manoeuvre(plan, cfg, boat, scan, ranges) if cfg.avoid_mirror and may_mirror else None
+    s.avoid_mirrored = beside is not None
+    events.append(f"{why}: reference locked at "
+                  f"({boat.x_m:.1f}, {boat.y_m:.1f}) heading {math.degrees(wrap_angle(boat.heading_rad)):.0f}°"
+                  + ("" if beside is None else f"; buoy {plan.buoy_ids[beside]} on the starboard hand: "
+                     "mirrored manoeuvre (turn to port)"))
+
+
+def watch_tracks(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: BoatState, scan: RadarScan,
+                 ranges: np.ndarray, events: list[str]) -> tuple[TargetTrack, ...]:
+    """Feed a new scan to the tracker, then start or end avoidance on the tracks."""
+    pose = scan_pose(scan, boat)
+    detections = detect(scan.ranges_m, scan.angles_rad, pose, scan.range_max_m, buoy_xy=plan.buoy_xy)
+    if s.tracker.update(scan.stamp_s, detections, pose[:2], scan.range_max_m):
+        tracked = s.tracker.tracks(scan.stamp_s, (pose[0], pose[1], boat.vx_mps, boat.vy_mps), include_tentative=True)
+        close = [d for d in detections if d.buoy_index is None and d.range_m < cfg.imminent_range_m
+                 and not any(math.hypot(d.x_m - t.x_m, d.y_m - t.y_m) < 1.5 for t in tracked if t.confirmed)]
+        s.untracked_scans = s.untracked_scans + 1 if close else 0
+    tracks = tuple(s.tracker.tracks(boat.t_s, (boat.x_m, boat.y_m, boat.vx_mps, boat.vy_mps)))
+    masked = ([s.buoy_index] if s.phase == CIRCLE else []) + ([s.departing] if s.departing is not None else [])
+    assessments = assess(cfg, boat, tracks, masked)
+    untracked = s.untracked_scans >= 2
+    if not s.avoiding:
+        start = avoidance_start(s, cfg, boat, assessments, untracked, events)
+        if start is not None:
+            s.avoid_track = start.track.track_id if isinstance(start, Assessment) else "untracked"
+            why = start.describe() if isinstance(start, Assessment) else "an untracked return inside " \
+                f"{cfg.imminent_range_m:g} m"
+            start_avoidance(s, plan, cfg, boat, scan, ranges, f"avoiding {why}", events,
+                            may_mirror=not (isinstance(start, Assessment) and start.role == "stand on"))
+    elif avoidance_may_end(s, plan, cfg, boat, assessments, untracked):
+        s.avoiding = False
+        events.append(f"tracks clear (avoidance for {s.avoid_track} ends): every target safe or opening, "
+                      "on this course and the one resumed")
+        s.avoid_track = None
+    return tracks
 
 
 def should_avoid(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: BoatState, scan: RadarScan,

@@ -87,6 +87,20 @@ class DecideConfig:
     """… or when it lies closer than this."""
     closing_window_s: float = 1.0
     """The closing speed is measured over at most this much radar history."""
+    avoid_trigger: str = "tracks"
+    """``tracks``: avoidance starts and ends on radar target tracks, per target, by CPA/TCPA and
+    COLREGs rules 13–17 (:mod:`runtime.decide.encounters`); ``range``: on the nearest masked
+    return closing faster than :attr:`closing_speed_mps`, ending when the scan is clear (§3.4
+    as first built, kept for comparison)."""
+    safe_cpa_m: float = 4.0
+    """Tracks: a CPA (centre to centre) below this is a danger (contact is below R_usv + the
+    vessel's 0.75 m: 1.75 m) …"""
+    action_horizon_s: float = 15.0
+    """… when it comes within this many seconds."""
+    release_cpa_margin_m: float = 0.5
+    """Avoidance ends only when every track passes at least safe_cpa_m plus this (or opens)."""
+    stand_on_act_tcpa_s: float = 3.5
+    """Stand-on vessel (rule 17(b)): act when a danger remains this close in time."""
     avoid_horizon_steps: int = 100
     """The avoidance training episode's length: a longer manoeuvre re-locks its reference."""
     static_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
@@ -171,6 +185,10 @@ class Decision:
     """Set when the keep-out constraint overrules the module: send its rudder instead."""
     mission_complete: bool = False
     """Home reached after the last buoy: the mission's end, never a safety stop."""
+    tracks: tuple = ()
+    """The radar target tracks this tick (:class:`runtime.tracking.TargetTrack`)."""
+    avoid_track: str | None = None
+    """While avoiding: the track the manoeuvre was started for."""
     safety_stop: str | None = None
     """Why the boat must stop (no policy steers, throttle neutral), or None."""
 

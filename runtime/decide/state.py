@@ -12,6 +12,7 @@ import numpy as np
 from runtime import observations as ob
 from runtime.decide.plan import CIRCLE, DONE, HOME, MissionPlan
 from runtime.radar_image import RadarImageEncoder
+from runtime.tracking import Tracker
 
 
 @dataclass
@@ -53,6 +54,14 @@ class DecideState:
     """The avoidance manoeuvre in progress is flown mirrored (a known buoy to starboard)."""
     min_ranges: deque = field(default_factory=deque)
     """(t, nearest masked range) of the last second of scans: the closing-speed history."""
+    tracker: Tracker = field(default_factory=Tracker)
+    """Radar target tracks (the ``tracks`` trigger)."""
+    avoid_track: str | None = None
+    """The track the avoidance in progress was started for (``untracked``: an untracked return)."""
+    standing_on: set = field(default_factory=set)
+    """Tracks for which the own ship, as stand-on vessel, has announced that it stands on."""
+    untracked_scans: int = 0
+    """Consecutive scans with an untracked return inside the imminent range."""
     # ---- what the unit said
     module: str | None = None
     switches: list[tuple[float, str, str, str]] = field(default_factory=list)
@@ -63,7 +72,7 @@ class DecideState:
         """The state at the mission's start; ``circle_sense``: the circle policy's own sense, if
         known (:attr:`runtime.decide.DecideConfig.circle_sense`)."""
         s = cls(RadarImageEncoder(image_size_px), phase=CIRCLE if len(plan.buoy_ids) else HOME,
-                preferred_sense=circle_sense)
+                preferred_sense=circle_sense, tracker=Tracker(buoy_ids=plan.buoy_ids))
         s.mirrored = s.starts_mirrored(plan)
         return s
 

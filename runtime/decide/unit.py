@@ -56,7 +56,8 @@ class DecideAndEncode:
             return self._decision(HOLD, {}, False, math.inf, events, safety_stop=bid.safety_stop)
         turn = self.keep_out.check(boat, bid.module, events)
         return self._decision(bid.module, bid.inputs, radar.obstacle, radar.min_range_m, events,
-                              rudder_sign=bid.rudder_sign, keep_out=turn)
+                              rudder_sign=bid.rudder_sign, keep_out=turn, tracks=radar.tracks,
+                              avoid_track=s.avoid_track if s.avoiding else None)
 
     def keep_out_on_blind(self, boat: BoatState, events: list[str]) -> KeepOutTurn | None:
         """The keep-out alone, for a tick on which the radar is stale and no module steers."""
@@ -78,6 +79,7 @@ class DecideAndEncode:
     def forget_motion(self) -> None:
         """After a gap in what the runtime saw (lost link, autopilot restart): the arc flown
         meanwhile is not counted towards θ_total (nobody checked it was flown on the band),
-        and the closing-speed history restarts."""
+        and the closing-speed history restarts (the tracks are kept: they coast, and are lost
+        by their own rules)."""
         self.state.orbit.forget_bearing()
         self.state.min_ranges.clear()

@@ -1,0 +1,73 @@
+"""The encounter with a tracked vessel by COLREGs rules 13–15, from the own ship's point of view.
+
+Angles: the relative bearing β of the target is measured from the own course over ground,
+positive to port (ENU, counter-clockwise); the target's aspect α is the bearing of the own
+ship from the target, measured from the target's course.
+
+=====================  ==============================================  ===========  ======
+encounter              test (first match)                              rule         role
+=====================  ==============================================  ===========  ======
+``stationary``         target slower than ``STATIONARY_MPS``           (8: keep     give way
+                                                                       clear)
+``overtaking``         own ship more than 22.5° abaft the target's     13           give way
+                       beam (|α| > 112.5°) and closing
+``overtaken``          target more than 22.5° abaft the own beam       13, 17       stand on
+                       (|β| > 112.5°) and closing
+``head_on``            courses within ``HEAD_ON_COURSE_RAD`` of        14           give way
+                       reciprocal, target within ``HEAD_ON_BEARING_
+                       RAD`` of the bow
+``crossing_starboard`` target on the starboard side (β < 0)            15           give way
+``crossing_port``      target on the port side (β > 0)                 15, 17       stand on
+=====================  ==============================================  ===========  ======
+
+A give-way vessel acts early and substantially, to starboard (rules 8, 16); a stand-on vessel
+keeps course and speed (17(a)) and acts only when the give-way vessel's action is absent or
+too late (17(b)), and then not to port for a vessel on its own port side (17(c)).
+"""
+
+from __future__ import annotations
+
+import math
+
+from runtime.conventions import wrap_angle
+from runtime.tracking.tracker import TargetTrack
+
+ABAFT_BEAM_RAD = math.radians(112.5)
+"""22.5° abaft the beam: the boundary of the overtaking sector (rule 13(b))."""
+HEAD_ON_COURSE_RAD = math.radians(20.0)
+"""Courses this close to reciprocal are "nearly reciprocal" (rule 14)."""
+HEAD_ON_BEARING_RAD = math.radians(20.0)
+"""… with the target this close to the bow ("ahead or nearly ahead")."""
+STATIONARY_MPS = 0.2
+
+GIVE_WAY, STAND_ON = "give way", "stand on"
+ROLE = {"stationary": GIVE_WAY, "overtaking": GIVE_WAY, "overtaken": STAND_ON, "head_on": GIVE_WAY,
+        "crossing_starboard": GIVE_WAY, "crossing_port": STAND_ON}
+RULES = {"stationary": "rule 8", "overtaking": "rule 13", "overtaken": "rules 13, 17", "head_on": "rule 14",
+         "crossing_starboard": "rule 15", "crossing_port": "rules 15, 17"}
+
+
+def relative_bearing_rad(own_course_rad: float, target: TargetTrack) -> float:
+    """β: the target's bearing from the own course, + to port."""
+    return float(wrap_angle(target.bearing_rad - own_course_rad))
+
+
+def aspect_rad(target: TargetTrack) -> float:
+    """α: the own ship's bearing from the target, measured from the target's course."""
+    return float(wrap_angle(target.bearing_rad + math.pi - target.course_rad))
+
+
+def classify(own_course_rad: float, target: TargetTrack) -> str:
+    """The encounter (see the module table)."""
+    if target.speed_mps < STATIONARY_MPS:
+        return "stationary"
+    beta = relative_bearing_rad(own_course_rad, target)
+    closing = target.tcpa_s > 0
+    if closing and abs(aspect_rad(target)) > ABAFT_BEAM_RAD:
+        return "overtaking"
+    if closing and abs(beta) > ABAFT_BEAM_RAD:
+        return "overtaken"
+    reciprocal = abs(float(wrap_angle(target.course_rad - own_course_rad - math.pi)))
+    if reciprocal <= HEAD_ON_COURSE_RAD and abs(beta) <= HEAD_ON_BEARING_RAD:
+        return "head_on"
+    return "crossing_starboard" if beta < 0 else "crossing_port"
