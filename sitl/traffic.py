@@ -14,15 +14,17 @@ behaviour      what the vessel does
                its velocity is never touched, so trajectories are bit-for-bit as before)
 ``give_way``   keeps out of the way where COLREGs make it the give-way vessel (rule 14
                head-on, rule 15 crossing with the own ship on its starboard side, rule 13
-               overtaking the own ship) and stands on otherwise (rule 17(a)(i)). It acts
-               early (rule 16: TCPA ≤ ``action_tcpa_s``, range ≤ ``action_range_m``, while
-               the CPA is under ``safe_cpa_m``) and substantially (rule 8(b): a starboard
+               overtaking the own ship) and stands on otherwise (rule 17(a)(i)); its role
+               is judged when a risk of collision first appears and kept until it is past
+               and clear (rules 7, 13(d)). It acts early (rule 16: TCPA ≤ ``action_tcpa_s``,
+               range ≤ ``action_range_m``, while the CPA is under ``safe_cpa_m``) and substantially (rule 8(b): a starboard
                turn of at least ``turn_rad``, larger in ``turn_step_rad`` steps up to
                ``max_turn_rad`` until the CPA opens to ``safe_cpa_m``, else the largest
                turn and ``slow_speed_fraction`` of its speed), and resumes its course once
                past and clear (rule 8(d)): when its own course would no longer bring it
                within ``safe_cpa_m + clear_margin_m`` of the own ship
-``late``       gives way the same way, but only when very close (TCPA ≤ 2 s)
+``late``       judges its role as early, but gives way only when very close (TCPA ≤ 2 s,
+               range ≤ 8 m)
 ``ignore``     never gives way, even where it must: holds course and speed (moves as
                ``hold``; the name says what a case means by it)
 =============  ==========================================================================
@@ -54,6 +56,7 @@ STOPPED_SPEED_MPS = 0.1
 
 # roles of a vessel towards the own ship (:func:`encounter_role`)
 HEAD_ON, CROSSING_GIVE_WAY, CROSSING_STAND_ON, OVERTAKING, OVERTAKEN, OWN_STOPPED = range(6)
+NO_ROLE = -1
 GIVE_WAY_ROLES = (HEAD_ON, CROSSING_GIVE_WAY, OVERTAKING, OWN_STOPPED)
 
 
@@ -64,10 +67,14 @@ class TrafficBehaviour:
     name: str = "hold"
     gives_way: bool = False
     """False: holds course and speed always (``hold``, ``ignore``)."""
+    assess_tcpa_s: float = 20.0
+    """Rule 7: a closest approach under ``safe_cpa_m`` this soon is a risk of collision …"""
+    assess_range_m: float = 50.0
+    """… with the own ship this close; the vessel's role is fixed then (rules 13(d), 17)."""
     action_tcpa_s: float = 20.0
-    """Rule 16 "early action": act once the time to the closest approach falls to this."""
+    """Rule 16 "early action": a give-way vessel acts once the time to the CPA falls to this …"""
     action_range_m: float = 50.0
-    """… and the own ship is this close (rule 7: a risk of collision is assessed in range)."""
+    """… and the own ship is this close."""
     safe_cpa_m: float = 4.0
     """A closest approach under this is a risk of collision (rule 7); action opens it to this."""
     clear_margin_m: float = 1.0
@@ -105,6 +112,8 @@ class BehaviourArrays:
     """The fields of :class:`TrafficBehaviour` as arrays of shape (N, M), one vessel each."""
 
     gives_way: np.ndarray
+    assess_tcpa_s: np.ndarray
+    assess_range_m: np.ndarray
     action_tcpa_s: np.ndarray
     action_range_m: np.ndarray
     safe_cpa_m: np.ndarray
@@ -144,6 +153,8 @@ class TrafficState:
     target_speed_mps: np.ndarray
     manoeuvring: np.ndarray
     """True from the start of a give-way manoeuvre until the vessel is past and clear."""
+    role: np.ndarray
+    """Its role (:func:`encounter_role`) in the present risk of collision; ``NO_ROLE`` when none."""
 
     @classmethod
     def of(cls, velocity_xy) -> "TrafficState":
@@ -151,7 +162,7 @@ class TrafficState:
         v = np.array(velocity_xy, dtype=float)
         course, speed = np.arctan2(v[..., 1], v[..., 0]), np.hypot(v[..., 0], v[..., 1])
         return cls(v, course, speed, course.copy(), speed.copy(), course.copy(), speed.copy(),
-                   np.zeros(course.shape, dtype=bool))
+                   np.zeros(course.shape, dtype=bool), np.full(course.shape, NO_ROLE))
 
     def put(self, index, velocity_xy) -> None:
         """Restart the vessels at ``index`` (into the leading axes) steaming at ``velocity_xy``."""
@@ -239,12 +250,18 @@ def steer(state: TrafficState, b: BehaviourArrays, vessel_xy, own_xy, own_veloci
     (N, M, 2) and the own ship's true position and velocity over ground (N, 2).
 
     ======================  ===============================================================
-    starts a manoeuvre      gives way by behaviour and role (:func:`encounter_role`), not
-                            manoeuvring, 0 < TCPA ≤ ``action_tcpa_s``, range ≤
-                            ``action_range_m``, CPA < ``safe_cpa_m`` (present velocities)
-    manoeuvre               :func:`_manoeuvre`, fixed until it ends (rule 8(b), 16)
-    ends it                 the intended course and speed would pass the own ship at least
-                            ``safe_cpa_m + clear_margin_m`` from now on (rule 8(d))
+    risk of collision       0 < TCPA ≤ ``assess_tcpa_s``, range ≤ ``assess_range_m``, CPA <
+                            ``safe_cpa_m``, present velocities (rule 7)
+    role                    :func:`encounter_role` when a risk first appears, then kept
+                            until past and clear: a later change of bearing makes an
+                            overtaker no crossing vessel, nor a stand-on vessel a give-way
+                            one (rules 13(d), 17)
+    starts a manoeuvre      gives way by behaviour and role, a risk, not manoeuvring,
+                            TCPA ≤ ``action_tcpa_s`` and range ≤ ``action_range_m``
+    manoeuvre               :func:`_manoeuvre`, fixed until it ends (rules 8(b), 16)
+    ends it, past and       the intended course and speed would pass the own ship at least
+    clear                   ``safe_cpa_m + clear_margin_m`` from now on (rule 8(d)); the
+                            role is then forgotten
     course                  swings towards the target at ``turn_rate_rps`` at most
     ======================  ===============================================================
     """
@@ -253,18 +270,21 @@ def steer(state: TrafficState, b: BehaviourArrays, vessel_xy, own_xy, own_veloci
     own_v = np.broadcast_to(np.asarray(own_velocity_xy, float).reshape(-1, 1, 2), xy.shape)
     offset = xy - own
     cpa, tcpa = cpa_tcpa(offset, state.velocity_xy - own_v)
-    role = encounter_role(xy, state.course_rad, own, own_v)
-    start = (b.gives_way & np.isin(role, GIVE_WAY_ROLES) & ~state.manoeuvring & (tcpa > 0.0)
-             & (tcpa <= b.action_tcpa_s) & (np.linalg.norm(offset, axis=-1) <= b.action_range_m)
-             & (cpa < b.safe_cpa_m))
+    distance = np.linalg.norm(offset, axis=-1)
+    risk = (tcpa > 0.0) & (cpa < b.safe_cpa_m) & (tcpa <= b.assess_tcpa_s) & (distance <= b.assess_range_m)
+    role = np.where((state.role == NO_ROLE) & risk, encounter_role(xy, state.course_rad, own, own_v), state.role)
+    start = (b.gives_way & np.isin(role, GIVE_WAY_ROLES) & ~state.manoeuvring & risk
+             & (tcpa <= b.action_tcpa_s) & (distance <= b.action_range_m))
     nominal_v = np.stack([state.nominal_speed_mps * np.cos(state.nominal_course_rad),
                           state.nominal_speed_mps * np.sin(state.nominal_course_rad)], axis=-1)
-    clear = state.manoeuvring & (future_cpa_m(offset, nominal_v - own_v) >= b.safe_cpa_m + b.clear_margin_m)
-    target_course = np.where(clear, state.nominal_course_rad, state.target_course_rad)
-    target_speed = np.where(clear, state.nominal_speed_mps, state.target_speed_mps)
+    clear = future_cpa_m(offset, nominal_v - own_v) >= b.safe_cpa_m + b.clear_margin_m
+    resume = state.manoeuvring & clear
+    target_course = np.where(resume, state.nominal_course_rad, state.target_course_rad)
+    target_speed = np.where(resume, state.nominal_speed_mps, state.target_speed_mps)
     if start.any():
         course, speed = _manoeuvre(offset, own_v, state.nominal_course_rad, state.nominal_speed_mps, b)
         target_course, target_speed = np.where(start, course, target_course), np.where(start, speed, target_speed)
+    manoeuvring = (state.manoeuvring | start) & ~resume
     error = wrap_angle(target_course - state.course_rad)
     limit = np.where(np.isinf(b.turn_rate_rps), np.inf, b.turn_rate_rps * dt_s)
     reached = np.abs(error) <= limit
@@ -274,4 +294,5 @@ def steer(state: TrafficState, b: BehaviourArrays, vessel_xy, own_xy, own_veloci
     new_v = np.stack([target_speed * np.cos(new_course), target_speed * np.sin(new_course)], axis=-1)
     return TrafficState(np.where(changed[..., None], new_v, state.velocity_xy), new_course,
                         np.where(changed, target_speed, state.speed_mps), state.nominal_course_rad,
-                        state.nominal_speed_mps, target_course, target_speed, (state.manoeuvring | start) & ~clear)
+                        state.nominal_speed_mps, target_course, target_speed, manoeuvring,
+                        np.where(clear & ~manoeuvring, NO_ROLE, role))
