@@ -98,8 +98,8 @@ def _matrix() -> list[Case]:
         for b in BEHAVIOURS:
             speed = 0.6 if kind == "overtaking" else 1.0
             out.append(Case(f"{kind}_{b}", f"{kind.replace('_', '-')} encounter on the first leg, spawned just "
-                                           f"outside radar range on a collision course; the vessel {_DUTY[kind]} "
-                                           f"and here {_DOES[b]}", "one_buoy",
+                                           f"outside radar range on a collision course. Its duty: it {_DUTY[kind]}; "
+                                           f"here it {_DOES[b]}", "one_buoy",
                             (_encounter("V1", kind, (0.0, 12.0), b, speed_mps=speed),)))
     return out
 

@@ -2,8 +2,8 @@
 # flies missions/one_buoy.yaml. Schema: docs/scenario-file.md.
 #
 # left-crossing encounter on the first leg, spawned just outside radar range on a collision
-# course; the vessel gives way: it has the own ship on its starboard side (rule 15), the own ship
-# stands on and here acts as COLREGs require of it, early and by a large starboard turn
+# course. Its duty: it gives way: it has the own ship on its starboard side (rule 15), the own
+# ship stands on; here it acts as COLREGs require of it, early and by a large starboard turn
 mission: missions/one_buoy.yaml
 obstacles:
 - id: V1
