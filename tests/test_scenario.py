@@ -281,3 +281,36 @@ def test_missing_scenario_file(tmp_path):
 def test_never_any_other_exception(data):
     with pytest.raises(ScenarioError):
         parse_scenario(data, SRC)
+
+
+# ------------------------------------------------------------------ traffic behaviour
+def test_behaviour_defaults_to_hold_and_is_carried_to_the_resolved_obstacles():
+    s = parse_scenario(scenario(encounter(), constant(behaviour=" Give_Way ")), SRC)
+    assert [o.behaviour for o in s.obstacles] == ["hold", "give_way"]
+    assert [o.behaviour for o in s.resolve().obstacles] == ["hold", "give_way"]
+    s = parse_scenario(scenario(encounter(behaviour="late"), constant(behaviour="ignore")), SRC)
+    assert [o.behaviour for o in s.resolve().obstacles] == ["late", "ignore"]
+
+
+@pytest.mark.parametrize("value, hint", [("give-way", "did you mean 'give_way'?"), ("giveway", "did you mean 'give_way'?"),
+                                         (3, "got 3")])
+def test_a_wrong_behaviour_is_an_error_with_a_did_you_mean(value, hint):
+    line = one_error(scenario(constant(behaviour=value)), "obstacles[0].behaviour")
+    assert "expected one of hold, give_way, late, ignore" in line and hint in line
+
+
+def test_behaviour_errors_name_the_file_and_line(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text("buoys:\n  - id: B1\n    position: {x: 0, y: 60}\nobstacles:\n"
+                    "  - id: C1\n    start: {x: 10, y: 0}\n    course_deg: 270\n    speed_mps: 1\n"
+                    "    behavior: late\n"
+                    "  - id: O1\n    encounter: head_on\n    trigger: {x: 0, y: 20, radius_m: 3}\n"
+                    "    distance_m: 11\n    speed_mps: 1\n    behaviour: giveway\n")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    lines = str(info.value).splitlines()
+    assert lines == [
+        f"{path}:9: obstacles[0].behavior: unknown key, expected one of id, start, course_deg, speed_mps, radius_m, "
+        "behaviour; did you mean 'behaviour'?",
+        f"{path}:15: obstacles[1].behaviour: expected one of hold, give_way, late, ignore, got 'giveway' (a string); "
+        "did you mean 'give_way'?"]
