@@ -72,7 +72,8 @@ class Trigger:
 
 @dataclass(frozen=True)
 class ConstantObstacle:
-    """A vessel holding course and speed from the start of the simulation."""
+    """A vessel present from the start of the simulation, holding course and speed unless its
+    ``behaviour`` says otherwise."""
 
     id: str
     start: Position

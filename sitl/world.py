@@ -1,7 +1,7 @@
 """Obstacle vessels and buoys as circles (paper §3.3.1), batched over N worlds × M objects.
 
-Obstacle vessels keep course and speed (the paper's obstacles hold a constant heading,
-§4.2.3); buoys are static. Both are circles the radar sees (see :mod:`sitl.radar`).
+Obstacle vessels keep course and speed here (the paper's obstacles hold a constant heading,
+§4.2.3; behaviours towards the own ship are :mod:`sitl.traffic`); buoys are static. Both are circles the radar sees (see :mod:`sitl.radar`).
 """
 
 from __future__ import annotations
