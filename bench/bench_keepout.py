@@ -74,6 +74,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rudder-filter", type=float, default=None, metavar="TAU_S", help="as usv-runtime's")
     ap.add_argument("--steering-lag", type=float, default=None, metavar="S",
                     help="as usv-runtime's (default 0.8; the rudder filter is added)")
+    ap.add_argument("--trigger", choices=("tracks", "range"), default="tracks",
+                    help="when avoidance starts and ends (DecideConfig.avoid_trigger; default tracks)")
+    ap.add_argument("--ways", default=",".join(WAYS), help=f"comma-separated, of: {', '.join(WAYS)}")
     ap.add_argument("--example", type=float, default=28.0,
                     help="spawn time of the charted head-on encounter (default 28 s, mid-orbit)")
     ap.add_argument("--png", type=Path, default=None)
@@ -97,14 +100,15 @@ def main(argv=None) -> int:
     size = policies["avoid"].image_size_px
     times = np.arange(args.t_from, args.t_to, args.step)
     kinds = [k for k in args.encounters.split(",") if k]
+    ways = {w: WAYS[w] for w in args.ways.split(",") if w}
     results, t0 = {}, time.perf_counter()
-    print(f"{len(times)} spawn times x {len(kinds)} encounter types x {len(WAYS)} ways"
+    print(f"{len(times)} spawn times x {len(kinds)} encounter types x {len(ways)} ways, trigger {args.trigger}"
           + (f", radar faults {args.radar_faults}" if args.radar_faults else "")
           + (f", hull {' '.join(args.vessel_override)}" if args.vessel_override else "")
           + f", rudder filter {args.rudder_filter or 0:g} s, keep-out lag {lag_s:g} s", flush=True)
     for kind in kinds:
-        for way, flags in WAYS.items():
-            cfg = DecideConfig(image_size_px=size, **flags)
+        for way, flags in ways.items():
+            cfg = DecideConfig(image_size_px=size, avoid_trigger=args.trigger, **flags)
             rows = []
             for i, t_s in enumerate(times):
                 faults = (RadarFaults.parse(args.radar_faults.replace("{seed}", str(i + 1)))

@@ -28,6 +28,9 @@ from runtime.radar_image import CONTOUR_JOIN_MAX_M, sanitize_ranges, scan_to_poi
 
 MIN_RETURNS = 3
 """Returns an object needs to count (at 1° beams a 0.75 m hull at 10 m shows about 8)."""
+BUOY_MARGIN_M = 0.4
+"""A return this far outside a known buoy's surface is still the buoy's (pose and survey
+error); a vessel passing closer than this loses those returns to the buoy."""
 MAX_HALF_CHORD_M = 2.0
 """The half chord used to place a centre is capped here (a long object, a wall of clutter)."""
 
@@ -87,7 +90,7 @@ def _groups(valid: np.ndarray, points: np.ndarray, owner: np.ndarray, join_max_m
 
 
 def detect(ranges_m, angles_rad, pose, range_max_m: float, buoy_xy=(), *,
-           buoy_radius_m: float = C.BUOY_RADIUS_M, buoy_margin_m: float = 0.5,
+           buoy_radius_m: float = C.BUOY_RADIUS_M, buoy_margin_m: float = BUOY_MARGIN_M,
            join_max_m: float = CONTOUR_JOIN_MAX_M, min_returns: int = MIN_RETURNS) -> list[Detection]:
     """The objects in one scan (see the module docstring). ``pose``: own ship (x, y, heading)
     when the scan was taken; ``buoy_xy``: the known buoys' centres (K, 2)."""
