@@ -91,13 +91,14 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
         params: V.VesselParams | None = None, start_xy=(0.0, 0.0), start_heading_rad: float = math.pi / 2,
         n_beams: int = C.RADAR_BEAMS, radar_faults: RadarFaults | None = None, rudder_filter_s: float = 0.0,
         steering_lag_s: float = C.STEERING_LAG_S, identify_steering: bool = False,
-        max_time_s: float = 400.0) -> Flight:
+        max_time_s: float = 400.0, observe=None) -> Flight:
     """Fly ``plan`` from ``start_xy`` until the control step says the mission is complete or
     ``max_time_s`` (vehicle time) passes. ``policies``: :func:`runtime.policy.load_policies`.
     ``encounter``, ``traffic``: the vessels met (module docstring; both may be given).
     ``params``: the hull (default: ours, nominal, 1 m/s wind towards east as in §4.2).
     ``rudder_filter_s``, ``steering_lag_s``: as ``usv-runtime``'s ``--rudder-filter`` and
-    ``--steering-lag``; ``identify_steering``: as ``usv-runtime`` with neither (nor a profile)."""
+    ``--steering-lag``; ``identify_steering``: as ``usv-runtime`` with neither (nor a profile).
+    ``observe(t_s, boat, actuation)``: called every tick (a benchmark's window on the step)."""
     params = params or V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0)
     state = V.make_state(x=start_xy[0], y=start_xy[1], psi=start_heading_rad, u=params.hull_speed_mps, n=1)
     step = ControlStep(plan, policies, config, ControlConfig(period_s=V.CONTROL_PERIOD_S,
@@ -121,6 +122,8 @@ def fly(plan: MissionPlan, policies: dict, config: DecideConfig | None = None, *
         scan = _newest_scan(scan, faults, t, state, objects, n_beams)
         was_avoiding = step.decide.state.avoiding
         act = step(t, boat, scan)
+        if observe is not None:
+            observe(t, boat, act)
         events += [(t, e) for e in act.events]
         mirrored += int(step.decide.state.avoiding and not was_avoiding and step.decide.state.avoid_mirrored)
         if act.outcome is Outcome.COMPLETE:
