@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--zenoh-config", type=Path, help="a standard Zenoh JSON5 config file")
     ap.add_argument("--radar-key", default="usv/radar/scan")
     ap.add_argument("--status-key", default="usv/runtime/status")
+    ap.add_argument("--tracks-key", default="usv/radar/tracks",
+                    help="Zenoh key of the radar target tracks, JSON every tick (docs/interfaces.md)")
     ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
     ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
     ap.add_argument("--resume", action="store_true",

@@ -70,6 +70,8 @@ class MissionRunner:
                  log=None, out=print):
         self.settings, self.mission, self.policies = settings, mission, policies
         self.link, self.radar, self.status, self.log_file = link, radar, status, log
+        self.tracks_publisher = None
+        """Publishes the radar target tracks each tick (JSON, ``RunSettings.tracks_key``), if set."""
         self.out = out
         self.period_s = control_period_s(policies)
         self.clock_rate = ClockRate()
@@ -416,11 +418,16 @@ class MissionRunner:
                   "min_range": d.min_range_m if d and math.isfinite(d.min_range_m) else None,
                   "scan_age_ms": self.scan_age_wall_ms, "scan_stamp": None if blind else self.scan_stamp_s,
                   "progress": self.step.decide.progress_state(),
+                  "tracks": [t.as_dict() for t in d.tracks] if d else [],
+                  "avoid_track": d.avoid_track if d else None,
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}
         self.log(record)
         if self.status is not None:
             self.status.publish(record)
+        if self.tracks_publisher is not None and d is not None:
+            self.tracks_publisher.publish({"t": vt, "scan_stamp": record["scan_stamp"], "frame": "local ENU",
+                                           "tracks": record["tracks"]})
 
     def shutdown(self) -> None:
         """Release the overrides and ask for HOLD (best effort, bounded)."""
@@ -457,6 +464,7 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
     status = StatusPublisher(session, st.status_key)
     link = VehicleLink(st.link, link_cfg)
     runner = MissionRunner(st, mission, policies, link, radar, status, log)
+    runner.tracks_publisher = StatusPublisher(session, st.tracks_key)
     runner.mission_sha256 = file_sha256(st.mission_path)
     runner.resume_state = resume
     if runner_box is not None:

@@ -25,6 +25,7 @@ class RunSettings:
     zenoh_config: Path | None = None
     radar_key: str = "usv/radar/scan"
     status_key: str = "usv/runtime/status"
+    tracks_key: str = "usv/radar/tracks"
     log: Path | None = None
     source_system: int = 255
     target_system: int | None = None
@@ -66,7 +67,8 @@ class RunSettings:
         return cls(
             mission_path=Path(args.mission), link=args.link, arm=args.arm,
             zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
-            zenoh_config=args.zenoh_config, radar_key=args.radar_key, status_key=args.status_key, log=args.log,
+            zenoh_config=args.zenoh_config, radar_key=args.radar_key, status_key=args.status_key,
+            tracks_key=args.tracks_key, log=args.log,
             source_system=args.source_system, target_system=args.target_system,
             steering_channel=args.steering_channel, throttle_channel=args.throttle_channel, pwm=pwm,
             cruise_throttle=pick(args.cruise_throttle, vehicle and vehicle.cruise_throttle, LinkConfig.cruise_throttle),

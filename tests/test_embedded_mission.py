@@ -35,6 +35,16 @@ def test_embedded_multi_buoy_mission_completes(tmp_path):
     assert any("-> avoid" in t for t in texts), "the scripted encounters never engaged the avoidance module"
     ticks = [e for e in events if "module" in e]
     assert {"circle", "goal", "avoid"} <= {t["module"] for t in ticks}
+    # every avoidance tick names the radar target track it was started for, and that track is
+    # in the tick's tracks: a confirmed vessel with its CPA and TCPA
+    avoiding = [t for t in ticks if t["module"] == "avoid"]
+    assert avoiding and all(t["avoid_track"] for t in avoiding)
+    for t in avoiding:
+        if t["avoid_track"] != "untracked":
+            (track,) = [k for k in t["tracks"] if k["track_id"] == t["avoid_track"]]
+            assert track["status"] in ("confirmed", "coasting") and track["buoy_index"] is None
+            assert {"cpa_m", "tcpa_s", "course_rad", "speed_mps", "x_m", "y_m"} <= set(track)
+    assert any(t.startswith("avoiding T") for t in texts)
     # the control period is the policies' 0.2 s on the vehicle clock
     dts = [b["t"] - a["t"] for a, b in zip(ticks, ticks[1:]) if a["module"] == b["module"] != "blind"]
     assert 0.19 <= sorted(dts)[len(dts) // 2] <= 0.21
