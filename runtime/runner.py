@@ -456,10 +456,8 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
     session = open_session(list(st.zenoh_connect), list(st.zenoh_listen), st.zenoh_config)
     radar = RadarSubscriber(session, st.radar_key)
     log = open(st.log, "a") if st.log else None
-    refused = preflight_gate(st, policies, radar, signing_key is not None, log) if st.preflight else None
-    if refused is not None:   # nothing was sent to the vehicle: MAVSDK only read it
-        for closing in (radar.close, session.close, log.close if log else None):
-            closing and closing()
+    if st.preflight and (refused := preflight_gate(st, policies, radar, signing_key is not None, log)) is not None:
+        radar.close(), session.close(), log and log.close()   # nothing was sent to the vehicle: MAVSDK only read it
         return refused
     status = StatusPublisher(session, st.status_key)
     link = VehicleLink(st.link, link_cfg)
