@@ -186,3 +186,21 @@ def test_clutter_confirms_no_track():
                        (0.0, 0.0), C.RADAR_RANGE_M)
         confirmed = max(confirmed, tracker.confirmed_total)
     assert confirmed == 0
+
+
+def test_a_buoy_seen_off_its_place_by_a_misaligned_pose_is_still_the_buoy():
+    buoy = (5.0, 0.0)
+    ranges, angles = cast((0.0, 0.0), 0.0, [buoy], [C.BUOY_RADIUS_M])
+    # the scan drawn from a pose 0.5 m and 3° off the true one: returns 0.5–0.8 m off the buoy
+    dets = detect(ranges, angles, (0.0, 0.5, math.radians(3.0)), C.RADAR_RANGE_M, buoy_xy=[buoy])
+    assert len(dets) == 1 and dets[0].buoy_index == 0
+
+
+def test_a_still_ghost_beside_a_known_buoy_is_not_reported_as_a_vessel_but_a_moving_one_is():
+    buoy = (5.0, 0.0)
+    for velocity, reported in (((0.0, 0.0), False), ((0.0, 1.0), True)):
+        tracker = Tracker(buoy_ids=["B1"], buoy_xy=[buoy])
+        # an object 1.7 m off the buoy's centre: still (the buoy's returns displaced), or moving past
+        history = fly_target(tracker, (5.0, -1.7), velocity, seconds=2.0)
+        vessels = [tr for tr in history[-1][2] if tr.is_vessel]
+        assert bool(vessels) is reported

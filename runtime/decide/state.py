@@ -72,7 +72,7 @@ class DecideState:
         """The state at the mission's start; ``circle_sense``: the circle policy's own sense, if
         known (:attr:`runtime.decide.DecideConfig.circle_sense`)."""
         s = cls(RadarImageEncoder(image_size_px), phase=CIRCLE if len(plan.buoy_ids) else HOME,
-                preferred_sense=circle_sense, tracker=Tracker(buoy_ids=plan.buoy_ids))
+                preferred_sense=circle_sense, tracker=Tracker(buoy_ids=plan.buoy_ids, buoy_xy=plan.buoy_xy))
         s.mirrored = s.starts_mirrored(plan)
         return s
 

@@ -5,7 +5,8 @@ step                rule
 ==================  =====================================================================
 returns             beams with a range below the scan's maximum (NaN, inf: none)
 known buoys         a return within R_buoy + ``buoy_margin_m`` of a known buoy's centre
-                    is that buoy's (its position is known: it is never a vessel)
+                    is that buoy's (its position is known: it is never a vessel); so is an
+                    object whose centre lies within ``buoy_match_m`` of a buoy's centre
 grouping            neighbouring beams whose points lie within ``join_max_m`` of each other,
                     with the same owner (a buoy, or none), are one object; the last beam
                     neighbours the first when the scan closes the circle
@@ -31,6 +32,10 @@ MIN_RETURNS = 3
 BUOY_MARGIN_M = 0.4
 """A return this far outside a known buoy's surface is still the buoy's (pose and survey
 error); a vessel passing closer than this loses those returns to the buoy."""
+BUOY_MATCH_M = 1.2
+"""An object whose estimated centre lies this close to a known buoy's centre is that buoy
+(returns displaced by pose/scan misalignment): a vessel's hull (0.75 m) cannot be there
+beside a 0.8 m buoy without overlapping it."""
 MAX_HALF_CHORD_M = 2.0
 """The half chord used to place a centre is capped here (a long object, a wall of clutter)."""
 
@@ -67,6 +72,14 @@ def _owners(points: np.ndarray, buoy_xy: np.ndarray, radius_m: float) -> np.ndar
     return np.where(dist[np.arange(len(points)), nearest] <= radius_m, nearest, -1)
 
 
+def _buoy_at(centre: np.ndarray, buoys: np.ndarray, within_m: float) -> int | None:
+    if buoys.size == 0:
+        return None
+    d = np.hypot(buoys[:, 0] - centre[0], buoys[:, 1] - centre[1])
+    k = int(np.argmin(d))
+    return k if d[k] <= within_m else None
+
+
 def _groups(valid: np.ndarray, points: np.ndarray, owner: np.ndarray, join_max_m: float, closes: bool):
     """Runs of beam indices, each one object."""
     idx = np.flatnonzero(valid)
@@ -91,7 +104,8 @@ def _groups(valid: np.ndarray, points: np.ndarray, owner: np.ndarray, join_max_m
 
 def detect(ranges_m, angles_rad, pose, range_max_m: float, buoy_xy=(), *,
            buoy_radius_m: float = C.BUOY_RADIUS_M, buoy_margin_m: float = BUOY_MARGIN_M,
-           join_max_m: float = CONTOUR_JOIN_MAX_M, min_returns: int = MIN_RETURNS) -> list[Detection]:
+           join_max_m: float = CONTOUR_JOIN_MAX_M, min_returns: int = MIN_RETURNS,
+           buoy_match_m: float = BUOY_MATCH_M) -> list[Detection]:
     """The objects in one scan (see the module docstring). ``pose``: own ship (x, y, heading)
     when the scan was taken; ``buoy_xy``: the known buoys' centres (K, 2)."""
     x0, y0, heading = pose
@@ -116,5 +130,26 @@ def detect(ranges_m, angles_rad, pose, range_max_m: float, buoy_xy=(), *,
         away = pts.mean(axis=0) - np.array([x0, y0])
         away /= max(float(np.hypot(*away)), 1e-9)
         centre = nearest + min(chord / 2, MAX_HALF_CHORD_M) * away
+        k = _buoy_at(centre, buoys, buoy_match_m)
+        if k is not None:   # no hull fits there beside the buoy: the buoy, seen off its place
+            out.append(Detection(float(buoys[k, 0]), float(buoys[k, 1]), float(rng.min()), chord, len(run), k))
+            continue
         out.append(Detection(float(centre[0]), float(centre[1]), float(rng.min()), chord, len(run)))
-    return out
+    return _one_per_buoy(out)
+
+
+def _one_per_buoy(detections: list[Detection]) -> list[Detection]:
+    """A buoy's returns split across objects (some within its margin, some off it) are one
+    detection of that buoy."""
+    by_buoy: dict[int, Detection] = {}
+    rest = []
+    for d in detections:
+        if d.buoy_index is None:
+            rest.append(d)
+        elif d.buoy_index in by_buoy:
+            b = by_buoy[d.buoy_index]
+            by_buoy[d.buoy_index] = Detection(b.x_m, b.y_m, min(b.range_m, d.range_m), max(b.chord_m, d.chord_m),
+                                              b.returns + d.returns, d.buoy_index)
+        else:
+            by_buoy[d.buoy_index] = d
+    return rest + [by_buoy[k] for k in sorted(by_buoy)]

@@ -15,6 +15,8 @@ association             each vessel detection to the predicted track nearest in 
 confirmation            ``confirm_hits`` updates in the last ``confirm_window`` scans
                         (clutter seldom repeats at one place)
 loss: tentative         ``tentative_misses`` scans in a row without an update
+buoy shadow             a slow track centred within ``buoy_shadow_m`` of a known buoy is
+                        the buoy seen off its place: never reported as a vessel
 loss: confirmed         no update for ``coast_s`` while predicted inside the radar's cover;
                         ``out_of_cover_coast_s`` once predicted beyond it (a target that
                         leaves the 10 m disc keeps its track a while); or a position
@@ -61,6 +63,12 @@ class TrackerConfig:
     """A track predicted within this of the radar's maximum range counts as out of cover."""
     max_position_sigma_m: float = 4.0
     max_speed_mps: float = 8.0
+    buoy_shadow_m: float = 2.5
+    """A track slower than ``buoy_shadow_speed_mps`` whose centre stays within this of a known
+    buoy's centre is that buoy's returns displaced (pose and scan out of step on a turning
+    boat), not a vessel: it is not reported. A vessel stopped against a buoy is kept off by
+    the keep-out's 2.8 m pass distance all the same."""
+    buoy_shadow_speed_mps: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -129,9 +137,10 @@ def relative_cpa(x_m: float, y_m: float, vx_mps: float, vy_mps: float, own) -> t
 class Tracker:
     """Tracks from scans; :meth:`update` with each new scan's detections, :meth:`tracks` any time."""
 
-    def __init__(self, config: TrackerConfig | None = None, buoy_ids=()):
+    def __init__(self, config: TrackerConfig | None = None, buoy_ids=(), buoy_xy=()):
         self.cfg = config or TrackerConfig()
         self.buoy_ids = tuple(buoy_ids)
+        self.buoy_xy = np.asarray(buoy_xy, dtype=float).reshape(-1, 2)
         self._tracks: list[_Track] = []
         self._buoys: dict[int, tuple[Detection, float]] = {}
         self._next = 1
@@ -197,6 +206,11 @@ class Tracker:
                 used_dets.add(j)
         return used_tracks, used_dets
 
+    def _buoy_shadow(self, tr: _Track) -> bool:
+        if self.buoy_xy.size == 0 or float(np.hypot(*tr.x[2:])) >= self.cfg.buoy_shadow_speed_mps:
+            return False
+        return float(np.min(np.hypot(*(self.buoy_xy - tr.x[:2]).T))) <= self.cfg.buoy_shadow_m
+
     def _keep(self, tr: _Track, t_s: float, own_xy, range_max_m: float) -> bool:
         c = self.cfg
         if not tr.confirmed:
@@ -213,7 +227,7 @@ class Tracker:
         out = []
         ox, oy = own[0], own[1]
         for tr in self._tracks:
-            if not (tr.confirmed or include_tentative):
+            if not (tr.confirmed or include_tentative) or (tr.confirmed and self._buoy_shadow(tr)):
                 continue
             x, p = kf.predict(tr.x, tr.p, max(0.0, t_s - tr.t_s), self.cfg.accel_sigma_mps2)
             status = (COASTING if tr.last_update_s < self.last_scan_s else CONFIRMED) if tr.confirmed else TENTATIVE
