@@ -248,7 +248,10 @@ class ArduRoverSitl:
     a serial port given this way binds no TCP port. ``instance``: force one (else the first free
     of ``instances`` / :func:`instance_range`)."""
 
-    def __init__(self, home=(22.25, 113.53, 0.0, 0.0), speedup: float = 1.0, workdir: Path | None = None,
+    DEFAULT_HOME = (22.25, 113.53, 0.0, 0.0)
+    """SITL's start position (lat, lon, alt m, heading deg) unless one is given."""
+
+    def __init__(self, home=DEFAULT_HOME, speedup: float = 1.0, workdir: Path | None = None,
                  binary: Path | None = None, defaults: list[Path] | None = None, params: dict | None = None,
                  serial: dict[int, str] | None = None, instance: int | None = None, instances=None,
                  model: str = "motorboat", lock_dir: Path = LOCK_DIR):

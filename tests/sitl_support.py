@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+import yaml
 
 from runtime import constants as C
 from runtime.children import die_with_parent
@@ -191,6 +192,28 @@ def _read_log(path: Path) -> list[dict]:
     return out
 
 
+def anchored_mission(mission: Path, work: Path, origin=ArduRoverSitl.DEFAULT_HOME[:2]) -> Path:
+    """The mission with an ``origin`` (SITL's start position) when it has none, so that the world
+    simulator and the runtime place it identically: a mission without one is placed at the
+    vehicle's home as each reads it, and SITL's home moves by metres while its EKF settles."""
+    data = yaml.safe_load(mission.read_text())
+    if data.get("origin") is not None:
+        return mission
+    data["origin"] = {"lat": float(origin[0]), "lon": float(origin[1])}
+    out = work / f"anchored-{mission.name}"
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
+def anchored_scenario(scenario: Path | None, mission: Path, work: Path) -> Path:
+    """``scenario`` (or an empty one) naming the anchored ``mission``."""
+    data = yaml.safe_load(Path(scenario).read_text()) if scenario is not None else {}
+    data["mission"] = str(mission)
+    out = work / "scenario.yaml"
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
 def fly_on_sitl(work: Path, mission: Path, scenario: Path | None = None, *, runtime_args=(),
                 sitl_params: dict | None = None, link=None, wall_timeout_s: float = 240.0,
                 during=None) -> MissionRun:
@@ -199,10 +222,8 @@ def fly_on_sitl(work: Path, mission: Path, scenario: Path | None = None, *, runt
     each Zenoh endpoint on its own free port; ``during(log_path)`` is called every 0.2 s while
     the runtime runs. Bounded by ``wall_timeout_s``; SITL dying mid-run raises ``SitlExited``."""
     work.mkdir(parents=True, exist_ok=True)
-    mission = Path(mission).resolve()
-    if scenario is None:
-        scenario = work / "scenario.yaml"
-        scenario.write_text(f"mission: {mission}\n")
+    mission = anchored_mission(Path(mission).resolve(), work)
+    scenario = anchored_scenario(scenario, mission, work)
     log_path, record_path = work / "runtime-log.jsonl", work / "world.json"
     zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     connection, serial = link if link is not None else (None, {})
