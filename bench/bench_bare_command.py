@@ -43,14 +43,22 @@ LABELS = {"sitl-off": "ArduRover SITL, waves off", "sitl-on": "ArduRover SITL, w
           "ardurover": "mock, ArduRover preset"}
 
 
+GEODETIC_MISSION = ROOT / "examples" / "buoys_geodetic.yaml"
+"""The same mission with its origin at SITL's start position: the world simulator and the runtime
+place it alike (a mission without an origin is placed at the vehicle's home as each reads it,
+and SITL's home moves by metres while its EKF settles)."""
+
+
 def on_sitl(work: Path, waves: bool) -> tuple[int, Path, Path]:
     z = free_port(socket.SOCK_STREAM)
+    scenario = work / "scenario.yaml"
+    scenario.write_text(SCENARIO.read_text().replace("mission: buoys.yaml", f"mission: {GEODETIC_MISSION}"))
     with ArduRoverSitl(speedup=5, workdir=work / "sitl", params={"SIM_WAVE_ENABLE": int(waves)}) as sitl:
-        world = subprocess.Popen([sys.executable, "-m", "sitl.world_sim", "--scenario", str(SCENARIO), "--link",
+        world = subprocess.Popen([sys.executable, "-m", "sitl.world_sim", "--scenario", str(scenario), "--link",
                                   sitl.serial1, "--zenoh-listen", f"tcp/127.0.0.1:{z}", "--record",
                                   str(work / "world.json"), "--quiet"], stdout=subprocess.DEVNULL)
         try:
-            rt = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", str(MISSION), "--link",
+            rt = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", str(GEODETIC_MISSION), "--link",
                                  sitl.serial0, "--arm", "--zenoh-connect", f"tcp/127.0.0.1:{z}", "--log",
                                  str(work / "log.jsonl"), "--quiet"], capture_output=True, text=True, timeout=900)
         finally:
