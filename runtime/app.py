@@ -28,6 +28,7 @@ from runtime.link import LinkConfig
 from runtime.mission import MissionError, load_mission
 from runtime.policy import PolicyFileError, default_models_dir, file_sha256, load_policies
 from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url
+from runtime.recording.recorder import RecordingError, close_recording, open_recording
 from runtime.resume import ResumeError, read_resume_state
 from runtime.runner import fly
 from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, RunSettings
@@ -51,6 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Zenoh key of the radar target tracks, JSON every tick (docs/interfaces.md)")
     ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
     ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
+    ap.add_argument("--record", type=Path, metavar="FILE.mcap",
+                    help="record the mission as MCAP for Foxglove (docs/recording.md; the embedded simulator "
+                         "always records, default mission.mcap in --out-dir)")
+    ap.add_argument("--foxglove", metavar="HOST:PORT",
+                    help="serve the mission live to Foxglove on a WebSocket, e.g. 127.0.0.1:8765 (docs/recording.md)")
     ap.add_argument("--resume", action="store_true",
                     help="continue the interrupted mission recorded in --log (same mission file): same origin "
                          "and home, buoys already inspected skipped, the current buoy's θ_total kept")
@@ -182,7 +188,15 @@ def main(argv=None) -> int:
     if resume is not None and resume["complete"]:
         print(f"usv-runtime: {args.log} shows this mission complete: nothing to resume", file=sys.stderr)
         return EXIT_OK
-    return fly(settings, mission, policies, resume=resume, signing_key=signing_key)
+    try:
+        recorder = open_recording(args.record, args.foxglove)
+    except RecordingError as e:
+        print(f"usv-runtime: {e}; nothing sent to the vehicle", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return fly(settings, mission, policies, resume=resume, signing_key=signing_key, recorder=recorder)
+    finally:
+        close_recording(recorder)
 
 
 if __name__ == "__main__":

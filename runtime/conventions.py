@@ -76,6 +76,12 @@ def enu_to_geodetic(x_m, y_m, origin_lat_deg, origin_lon_deg, origin_alt_m=0.0):
     return lat, lon
 
 
+def heading_to_quaternion(heading_rad) -> tuple[float, float, float, float]:
+    """ENU heading ψ (a rotation about +z, counter-clockwise from east) → unit quaternion (x, y, z, w)."""
+    half = 0.5 * float(heading_rad)
+    return 0.0, 0.0, math.sin(half), math.cos(half)
+
+
 # ------------------------------------------------------------------- rudder
 def clip_rudder(rudder_rad):
     """Saturate a rudder angle to the policies' range [-π/2, π/2]."""

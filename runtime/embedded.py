@@ -29,6 +29,7 @@ import yaml
 from runtime import constants as C
 from runtime.children import die_with_parent, stop_process
 from runtime.plot import mission_chart
+from runtime.recording.recorder import RecordingError, close_recording, open_recording
 from runtime.runner import fly
 from runtime.settings import EXIT_BAD_INPUT, RunSettings
 
@@ -201,6 +202,11 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     log_path = settings.log or out_dir / "mission-log.jsonl"
     if settings.log is None and log_path.exists():
         log_path.unlink()
+    try:   # always recorded, to --record or the output folder
+        recorder = open_recording(args.record or out_dir / "mission.mcap", args.foxglove)
+    except RecordingError as e:
+        print(f"usv-runtime: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     sim = EmbeddedWorld(scenario, work, speedup, args.hull or "ours", link_faults, radar_faults,
                         mock_args=tuple(a for kv in args.hull_param for a in ("--hull-param", kv)))
     faults = "; ".join(f for f in (link_faults and f"link faults {link_faults}",
@@ -212,9 +218,12 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     t0 = time.monotonic()
     runner_box = {}
     try:
-        code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box)
+        code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box,
+                   recorder=recorder)
     finally:
         sim.stop()
+        recorder.put_world(sim.record())   # the world's truth, from its record at the end
+        close_recording(recorder)
     wall = time.monotonic() - t0
     if link_faults:
         proxy_lines = [ln for ln in sim.log_text("proxy").splitlines() if "to runtime" in ln]

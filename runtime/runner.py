@@ -70,8 +70,8 @@ class MissionRunner:
                  log=None, out=print):
         self.settings, self.mission, self.policies = settings, mission, policies
         self.link, self.radar, self.status, self.log_file = link, radar, status, log
-        self.tracks_publisher = None
-        """Publishes the radar target tracks each tick (JSON, ``RunSettings.tracks_key``), if set."""
+        self.tracks_publisher = self.recorder = None
+        """Publish the tracks each tick (JSON, ``RunSettings.tracks_key``); record every log record (MCAP)."""
         self.out = out
         self.period_s = control_period_s(policies)
         self.clock_rate = ClockRate()
@@ -86,8 +86,8 @@ class MissionRunner:
         self._last_scan_wall = -math.inf
         self._now_wall = time.monotonic()
         self.scan_age_wall_ms = None
-        self.scan_stamp_s: float | None = None
-        """The LaserScan header stamp of the scan the last tick used."""
+        self.scan_stamp_s, self.scan_used = None, None
+        """The LaserScan header stamp and the scan (:class:`runtime.laserscan.Scan`) the last tick used."""
         self.resume_state: dict | None = None
         self.mission_sha256: str | None = None
         self.vt_offset_s = 0.0
@@ -97,7 +97,9 @@ class MissionRunner:
         self._pacing = _Pacing()
 
     # ------------------------------------------------------------ helpers
-    def log(self, record: dict) -> None:
+    def log(self, record: dict, act: Actuation | None = None) -> None:
+        if self.recorder is not None:   # never blocks: a queue and a writer thread (runtime/recording)
+            self.recorder.put(record, act, self)
         if self.log_file is not None:
             self.log_file.write(json.dumps(record, default=json_default) + "\n")
             self.log_file.flush()
@@ -139,7 +141,7 @@ class MissionRunner:
         on_vehicle_clock = scan.stamp_s + self.vt_offset_s
         if -SCAN_STAMP_AHEAD_S < now_vehicle_s - on_vehicle_clock < SCAN_STAMP_WINDOW_S:
             stamp = on_vehicle_clock
-        self.scan_stamp_s = scan.stamp_s
+        self.scan_stamp_s, self.scan_used = scan.stamp_s, scan
         self.scan_age_wall_ms = (time.monotonic() - received_wall) * 1e3
         return RadarScan(stamp, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(stamp))
 
@@ -422,7 +424,7 @@ class MissionRunner:
                   "avoid_track": d.avoid_track if d else None,
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}
-        self.log(record)
+        self.log(record, act)
         if self.status is not None:
             self.status.publish(record)
         if self.tracks_publisher is not None and d is not None:
@@ -443,9 +445,10 @@ class MissionRunner:
 
 
 def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None, resume: dict | None = None,
-        signing_key: bytes | None = None) -> int:
+        signing_key: bytes | None = None, recorder=None) -> int:
     """Open the Zenoh session and the vehicle link, run the mission, and always close up: the
-    overrides released and HOLD requested (unless the link is lost), the summary logged."""
+    overrides released and HOLD requested (unless the link is lost), the summary logged (and
+    recorded: ``recorder``, a :class:`runtime.recording.MissionRecorder` the caller closes)."""
     st = settings
     link_cfg = LinkConfig(source_system=st.source_system, target_system=st.target_system,
                           steering_channel=st.steering_channel, throttle_channel=st.throttle_channel,
@@ -462,7 +465,7 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
     status = StatusPublisher(session, st.status_key)
     link = VehicleLink(st.link, link_cfg)
     runner = MissionRunner(st, mission, policies, link, radar, status, log)
-    runner.tracks_publisher = StatusPublisher(session, st.tracks_key)
+    runner.tracks_publisher, runner.recorder = StatusPublisher(session, st.tracks_key), recorder
     runner.mission_sha256 = file_sha256(st.mission_path)
     runner.resume_state = resume
     if runner_box is not None:
@@ -492,9 +495,6 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
             "other_systems_ignored": link.telemetry.ignored_foreign, "bad_data": link.telemetry.bad_data,
             "signing_refused": refused_count(link.conn)}, "radar": {
             "received": radar.received, "malformed": radar.malformed}})
-        radar.close()
-        session.close()
-        link.close()
-        if log:
-            log.close()
+        radar.close(), session.close(), link.close()
+        log and log.close()
     return code
