@@ -21,7 +21,8 @@ Judged from the world's truth, not from what the runtime believed:
   above the stand-on threshold (3.5 s), and no manoeuvre to port;
 * **time / distance lost**: mission time and path length beyond the same mission without traffic.
 
-    python bench/bench_encounters.py [--cases NAME,...] [--triggers range,tracks] [--json out/encounters.json]
+    python bench/bench_encounters.py [--cases NAME,...] [--triggers range,tracks] [--avoid-mirror]
+                                     [--json out/encounters.json]
 """
 
 from __future__ import annotations
@@ -114,6 +115,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", default="", help="comma-separated library cases (default: all)")
     ap.add_argument("--triggers", default="range,tracks")
+    ap.add_argument("--avoid-mirror", action="store_true",
+                    help="fly avoidance mirrored beside a buoy to starboard (DecideConfig.avoid_mirror)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     names = [c for c in args.cases.split(",") if c] or case_names()
@@ -131,7 +134,7 @@ def main(argv=None) -> int:
     for n, case in cases.items():
         plan = case_plan(n)
         for trig in triggers:
-            cfg = DecideConfig(image_size_px=size, avoid_trigger=trig)
+            cfg = DecideConfig(image_size_px=size, avoid_trigger=trig, avoid_mirror=args.avoid_mirror)
             base = fly(plan, policies, cfg, max_time_s=case.max_time_s)
             row = judge(fly(plan, policies, cfg, traffic=case_traffic(n), max_time_s=case.max_time_s), case, cfg)
             row.update(case=n, trigger=trig, behaviours=sorted({o.get("behaviour", "hold") for o in case.obstacles}),
