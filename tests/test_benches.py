@@ -87,3 +87,11 @@ def test_the_first_lap_floor_is_what_a_radial_entry_with_an_instant_turn_would_s
                  -radius * math.cos(k * dt * speed / radius)) for k in range(1, n_lap)]
     fig_t = B.orbit_figures(np.array(tangent), (0.0, 0.0), radius, +1)
     assert fig_t["whole_lap_rms_m"] > 1.1 * fig_t["whole_lap_floor_m"]
+
+
+def test_the_encounter_and_tracking_benches_run_on_one_library_case(capsys):
+    assert load_bench("encounters").main(["--cases", "head_on_give_way", "--triggers", "range,tracks"]) == 0
+    out = capsys.readouterr().out
+    assert "| head_on_give_way | range |" in out and "| head_on_give_way | tracks |" in out
+    assert load_bench("tracking").main(["--cases", "head_on_give_way", "--radar-faults", ""]) == 0
+    assert "| clean radar |" in capsys.readouterr().out
