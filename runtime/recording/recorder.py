@@ -135,7 +135,10 @@ class MissionRecorder:
                     raise RecordingError(f"cannot serve the live view on {host}:{port}: "
                                          f"{str(e).removeprefix('FoxgloveError: ')}") from None
         except BaseException:
+            self.out = lambda _text: None   # the start-up error says it all
             self._close_sinks()
+            if self.path is not None and file is None and self.path.is_file():
+                self.path.unlink(missing_ok=True)   # no empty recording left behind
             raise
         self._channels()
         self._thread = threading.Thread(target=self._run, name="usv-recorder", daemon=True)
@@ -147,7 +150,7 @@ class MissionRecorder:
             self._writer = foxglove.open_mcap(self._file, context=self.context,
                                               writer_options=MCAPWriteOptions(chunk_size=CHUNK_BYTES,
                                                                               profile="usv-runtime"))
-            self._file.flush()
+            self._writer.flush()   # the header on the disk now: a full disk fails here, not mid-mission
         except (OSError, RuntimeError) as e:
             raise RecordingError(f"cannot write the recording {self.path or 'file'}: "
                                  f"{getattr(self._file.error, 'strerror', None) or e}") from None
