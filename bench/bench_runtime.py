@@ -12,6 +12,10 @@ B. Across processes on loopback: this script plays the vehicle (pymavlink over U
    runs as its own process between them with an obstacle in view, so every tick runs the
    avoidance policy. Latency = RC override received − newest scan published before it.
    Target: p99 ≤ 15 ms. Also the runtime process's peak resident memory (target ≤ 300 MB).
+C. The tick of A with its record handed to the mission recorder (runtime/recording): to an
+   MCAP file, and to an MCAP file and the live server with a viewer that reads nothing, beside
+   the same tick without them; ticks paced ``--pace-ms`` apart (the runtime's are 200 ms apart).
+   Target: p99 within 0.2 ms of the plain tick, and nothing dropped.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -60,7 +65,7 @@ def pct(values, q):
 
 
 # ------------------------------------------------------------------------- A. in process
-def tick_latency(avoid_policy, ticks: int) -> list[float]:
+def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -> list[float]:
     plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
     unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px))
     sink = free_port()
@@ -78,10 +83,47 @@ def tick_latency(avoid_policy, ticks: int) -> list[float]:
         rudder = float(avoid_policy.run(cmd.inputs).reshape(-1)[0])
         steer = cv.normalised_to_pwm(cv.rudder_to_steering(rudder), 1000, 1500, 2000)
         out.mav.rc_channels_override_send(1, 1, steer, 65535, 1550, 65535, 65535, 65535, 65535, 65535)
+        record = {"t": boat.t_s, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad, "phase": cmd.phase,
+                  "module": cmd.module, "buoy_index": cmd.buoy_index, "theta_total": cmd.theta_total_rad,
+                  "rudder": rudder, "steering_pwm": steer, "throttle_pwm": 1550, "scan_stamp": scan.stamp_s,
+                  "min_range": cmd.min_range_m, "tracks": [t.as_dict() for t in cmd.tracks]}
+        if recorder is not None:
+            runner = SimpleNamespace(step=SimpleNamespace(decide=unit), link=SimpleNamespace(
+                cfg=SimpleNamespace(cruise_throttle=0.1)), scan_used=scan, plan=plan)
+            recorder.put(record, SimpleNamespace(decision=cmd, module=cmd.module, throttle=1.0), runner)
         if k >= 50:  # warm-up excluded
             times.append((time.perf_counter() - t0) * 1e3)
+        if pace_s:
+            time.sleep(pace_s)
     out.close()
     return times
+
+
+def stalled_viewer(port: int) -> socket.socket:
+    """A Foxglove client that joins the live view and then reads nothing."""
+    s = socket.create_connection(("127.0.0.1", port))
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.sendall(b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+              b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+              b"Sec-WebSocket-Protocol: foxglove.sdk.v1, foxglove.websocket.v1\r\n\r\n")
+    time.sleep(0.3)
+    return s
+
+
+def recording_rows(policy, ticks: int, pace_s: float) -> list[tuple[str, list[float], dict | None]]:
+    """C: the plain tick, with an MCAP recording, and with the recording and a stalled live viewer."""
+    from runtime.recording import MissionRecorder
+
+    rows = [("tick (paced), no recording", tick_latency(policy, ticks, pace_s=pace_s), None)]
+    with tempfile.TemporaryDirectory() as d:
+        rec = MissionRecorder(Path(d) / "bench.mcap")
+        rows.append(("tick (paced), --record", tick_latency(policy, ticks, rec, pace_s), rec.close()))
+        rec = MissionRecorder(Path(d) / "bench2.mcap", live="127.0.0.1:0")
+        viewer = stalled_viewer(rec.live_port)
+        rows.append(("tick (paced), --record + --foxglove, viewer reads nothing",
+                     tick_latency(policy, ticks, rec, pace_s), rec.close()))
+        viewer.close()
+    return rows
 
 
 def fresh_avoid_model(size_px: int, folder: Path):
@@ -200,13 +242,29 @@ def cross_process(seconds: float):
     return lat[10:], peak_rss, err
 
 
+def print_recording_rows(rows) -> None:
+    base = pct(rows[0][1], 99)
+    print(f"{'figure':60s} {'n':>6s} {'median':>9s} {'p99':>9s} {'Δp99':>8s} {'dropped':>8s} {'target':>14s}")
+    for name, t, counts in rows:
+        d = pct(t, 99) - base
+        ok = "" if counts is None else ("Δp99 ≤0.2 ms " + ("ok" if d <= 0.2 and not counts["dropped"] else "MISSED"))
+        dropped = "" if counts is None else str(counts["dropped"])
+        print(f"{name:60s} {len(t):6d} {statistics.median(t):8.2f}ms {pct(t, 99):8.2f}ms "
+              f"{'' if counts is None else f'{d:+.2f}ms':>8s} {dropped:>8s} {ok:>14s}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ticks", type=int, default=2000)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--pace-ms", type=float, default=10.0, help="pause between the ticks of C")
+    ap.add_argument("--only-recording", action="store_true", help="run C only")
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     shipped = load_policies(default_models_dir())["avoid"]
+    print_recording_rows(recording_rows(shipped, args.ticks, args.pace_ms / 1e3))
+    if args.only_recording:
+        return 0
     rows = [(f"tick, avoid active, shipped model ({shipped.image_size_px}x{shipped.image_size_px})",
              tick_latency(shipped, args.ticks))]
     with tempfile.TemporaryDirectory() as d:

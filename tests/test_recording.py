@@ -46,7 +46,7 @@ def read_all(path):
     """{topic: [decoded message, …]}: JSON as dicts, protobuf as messages."""
     out, classes = {}, {}
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages():
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):   # as written
             if channel.message_encoding == "json":
                 value = json.loads(message.data)
             else:
@@ -298,6 +298,32 @@ def test_a_viewer_that_reads_nothing_never_slows_the_hand_off():
     assert np.median(times) < 1e-4 and max(times) < 0.05, (np.median(times), max(times))
 
 
+def test_the_shipped_layout_shows_only_topics_the_runtime_writes():
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    strings = []
+
+    def walk(v):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(k), walk(x)
+        elif isinstance(v, list):
+            for x in v:
+                walk(x)
+        elif isinstance(v, str) and v.startswith("/") and not v.startswith(("/move_base", "/clicked", "/initialpose")):
+            strings.append(v.split(".")[0])
+
+    walk(layout["configById"])
+    known = set(T.RUNTIME_TOPICS + T.WORLD_TOPICS)
+    assert strings and set(strings) <= known, set(strings) - known
+    assert {T.SCAN, T.RADAR_IMAGE, T.FIX, T.LOG, T.STATUS, T.SCENE} <= set(strings)
+    panels = set(layout["configById"])
+
+    def leaves(node):
+        return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
+
+    assert leaves(layout["layout"]) == panels
+
+
 # ------------------------------------------------------------ a whole mission
 @pytest.mark.slow
 def test_an_embedded_missions_recording_matches_its_outcome(tmp_path):
@@ -318,7 +344,10 @@ def test_an_embedded_missions_recording_matches_its_outcome(tmp_path):
     rec = read_recording(path)
     summary = got[T.SUMMARY][0]["summary"]
     own = [(t, a, b) for t, a, b, _why in summary["switches"] if a != "-" and b != "hold"]
-    assert [(round(t, 2), a, b) for t, a, b in module_switches(rec)] == [(round(t, 2), a, b) for t, a, b in own]
+    mine = module_switches(rec)
+    assert [(a, b) for _t, a, b in mine] == [(a, b) for _t, a, b in own]
+    # the switch is stamped with the pose's time, the tick with the vehicle clock's: within a tick
+    assert all(abs(t - u) < 0.2 for (t, _a, _b), (u, _c, _d) in zip(mine, own))
     assert {"goal", "circle", "avoid"} <= {b for _t, _a, b in own}
     figures = json.loads((tmp_path / "mission-figures.json").read_text())
     out = subprocess.run([sys.executable, "-m", "runtime.recording.replay", str(path), "--json",

@@ -57,7 +57,7 @@ def read_recording(path: Path) -> Recording:
             if reader.get_summary() is None:
                 raise ReplayError(f"{path} has no summary section: the recording is truncated (the runtime "
                                   "was stopped before it finished the file)")
-            for _schema, channel, message in reader.iter_messages():
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):   # as written
                 rec.counts[channel.topic] += 1
                 if channel.topic in wanted:
                     _take(rec, channel.topic, json.loads(message.data))
