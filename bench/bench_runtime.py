@@ -67,7 +67,9 @@ def pct(values, q):
 # ------------------------------------------------------------------------- A. in process
 def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -> list[float]:
     plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
-    unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px))
+    # the range trigger: a return held 2.5 m dead ahead keeps the avoidance policy steering every
+    # tick (on tracks it has no relative motion, so no risk of collision, and the avoidance ends)
+    unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px, avoid_trigger="range"))
     sink = free_port()
     out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sink}", source_system=255)
     payload = encode_laserscan(obstacle_ranges(), 0.0, 2 * math.pi / 360, 0.0, 10.0, 1.0)
@@ -89,7 +91,8 @@ def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -
                   "min_range": cmd.min_range_m, "tracks": [t.as_dict() for t in cmd.tracks]}
         if recorder is not None:
             runner = SimpleNamespace(step=SimpleNamespace(decide=unit), link=SimpleNamespace(
-                cfg=SimpleNamespace(cruise_throttle=0.1)), scan_used=scan, plan=plan)
+                cfg=SimpleNamespace(cruise_throttle=0.1), telemetry=SimpleNamespace(lat_deg=22.25, lon_deg=113.53)),
+                scan_used=scan, plan=plan)
             recorder.put(record, SimpleNamespace(decision=cmd, module=cmd.module, throttle=1.0), runner)
         if k >= 50:  # warm-up excluded
             times.append((time.perf_counter() - t0) * 1e3)
@@ -257,7 +260,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ticks", type=int, default=2000)
     ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--pace-ms", type=float, default=10.0, help="pause between the ticks of C")
+    ap.add_argument("--pace-ms", type=float, default=20.0, help="pause between the ticks of C")
     ap.add_argument("--only-recording", action="store_true", help="run C only")
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")

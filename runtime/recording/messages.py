@@ -37,9 +37,8 @@ def _pose(x_m: float, y_m: float, heading_rad: float = 0.0, z_m: float = 0.0) ->
     return fm.Pose(position=fm.Vector3(x=x_m, y=y_m, z=z_m), orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
-def location_fix(unix_s: float, x_m: float, y_m: float, origin) -> fm.LocationFix:
-    """The boat's WGS-84 fix from its local ENU position (:func:`runtime.conventions.enu_to_geodetic`)."""
-    lat, lon = cv.enu_to_geodetic(x_m, y_m, origin[0], origin[1])
+def location_fix(unix_s: float, lat: float, lon: float) -> fm.LocationFix:
+    """The boat's WGS-84 fix, degrees."""
     return fm.LocationFix(timestamp=stamp(unix_s), frame_id=BOAT_FRAME, latitude=float(lat), longitude=float(lon),
                           altitude=0.0)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
 import shutil
 import sys
@@ -20,9 +21,11 @@ import time
 from pathlib import Path
 
 import foxglove
+import numpy as np
 from foxglove import channels as fc
 from foxglove.mcap import MCAPWriteOptions
 
+from runtime import conventions as cv
 from runtime.radar_input import encode_status
 from runtime.recording import messages as msg
 from runtime.recording import topics as T
@@ -35,6 +38,11 @@ CHUNK_BYTES = 256 * 2**10
 """MCAP chunk size: what a power cut can lose (~60 s of a mission)."""
 BACKLOG_MESSAGES = 256
 """Messages the live server keeps per viewer before it drops that viewer's oldest."""
+WRITE_DELAY_S = 0.005
+"""The writer starts on a tick's records this long after they arrive, when the tick is over:
+building messages in Python holds the interpreter lock, which the tick must not wait for."""
+WRITER_NICENESS = 10
+"""The writer thread's scheduling niceness (Linux): on a busy CPU the tick runs first."""
 
 
 class RecordingError(ValueError):
@@ -149,7 +157,8 @@ class MissionRecorder:
         try:
             self._writer = foxglove.open_mcap(self._file, context=self.context,
                                               writer_options=MCAPWriteOptions(chunk_size=CHUNK_BYTES,
-                                                                              profile="usv-runtime"))
+                                                                              profile="usv-runtime",
+                                                                              compression_threads=0))
             self._writer.flush()   # the header on the disk now: a full disk fails here, not mid-mission
         except (OSError, RuntimeError) as e:
             raise RecordingError(f"cannot write the recording {self.path or 'file'}: "
@@ -186,9 +195,11 @@ class MissionRecorder:
         if act is not None and runner is not None:
             d, state = act.decision, runner.step.decide.state
             image = d.inputs.get("radar_image") if d is not None and act.module == "avoid" else None
+            tel = getattr(runner.link, "telemetry", None)
             extras = {"scan": getattr(runner, "scan_used", None), "image": None if image is None else image.copy(),
                       "reference": state.reference if state.avoiding else None,
-                      "throttle": act.throttle * runner.link.cfg.cruise_throttle}
+                      "throttle": act.throttle * runner.link.cfg.cruise_throttle,
+                      "fix": None if tel is None or tel.lat_deg is None else (tel.lat_deg, tel.lon_deg)}
         elif runner is not None and "mission_start" in record and runner.plan is not None:
             extras = {"orbit_radius_m": [float(r) for r in runner.plan.orbit_radius_m]}
         self._enqueue((record, extras))
@@ -206,18 +217,31 @@ class MissionRecorder:
 
     # ------------------------------------------------------------ the writer thread
     def _run(self) -> None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICENESS)
+        except (AttributeError, OSError):
+            pass
         while True:
             item = self.queue.get()
+            time.sleep(WRITE_DELAY_S)   # let the tick that handed it finish
+            while item is not None:
+                self._write_item(item)
+                try:
+                    item = self.queue.get_nowait()
+                except queue.Empty:
+                    break
             if item is None:
                 return
-            try:
-                self._write(*item)
-                self.written += 1
-            except Exception as e:   # a bad record must not end the recording of the rest
-                self._fail(f"a record could not be recorded: {type(e).__name__}: {e}", stop=False)
-            if self._file is not None and self._file.error is not None:
-                self._fail(f"recording {self.path or 'file'} stopped: {self._file.error.strerror or self._file.error}; "
-                           "the mission goes on")
+
+    def _write_item(self, item) -> None:
+        try:
+            self._write(*item)
+            self.written += 1
+        except Exception as e:   # a bad record must not end the recording of the rest
+            self._fail(f"a record could not be recorded: {type(e).__name__}: {e}", stop=False)
+        if self._file is not None and self._file.error is not None:
+            self._fail(f"recording {self.path or 'file'} stopped: {self._file.error.strerror or self._file.error}; "
+                       "the mission goes on")
 
     def _fail(self, text: str, stop: bool = True) -> None:
         if self.error is None:
@@ -244,10 +268,13 @@ class MissionRecorder:
     def _log(self, topic: str, message, unix_s: float) -> None:
         ns = int(unix_s * 1e9)
         if isinstance(message, dict):
-            try:
-                data = encode_status(message)
-            except TypeError:
-                data = json.dumps(message, default=str).encode()
+            try:   # the C encoder; a non-finite number (no JSON) takes the slow path, to null
+                data = json.dumps(message, allow_nan=False, default=_plain, separators=(",", ":")).encode()
+            except (ValueError, TypeError):
+                try:
+                    data = encode_status(message)
+                except TypeError:
+                    data = json.dumps(message, default=str).encode()
             self.ch[topic].log(data, log_time=ns)
         else:
             self.ch[topic].log(message, log_time=ns)
@@ -273,8 +300,10 @@ class MissionRecorder:
         x, y, heading = record.get("x"), record.get("y"), record.get("heading")
         if x is not None and y is not None and heading is not None:
             self._log(T.POSE, msg.boat_transform(unix, x, y, heading), unix)
-            if self._origin is not None:
-                self._log(T.FIX, msg.location_fix(unix, x, y, self._origin), unix)
+            if extras.get("fix") is not None:   # the autopilot's own fix
+                self._log(T.FIX, msg.location_fix(unix, *extras["fix"]), unix)
+            elif self._origin is not None:
+                self._log(T.FIX, msg.location_fix(unix, *cv.enu_to_geodetic(x, y, *self._origin)), unix)
         scan = extras.get("scan")
         if scan is not None and record.get("scan_stamp") is not None and scan.stamp_s != self._last_scan_stamp:
             self._last_scan_stamp = scan.stamp_s
@@ -358,6 +387,15 @@ def close_recording(recorder: MissionRecorder | None) -> None:
         print(f"usv-runtime: recorded {c['written']} records to {c['path']}"
               + (f" ({c['dropped']} dropped: the writer fell behind)" if c["dropped"] else "")
               + (f"; {c['error']}" if c["error"] else ""))
+
+
+def _plain(o):
+    """numpy scalars and arrays for :func:`json.dumps`."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
 
 
 def _stderr(text: str) -> None:
