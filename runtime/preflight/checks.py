@@ -197,8 +197,8 @@ def check_rc_ranges(v: VehicleFacts, e: Expectations) -> Check:
 def check_modes(v: VehicleFacts) -> Check:
     needed = {"MANUAL": ARDUROVER_MODES["MANUAL"], "HOLD": ARDUROVER_MODES["HOLD"]}
     if v.modes is None:
-        return Check("runtime.modes", PASS, "the vehicle lists no modes (AVAILABLE_MODES); ArduRover always has "
-                     "MANUAL (0) and HOLD (4)")
+        return Check("runtime.modes", PASS, "the vehicle sent no complete mode list (AVAILABLE_MODES); ArduRover "
+                     "always has MANUAL (0) and HOLD (4), and the runtime confirms each mode it asks for")
     absent = [name for name, number in needed.items() if number not in v.modes]
     if absent:
         return Check("runtime.modes", FAIL, f"the vehicle has no {' and no '.join(absent)}: the runtime steers in "

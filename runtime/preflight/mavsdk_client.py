@@ -119,8 +119,10 @@ async def _version(system) -> tuple[tuple[int, int, int] | None, str]:
     return (v.flight_sw_major, v.flight_sw_minor, v.flight_sw_patch), v.flight_sw_version_type.name.lower()
 
 
-async def _modes(direct, system_id: int, timeout_s: float = 1.5) -> tuple[int, ...] | None:
-    """The mode numbers the vehicle lists in AVAILABLE_MODES, None when it answers with none."""
+async def _modes(direct, system_id: int, timeout_s: float = 1.5, requests: int = 3) -> tuple[int, ...] | None:
+    """The mode numbers the vehicle lists in AVAILABLE_MODES; None when it answers with none, or
+    the list is still incomplete after ``requests`` requests (a lossy link): a partial list
+    would read as modes missing."""
     from mavsdk.plugins.mavlink_direct import MavlinkMessage
     got: dict[int, int] = {}
     total = [None]
@@ -136,12 +138,17 @@ async def _modes(direct, system_id: int, timeout_s: float = 1.5) -> tuple[int, .
     await asyncio.sleep(0.1)   # subscribed before asking
     request = {"target_system": system_id, "target_component": 1, "command": MAV_CMD_REQUEST_MESSAGE,
                "confirmation": 0, "param1": AVAILABLE_MODES_ID, **{f"param{i}": 0 for i in range(2, 8)}}
-    await direct.send_message(MavlinkMessage("COMMAND_LONG", MAVSDK_SYSTEM_ID, 190, system_id, 1, json.dumps(request)))
-    try:
-        await asyncio.wait_for(task, timeout_s)
-    except asyncio.TimeoutError:
-        pass
-    return tuple(sorted(set(got.values()))) if got else None
+    for _ in range(max(1, requests)):
+        await direct.send_message(MavlinkMessage("COMMAND_LONG", MAVSDK_SYSTEM_ID, 190, system_id, 1,
+                                                 json.dumps(request)))
+        try:
+            await asyncio.wait_for(asyncio.shield(task), timeout_s)
+            break
+        except asyncio.TimeoutError:
+            pass
+    task.cancel()
+    complete = total[0] is not None and len(got) >= total[0]
+    return tuple(sorted(set(got.values()))) if got and complete else None
 
 
 async def _wait_ready(telemetry, armed: bool, deadline: float) -> tuple:
