@@ -18,7 +18,7 @@
 # 10.25 m away, just beyond the 10 m radar range, so it appears on the radar a moment later.
 # The geometry is a collision course (miss 0) with the own ship's heading at the trigger and a
 # nominal own speed of 2 m/s (sitl.world.collision_course_start, as in avoidance training).
-mission: buoys_geodetic.yaml   # buoys and origin shared with the runtime's mission (fly it with the same file)
+mission: buoys.yaml            # buoys (and origin, if any) shared with the runtime's mission
 obstacles:
   - id: O1
     encounter: head_on

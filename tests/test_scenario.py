@@ -55,8 +55,7 @@ def one_error(data, field, base_dir=None):
 def test_example_is_the_papers_multi_buoy_scenario():
     s = load_scenario(EXAMPLES / "scenario_multi_buoy.yaml")
     assert [b.id for b in s.buoys] == ["B1", "B2"] and s.mission is not None
-    # the mission with an origin: the world simulator and a runtime flying the same file place it alike
-    assert pathlib.Path(s.mission_path).resolve() == (EXAMPLES / "buoys_geodetic.yaml").resolve()
+    assert pathlib.Path(s.mission_path).resolve() == (EXAMPLES / "buoys.yaml").resolve()
     o1, o2 = s.obstacles
     assert (o1.encounter, o2.encounter) == ("head_on", "right_crossing")
     for o in (o1, o2):
@@ -65,7 +64,7 @@ def test_example_is_the_papers_multi_buoy_scenario():
         assert o.distance_m - o.radius_m < s.radar.range_m + 1.0
     assert s.wind.speed_mps == 1.0 and s.wind.towards_enu_rad == pytest.approx(0.0, abs=1e-12)  # towards east
     r = s.resolve(22.25, 113.53)
-    np.testing.assert_allclose(r.buoy_xy, [[0.0, 60.0], [50.0, 90.0]], atol=0.05)
+    np.testing.assert_allclose(r.buoy_xy, [[0.0, 60.0], [50.0, 90.0]])
     # each trigger is a circle round the buoy of its leg, wide enough that any approach path
     # fires it before the orbit (and the radar's reach of it), and excluding the leg's start:
     # home for O1 (leg home -> B1), B1's orbit for O2 (leg B1 -> B2)
