@@ -102,7 +102,7 @@ def test_link_cut_stops_commanding_and_the_mission_goes_on_from_where_it_was(tmp
     # the mission resumed where it was: same phase and buoy, θ_total kept — or restarted by
     # eq. 11 only if the boat drifted off the orbit band meanwhile
     assert (after["phase"], after["buoy_index"]) == (before["phase"], before["buoy_index"])
-    if before["phase"] == "circle" and after["theta_total"] == 0.0:
+    if before["phase"] == "circle" and after["theta_total"] == 0.0 and before["theta_total"] != 0.0:
         d = math.hypot(after["x"] - 0.0, after["y"] - 40.0) - C.ORBIT_RADIUS_M
         assert abs(d) > C.ORBIT_TOLERANCE_M
     else:

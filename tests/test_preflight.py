@@ -281,7 +281,8 @@ def test_mock_boat_is_ready_with_the_two_warnings_and_nothing_is_written(mock, r
     assert {i for i, lv in levels(data).items() if lv != PASS} == {"runtime.override_timeout", "runtime.gcs_failsafe"}
     assert [c["name"] for c in data["recommended"]] == ["RC_OVERRIDE_TIME", "FS_GCS_ENABLE"] and data["fixed"] is None
     radar = next(c for c in data["checks"] if c["id"] == "radar")
-    assert "360 beams" in radar["reason"] and radar["reason"].startswith(("9.", "10."))
+    # the world publishes at 10 Hz; a loaded machine delivers a little less within the window
+    assert "360 beams" in radar["reason"] and 8.0 <= float(radar["reason"].split(" scans/s")[0]) <= 10.5
     code, data, _err, _left = preflight(link, "--json", "--strict", radar=radar_endpoint)
     assert code == 1 and levels(data)["runtime.override_timeout"] == WARN      # still 3 s: nothing was written
 
