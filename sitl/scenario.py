@@ -405,15 +405,18 @@ def parse_scenario(data: Any, source: str = "<scenario>", *, lines: Mapping[str,
 
 
 # ------------------------------------------------------------------ reading
-def load_scenario(path: str | os.PathLike) -> Scenario:
+def load_scenario(path: str | os.PathLike, mission: str | os.PathLike | None = None) -> Scenario:
     """Read, parse and validate a scenario file (and the mission file it names, relative to the
-    scenario file's folder). Every failure is a :class:`ScenarioError` naming the file."""
+    scenario file's folder, or ``mission`` instead). Every failure is a :class:`ScenarioError`
+    naming the file."""
     source = os.fspath(path)
     data, node = read_yaml_file(source, "scenario", ScenarioError)
     if data is None:
         raise ScenarioError(source, [MissionIssue(
             "", "the file is empty: expected a mapping with buoys (or mission) and obstacles "
                 "(see docs/scenario-file.md)")])
+    if mission is not None and isinstance(data, dict):
+        data["mission"] = os.path.abspath(os.fspath(mission))
     lines: dict[str, int] = {}
     _node_lines(node, "", lines)
     return parse_scenario(data, source, lines=lines, base_dir=os.path.dirname(os.path.abspath(source)))

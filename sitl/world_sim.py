@@ -74,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
                                  epilog=__doc__[__doc__.index("Exit codes"):],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", required=True, type=Path, help="scenario YAML (see docs/scenario-file.md)")
+    ap.add_argument("--mission", type=Path, help="fly this mission file instead of the one the scenario names "
+                    "(e.g. the same buoys with an origin, as the runtime flies them)")
     ap.add_argument("--link", required=True, help="pymavlink connection string of the vehicle, e.g. "
                                                   "udpin:127.0.0.1:14551 or tcp:127.0.0.1:5762")
     ap.add_argument("--zenoh-connect", action="append", default=[], metavar="EP", help="e.g. tcp/127.0.0.1:7447")
@@ -105,7 +107,7 @@ def main(argv=None) -> int:
         print(f"usv-sim-world: --radar-faults: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(args.scenario, args.mission)
     except ScenarioError as exc:
         print(exc, file=sys.stderr)
         return EXIT_BAD_INPUT

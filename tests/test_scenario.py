@@ -314,3 +314,10 @@ def test_behaviour_errors_name_the_file_and_line(tmp_path):
         "behaviour; did you mean 'behaviour'?",
         f"{path}:15: obstacles[1].behaviour: expected one of hold, give_way, late, ignore, got 'giveway' (a string); "
         "did you mean 'give_way'?"]
+
+
+def test_the_world_can_fly_another_mission_than_the_one_its_scenario_names():
+    s = load_scenario(EXAMPLES / "scenario_multi_buoy.yaml", EXAMPLES / "buoys_geodetic.yaml")
+    assert pathlib.Path(s.mission_path).resolve() == (EXAMPLES / "buoys_geodetic.yaml").resolve()
+    assert s.origin == pytest.approx((22.25, 113.53))               # the mission's own origin
+    np.testing.assert_allclose(s.resolve().buoy_xy, [[0.0, 60.0], [50.0, 90.0]], atol=0.05)
