@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from runtime.embedded import run_embedded
-from runtime.link import LinkConfig
+from runtime.link import LinkConfig, parse_pwm
 from runtime.mission import MissionError, load_mission
 from runtime.policy import PolicyFileError, default_models_dir, file_sha256, load_policies
 from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url
@@ -127,12 +127,9 @@ def checked_pwm(args) -> tuple[int, int, int] | None:
     if args.pwm is None:
         return None
     try:
-        pwm = tuple(int(v) for v in args.pwm.split(","))
-        if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
-            raise ValueError
-    except ValueError:
-        raise BadInput(f"--pwm expects min,trim,max with min < trim < max, got {args.pwm!r}") from None
-    return pwm
+        return parse_pwm(args.pwm)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
 
 
 def checked_signing_key(args) -> bytes | None:

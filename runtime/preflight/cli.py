@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from runtime.link import LinkConfig
+from runtime.link import LinkConfig, parse_pwm
 from runtime.policy import default_models_dir
 from runtime.preflight.facts import Expectations
 from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url
@@ -70,11 +70,9 @@ def expectations(args) -> Expectations:
     pwm = None
     if args.pwm is not None:
         try:
-            pwm = tuple(int(v) for v in args.pwm.split(","))
-            if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
-                raise ValueError
-        except ValueError:
-            raise BadInput(f"--pwm expects min,trim,max with min < trim < max, got {args.pwm!r}") from None
+            pwm = parse_pwm(args.pwm)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
     try:
         profile = load_profile(args.vehicle) if args.vehicle is not None else None
     except VehicleProfileError as e:
