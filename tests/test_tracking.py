@@ -204,3 +204,14 @@ def test_a_still_ghost_beside_a_known_buoy_is_not_reported_as_a_vessel_but_a_mov
         history = fly_target(tracker, (5.0, -1.7), velocity, seconds=2.0)
         vessels = [tr for tr in history[-1][2] if tr.is_vessel]
         assert bool(vessels) is reported
+
+
+def test_the_gate_distance_is_the_mahalanobis_distance_of_a_general_solver():
+    from runtime.tracking import kalman as kf
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = rng.normal(size=(4, 4))
+        p = a @ a.T + 0.1 * np.eye(4)
+        x, z = rng.normal(size=4), rng.normal(size=2)
+        nu, s = kf.innovation(x, p, z, 0.35)
+        assert kf.mahalanobis2(x, p, z, 0.35) == pytest.approx(float(nu @ np.linalg.solve(s, nu)), rel=1e-9)

@@ -102,12 +102,12 @@ def watch_tracks(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: Boa
     """Feed a new scan to the tracker, then start or end avoidance on the tracks."""
     pose = scan_pose(scan, boat)
     detections = detect(scan.ranges_m, scan.angles_rad, pose, scan.range_max_m, buoy_xy=plan.buoy_xy)
-    if s.tracker.update(scan.stamp_s, detections, pose[:2], scan.range_max_m):
-        tracked = s.tracker.tracks(scan.stamp_s, (pose[0], pose[1], boat.vx_mps, boat.vy_mps), include_tentative=True)
-        close = [d for d in detections if d.buoy_index is None and d.range_m < cfg.imminent_range_m
-                 and not any(math.hypot(d.x_m - t.x_m, d.y_m - t.y_m) < 1.5 for t in tracked if t.confirmed)]
-        s.untracked_scans = s.untracked_scans + 1 if close else 0
+    updated = s.tracker.update(scan.stamp_s, detections, pose[:2], scan.range_max_m)
     tracks = tuple(s.tracker.tracks(boat.t_s, (boat.x_m, boat.y_m, boat.vx_mps, boat.vy_mps)))
+    if updated:
+        close = [d for d in detections if d.buoy_index is None and d.range_m < cfg.imminent_range_m
+                 and not any(math.hypot(d.x_m - t.x_m, d.y_m - t.y_m) < 1.5 for t in tracks if t.is_vessel)]
+        s.untracked_scans = s.untracked_scans + 1 if close else 0
     masked = ([s.buoy_index] if s.phase == CIRCLE else []) + ([s.departing] if s.departing is not None else [])
     assessments = assess(cfg, boat, tracks, masked)
     untracked = s.untracked_scans >= 2

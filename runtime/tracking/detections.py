@@ -57,11 +57,12 @@ class Detection:
 
 
 def _closes(angles: np.ndarray) -> bool:
+    """Does the last beam neighbour the first (a full circle of evenly spaced beams)?"""
     if angles.size < 3:
         return False
-    step = float(np.median(np.diff(angles)))
-    gap = 2 * math.pi - float(angles[-1] - angles[0])
-    return step > 0 and gap <= 1.5 * step
+    span = float(angles[-1] - angles[0])
+    step = span / (angles.size - 1)
+    return step > 0 and 2 * math.pi - span <= 1.5 * step
 
 
 def _owners(points: np.ndarray, buoy_xy: np.ndarray, radius_m: float) -> np.ndarray:
@@ -85,15 +86,9 @@ def _groups(valid: np.ndarray, points: np.ndarray, owner: np.ndarray, join_max_m
     idx = np.flatnonzero(valid)
     if idx.size == 0:
         return []
-    runs, current = [], [int(idx[0])]
-    for a, b in zip(idx[:-1], idx[1:]):
-        joined = b == a + 1 and owner[a] == owner[b] and math.dist(points[a], points[b]) <= join_max_m
-        if joined:
-            current.append(int(b))
-        else:
-            runs.append(current)
-            current = [int(b)]
-    runs.append(current)
+    gap = np.hypot(*(points[idx[1:]] - points[idx[:-1]]).T)
+    joined = (np.diff(idx) == 1) & (owner[idx[1:]] == owner[idx[:-1]]) & (gap <= join_max_m)
+    runs = [r.tolist() for r in np.split(idx, np.flatnonzero(~joined) + 1)]
     first, last = runs[0], runs[-1]
     n = len(valid)
     if closes and len(runs) > 1 and first[0] == 0 and last[-1] == n - 1 and owner[0] == owner[n - 1] \

@@ -44,9 +44,13 @@ def innovation(x: np.ndarray, p: np.ndarray, z_xy, position_sigma_m: float) -> t
 
 
 def mahalanobis2(x: np.ndarray, p: np.ndarray, z_xy, position_sigma_m: float) -> float:
-    """ν·S⁻¹·ν: chi-square with 2 degrees of freedom for a measurement of this track."""
-    nu, s = innovation(x, p, z_xy, position_sigma_m)
-    return float(nu @ np.linalg.solve(s, nu))
+    """ν·S⁻¹·ν: chi-square with 2 degrees of freedom for a measurement of this track (S is
+    2×2: inverted in closed form, this runs for every track–detection pair)."""
+    r2 = position_sigma_m ** 2
+    a, b, d = p[0, 0] + r2, p[0, 1], p[1, 1] + r2
+    nx, ny = z_xy[0] - x[0], z_xy[1] - x[1]
+    det = a * d - b * b
+    return float((d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / det)
 
 
 def update(x: np.ndarray, p: np.ndarray, z_xy, position_sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
