@@ -67,9 +67,10 @@ def pct(values, q):
 # ------------------------------------------------------------------------- A. in process
 def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -> list[float]:
     plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
-    # the range trigger: a return held 2.5 m dead ahead keeps the avoidance policy steering every
-    # tick (on tracks it has no relative motion, so no risk of collision, and the avoidance ends)
-    unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px, avoid_trigger="range"))
+    # the default trigger, on tracks: the boat reports 2 m/s north but stays where it is, and a
+    # return held 2.5 m dead ahead is a still target it is closing on (CPA 0, inside the imminent
+    # range), so the avoidance policy steers every tick and the tracker runs on every scan
+    unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px))
     sink = free_port()
     out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sink}", source_system=255)
     payload = encode_laserscan(obstacle_ranges(), 0.0, 2 * math.pi / 360, 0.0, 10.0, 1.0)
@@ -77,9 +78,9 @@ def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -
     for k in range(ticks + 50):
         t0 = time.perf_counter()
         scan = decode_laserscan(payload)
-        boat = BoatState(0.2 * k, 0.0, 0.4 * k, math.pi / 2, 0.0, 2.0, 0.0)
+        boat = BoatState(0.2 * k, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0)
         cmd = unit.update(boat, RadarScan(boat.t_s, scan.ranges_m, scan.angles_rad, scan.range_max_m))
-        if cmd.module != "avoid":   # an obstacle is confirmed on its second scan (docs/runtime.md)
+        if cmd.module != "avoid":   # a track is confirmed on its third scan (docs/runtime.md)
             assert k < 50, f"tick {k}: module {cmd.module}, expected avoid"
             continue
         rudder = float(avoid_policy.run(cmd.inputs).reshape(-1)[0])
