@@ -32,6 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from runtime.children import die_with_parent  # noqa: E402
 from runtime.embedded import free_port, orbit_cross_track  # noqa: E402
 from sitl.ardurover import ArduRoverSitl, sitl_available  # noqa: E402
 
@@ -56,11 +57,13 @@ def on_sitl(work: Path, waves: bool) -> tuple[int, Path, Path]:
     with ArduRoverSitl(speedup=5, workdir=work / "sitl", params={"SIM_WAVE_ENABLE": int(waves)}) as sitl:
         world = subprocess.Popen([sys.executable, "-m", "sitl.world_sim", "--scenario", str(scenario), "--link",
                                   sitl.serial1, "--zenoh-listen", f"tcp/127.0.0.1:{z}", "--record",
-                                  str(work / "world.json"), "--quiet"], stdout=subprocess.DEVNULL)
+                                  str(work / "world.json"), "--quiet"], stdout=subprocess.DEVNULL,
+                                 preexec_fn=die_with_parent())
         try:
             rt = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", str(GEODETIC_MISSION), "--link",
                                  sitl.serial0, "--arm", "--zenoh-connect", f"tcp/127.0.0.1:{z}", "--log",
-                                 str(work / "log.jsonl"), "--quiet"], capture_output=True, text=True, timeout=900)
+                                 str(work / "log.jsonl"), "--quiet"], capture_output=True, text=True, timeout=900,
+                                preexec_fn=die_with_parent())
         finally:
             world.terminate()
             world.wait(10)
@@ -69,7 +72,7 @@ def on_sitl(work: Path, waves: bool) -> tuple[int, Path, Path]:
 
 def embedded(work: Path, flags: list[str]) -> tuple[int, Path, Path]:
     rt = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", str(MISSION), "--out-dir", str(work),
-                         "--quiet", *flags], capture_output=True, text=True, timeout=900)
+                         "--quiet", *flags], capture_output=True, text=True, timeout=900, preexec_fn=die_with_parent())
     figures = json.loads((work / "mission-figures.json").read_text()) if (work / "mission-figures.json").exists() else {}
     world = work / "world.json"
     world.write_text(json.dumps({"buoys": [{"id": k, "closest_approach": {"surface_m": v}}
