@@ -64,6 +64,10 @@ def pct(values, q):
     return float(np.percentile(values, q)) if values else float("nan")
 
 
+START_WAIT_S = 90.0
+"""B: wall seconds the runtime may take to start steering (its preflight waits on the vehicle)."""
+
+
 # ------------------------------------------------------------------------- A. in process
 def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -> list[float]:
     plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
@@ -202,15 +206,19 @@ def cross_process(seconds: float):
     proc = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--link",
                              f"udpin:127.0.0.1:{mav_port}", "--zenoh-connect", f"tcp/127.0.0.1:{z_port}", "--quiet",
                              "--log", str(work / "runtime.jsonl"),
-                             "--max-mission-time", str(seconds * 3)], stdout=subprocess.DEVNULL,
+                             "--max-mission-time", str(seconds * 3),
+                             "--fly-despite-failed-preflight"],   # the bench's vehicle is no ArduRover
+                            stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     ranges = obstacle_ranges()
     published: list[float] = []
     peak_rss = 0.0
-    t_end = time.monotonic() + seconds
     t_first = time.monotonic()
+    t_end, steering = t_first + START_WAIT_S, False   # the window opens at the first override
     k = 0
     while time.monotonic() < t_end and proc.poll() is None:
+        if not steering and vehicle.overrides:
+            t_end, steering = time.monotonic() + seconds, True
         stamp = time.monotonic() - vehicle.t0
         payload = encode_laserscan(ranges, 0.0, 2 * math.pi / 360, 0.0, 10.0, stamp)
         published.append(time.monotonic())
