@@ -76,9 +76,6 @@ def sitl_binary() -> Path:
     found = shutil.which("ardurover")
     if found:
         return Path(found)
-    shared = Path("/work/shared/ardupilot/ardurover")
-    if shared.is_file():
-        return shared
     raise SystemExit("no ArduRover SITL: set ARDUROVER_SITL (and ARDUROVER_DEFAULTS)")
 
 
