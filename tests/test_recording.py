@@ -327,7 +327,7 @@ def test_the_shipped_layout_shows_only_topics_the_runtime_writes():
 # ------------------------------------------------------------ a whole mission
 @pytest.mark.slow
 def test_an_embedded_missions_recording_matches_its_outcome(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", "examples/buoys_geodetic.yaml",
+    proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", "examples/buoys.yaml",
                            "--speedup", "8", "--out-dir", str(tmp_path), "--quiet"], capture_output=True, text=True,
                           timeout=400, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
