@@ -272,3 +272,27 @@ def report(capsys, name: str, run: MissionRun) -> dict:
 def assert_no_leftovers(before: set[int], run: MissionRun | None = None) -> None:
     left = leftovers(before, pgids=(run.extra["pgid"],) if run else ())
     assert not left, f"processes left behind: {left}"
+
+
+def scan_publisher():
+    """A radar on a Zenoh listener of its own: 10 LaserScans/s of 360 empty beams, stamped with
+    Unix time as a ROS driver's; yields the endpoint (a generator for pytest fixtures)."""
+    import threading
+
+    import numpy as np
+
+    from runtime.laserscan import encode_laserscan
+    from runtime.radar_input import open_session
+    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    session = open_session(listen=[endpoint])
+    pub, stop = session.declare_publisher("usv/radar/scan"), threading.Event()
+
+    def publish():
+        while not stop.wait(0.1):
+            pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, time.time()))
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    yield endpoint
+    stop.set()
+    thread.join()
+    session.close()

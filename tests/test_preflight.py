@@ -11,15 +11,12 @@ tests/test_sitl_preflight.py.
 from __future__ import annotations
 
 import json
-import math
 import socket
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import replace
 
-import numpy as np
 import pytest
 
 from runtime.embedded import free_port
@@ -28,7 +25,7 @@ from runtime.preflight.facts import FAIL, PASS, WARN, Expectations, PolicyFacts,
 from runtime.preflight.mavsdk_client import ConnectionStringError, gather_vehicle, mavsdk_url
 from runtime.preflight.onboard import load_policy_facts, sample_radar
 from runtime.vehicle import VehicleProfile
-from sitl_support import ROOT, leftovers, my_children, spawn, stop_process
+from sitl_support import ROOT, leftovers, my_children, scan_publisher, spawn, stop_process
 
 # what MAVSDK read from ArduRover SITL 4.7.0-dev, motorboat frame (rover.parm + motorboat.parm)
 SITL_PARAMS = {"FRAME_CLASS": 2, "MAV_GCS_SYSID": 255, "RC_OVERRIDE_TIME": 3.0, "FS_GCS_ENABLE": 0, "FS_ACTION": 2,
@@ -239,21 +236,7 @@ def mock(tmp_path):
 @pytest.fixture(scope="module")
 def radar_endpoint():
     """A radar publishing 10 LaserScans/s of 360 beams, stamped with Unix time, on a Zenoh listener."""
-    from runtime.laserscan import encode_laserscan
-    from runtime.radar_input import open_session
-    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
-    session = open_session(listen=[endpoint])
-    pub, stop = session.declare_publisher("usv/radar/scan"), threading.Event()
-
-    def publish():
-        while not stop.wait(0.1):
-            pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, time.time()))
-    thread = threading.Thread(target=publish, daemon=True)
-    thread.start()
-    yield endpoint
-    stop.set()
-    thread.join()
-    session.close()
+    yield from scan_publisher()
 
 
 def preflight(link, *args, radar=None, timeout=120):

@@ -9,40 +9,22 @@ reads them back and leaves a boat that passes ``--strict``. A SITL set up to fai
 from __future__ import annotations
 
 import json
-import math
-import socket
 import subprocess
 import sys
-import threading
 import time
 
-import numpy as np
 import pytest
 
-from runtime.embedded import free_port
 from sitl.ardurover import ArduRoverSitl
-from sitl_support import ROOT, SITL_SPEEDUP, leftovers, my_children, require_sitl
+from sitl_support import ROOT, SITL_SPEEDUP, leftovers, my_children, require_sitl, scan_publisher
 
 pytestmark = pytest.mark.sitl
 
 
 @pytest.fixture
 def radar_endpoint():
-    from runtime.laserscan import encode_laserscan
-    from runtime.radar_input import open_session
-    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
-    session = open_session(listen=[endpoint])
-    pub, stop = session.declare_publisher("usv/radar/scan"), threading.Event()
-
-    def publish():   # 10 Hz, 360 beams, Unix-time stamps as a ROS driver's
-        while not stop.wait(0.1):
-            pub.put(encode_laserscan(np.full(360, 10.0), 0.0, 2 * math.pi / 360, 0.0, 10.0, time.time()))
-    thread = threading.Thread(target=publish, daemon=True)
-    thread.start()
-    yield endpoint
-    stop.set()
-    thread.join()
-    session.close()
+    """A radar publishing 10 LaserScans/s of 360 beams, stamped with Unix time, on a Zenoh listener."""
+    yield from scan_publisher()
 
 
 def run_preflight(link, radar, *args):
