@@ -14,7 +14,10 @@ B. Across processes on loopback: this script plays the vehicle (pymavlink over U
    Target: p99 ≤ 15 ms. Also the runtime process's peak resident memory (target ≤ 300 MB).
 C. The tick of A with its record handed to the mission recorder (runtime/recording): to an
    MCAP file, and to an MCAP file and the live server with a viewer that reads nothing, beside
-   the same tick without them; ticks paced ``--pace-ms`` apart (the runtime's are 200 ms apart).
+   the same tick without them; ticks paced ``--pace-ms`` apart (the runtime's are 200 ms apart),
+   the conditions taking turns in blocks of 20 ticks on one run. A second plain row shows the
+   machine's own noise in p99 (A/A). Also printed: the cost of ``put`` itself (all the recording
+   does on the tick's thread) and how many ticks the writer thread worked during.
    Target: p99 within 0.2 ms of the plain tick, and nothing dropped.
 """
 
@@ -69,42 +72,69 @@ START_WAIT_S = 90.0
 
 
 # ------------------------------------------------------------------------- A. in process
+class AvoidTicks:
+    """The tick of A, resumable: :meth:`run` times ``n`` more ticks of one ongoing run (the decide
+    unit and its tracks carry on), so conditions can take turns in blocks on the same run."""
+
+    def __init__(self, avoid_policy):
+        self.policy = avoid_policy
+        plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
+        # the default trigger, on tracks: the boat reports 2 m/s north but stays where it is, and a
+        # return held 2.5 m dead ahead is a still target it is closing on (CPA 0, inside the imminent
+        # range), so the avoidance policy steers every tick and the tracker runs on every scan
+        self.unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px))
+        self.plan, self.k = plan, 0
+        self.put_us: list[float] = []
+        """Each recorder.put call's own cost, microseconds: all the recording does on the tick's thread."""
+        self.spans: list[tuple[float, float]] = []
+        """(start, end) perf_counter seconds of each timed tick."""
+        self.out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{free_port()}", source_system=255)
+        self.payload = encode_laserscan(obstacle_ranges(), 0.0, 2 * math.pi / 360, 0.0, 10.0, 1.0)
+
+    def run(self, ticks: int, recorder=None, pace_s: float = 0.0) -> list[float]:
+        times = []
+        while len(times) < ticks:
+            k, self.k = self.k, self.k + 1
+            t0 = time.perf_counter()
+            scan = decode_laserscan(self.payload)
+            boat = BoatState(0.2 * k, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0)
+            cmd = self.unit.update(boat, RadarScan(boat.t_s, scan.ranges_m, scan.angles_rad, scan.range_max_m))
+            if cmd.module != "avoid":   # a track is confirmed on its third scan (docs/runtime.md)
+                assert k < 50, f"tick {k}: module {cmd.module}, expected avoid"
+                continue
+            rudder = float(self.policy.run(cmd.inputs).reshape(-1)[0])
+            steer = cv.normalised_to_pwm(cv.rudder_to_steering(rudder), 1000, 1500, 2000)
+            self.out.mav.rc_channels_override_send(1, 1, steer, 65535, 1550, 65535, 65535, 65535, 65535, 65535)
+            record = {"t": boat.t_s, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad, "phase": cmd.phase,
+                      "module": cmd.module, "buoy_index": cmd.buoy_index, "theta_total": cmd.theta_total_rad,
+                      "rudder": rudder, "steering_pwm": steer, "throttle_pwm": 1550, "scan_stamp": scan.stamp_s,
+                      "min_range": cmd.min_range_m, "tracks": [t.as_dict() for t in cmd.tracks]}
+            if recorder is not None:
+                runner = SimpleNamespace(step=SimpleNamespace(decide=self.unit), link=SimpleNamespace(
+                    cfg=SimpleNamespace(cruise_throttle=0.1), telemetry=SimpleNamespace(lat_deg=22.25, lon_deg=113.53)),
+                    scan_used=scan, plan=self.plan)
+                t_put = time.perf_counter()
+                recorder.put(record, SimpleNamespace(decision=cmd, module=cmd.module, throttle=1.0), runner)
+                self.put_us.append((time.perf_counter() - t_put) * 1e6)
+            if k >= 50:  # warm-up excluded
+                t1 = time.perf_counter()
+                times.append((t1 - t0) * 1e3)
+                self.spans.append((t0, t1))
+            if pace_s:
+                time.sleep(pace_s)
+        return times
+
+    def close(self) -> None:
+        self.out.close()
+
+
 def tick_latency(avoid_policy, ticks: int, recorder=None, pace_s: float = 0.0) -> list[float]:
-    plan = MissionPlan.of([(0.0, 5000.0)], (0.0, 0.0))  # far: the boat never reaches it here
-    # the default trigger, on tracks: the boat reports 2 m/s north but stays where it is, and a
-    # return held 2.5 m dead ahead is a still target it is closing on (CPA 0, inside the imminent
-    # range), so the avoidance policy steers every tick and the tracker runs on every scan
-    unit = DecideAndEncode(plan, DecideConfig(image_size_px=avoid_policy.image_size_px))
-    sink = free_port()
-    out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sink}", source_system=255)
-    payload = encode_laserscan(obstacle_ranges(), 0.0, 2 * math.pi / 360, 0.0, 10.0, 1.0)
-    times = []
-    for k in range(ticks + 50):
-        t0 = time.perf_counter()
-        scan = decode_laserscan(payload)
-        boat = BoatState(0.2 * k, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0)
-        cmd = unit.update(boat, RadarScan(boat.t_s, scan.ranges_m, scan.angles_rad, scan.range_max_m))
-        if cmd.module != "avoid":   # a track is confirmed on its third scan (docs/runtime.md)
-            assert k < 50, f"tick {k}: module {cmd.module}, expected avoid"
-            continue
-        rudder = float(avoid_policy.run(cmd.inputs).reshape(-1)[0])
-        steer = cv.normalised_to_pwm(cv.rudder_to_steering(rudder), 1000, 1500, 2000)
-        out.mav.rc_channels_override_send(1, 1, steer, 65535, 1550, 65535, 65535, 65535, 65535, 65535)
-        record = {"t": boat.t_s, "x": boat.x_m, "y": boat.y_m, "heading": boat.heading_rad, "phase": cmd.phase,
-                  "module": cmd.module, "buoy_index": cmd.buoy_index, "theta_total": cmd.theta_total_rad,
-                  "rudder": rudder, "steering_pwm": steer, "throttle_pwm": 1550, "scan_stamp": scan.stamp_s,
-                  "min_range": cmd.min_range_m, "tracks": [t.as_dict() for t in cmd.tracks]}
-        if recorder is not None:
-            runner = SimpleNamespace(step=SimpleNamespace(decide=unit), link=SimpleNamespace(
-                cfg=SimpleNamespace(cruise_throttle=0.1), telemetry=SimpleNamespace(lat_deg=22.25, lon_deg=113.53)),
-                scan_used=scan, plan=plan)
-            recorder.put(record, SimpleNamespace(decision=cmd, module=cmd.module, throttle=1.0), runner)
-        if k >= 50:  # warm-up excluded
-            times.append((time.perf_counter() - t0) * 1e3)
-        if pace_s:
-            time.sleep(pace_s)
-    out.close()
-    return times
+    """``ticks`` timed ticks of A on a fresh run."""
+    bench = AvoidTicks(avoid_policy)
+    try:
+        return bench.run(ticks, recorder, pace_s)
+    finally:
+        bench.close()
 
 
 def stalled_viewer(port: int) -> socket.socket:
@@ -118,20 +148,51 @@ def stalled_viewer(port: int) -> socket.socket:
     return s
 
 
+BLOCK_TICKS = 20
+"""C: the conditions take turns in blocks of this many ticks, so the machine's drift (a shared,
+noisy machine: the plain tick's median moves by a millisecond over a minute) falls on all alike."""
+
+
 def recording_rows(policy, ticks: int, pace_s: float) -> list[tuple[str, list[float], dict | None]]:
-    """C: the plain tick, with an MCAP recording, and with the recording and a stalled live viewer."""
+    """C: the plain tick, with an MCAP recording, and with the recording and a stalled live viewer,
+    interleaved in blocks of :data:`BLOCK_TICKS` on one run."""
     from runtime.recording import MissionRecorder
 
-    rows = [("tick (paced), no recording", tick_latency(policy, ticks, pace_s=pace_s), None)]
+    names = ["tick (paced), no recording", "tick (paced), no recording again (the noise: A/A)",
+             "tick (paced), --record", "tick (paced), --record + --foxglove, viewer reads nothing"]
+    times: list[list[float]] = [[] for _ in names]
+    bench = AvoidTicks(policy)
     with tempfile.TemporaryDirectory() as d:
-        rec = MissionRecorder(Path(d) / "bench.mcap")
-        rows.append(("tick (paced), --record", tick_latency(policy, ticks, rec, pace_s), rec.close()))
-        rec = MissionRecorder(Path(d) / "bench2.mcap", live="127.0.0.1:0")
-        viewer = stalled_viewer(rec.live_port)
-        rows.append(("tick (paced), --record + --foxglove, viewer reads nothing",
-                     tick_latency(policy, ticks, rec, pace_s), rec.close()))
-        viewer.close()
-    return rows
+        recorders = [None, None, MissionRecorder(Path(d) / "bench.mcap"),
+                     MissionRecorder(Path(d) / "bench2.mcap", live="127.0.0.1:0")]
+        viewer = stalled_viewer(recorders[3].live_port)
+        writer_busy: list[tuple[float, float]] = []
+        for r in recorders[2:]:
+            r._write_item = _timed_writer(r._write_item, writer_busy)
+        bench.run(1)   # warm-up, not timed
+        try:
+            while len(times[0]) < ticks:
+                for i, recorder in enumerate(recorders):
+                    times[i] += bench.run(min(BLOCK_TICKS, ticks - len(times[i])), recorder, pace_s)
+        finally:
+            counts = [None, None] + [r.close() for r in recorders[2:]]
+            viewer.close()
+            bench.close()
+    put = np.array(bench.put_us)
+    busy = np.array(writer_busy).reshape(-1, 2)
+    overlapped = sum(bool(np.any((busy[:, 0] < end) & (busy[:, 1] > start))) for start, end in bench.spans)
+    print(f"recorder.put on the tick's thread: median {np.median(put):.0f} µs, p99 {np.percentile(put, 99):.0f} µs "
+          f"over {len(put)} calls; ticks during which the writer thread worked: {overlapped} of {len(bench.spans)}")
+    return list(zip(names, times, counts))
+
+
+def _timed_writer(write_item, busy: list):
+    """The recorder's writer step, its (start, end) perf_counter seconds appended to ``busy``."""
+    def timed(item):
+        t0 = time.perf_counter()
+        write_item(item)
+        busy.append((t0, time.perf_counter()))
+    return timed
 
 
 def fresh_avoid_model(size_px: int, folder: Path):
@@ -257,12 +318,12 @@ def cross_process(seconds: float):
 def print_recording_rows(rows) -> None:
     base = pct(rows[0][1], 99)
     print(f"{'figure':60s} {'n':>6s} {'median':>9s} {'p99':>9s} {'Δp99':>8s} {'dropped':>8s} {'target':>14s}")
-    for name, t, counts in rows:
+    for i, (name, t, counts) in enumerate(rows):
         d = pct(t, 99) - base
         ok = "" if counts is None else ("Δp99 ≤0.2 ms " + ("ok" if d <= 0.2 and not counts["dropped"] else "MISSED"))
         dropped = "" if counts is None else str(counts["dropped"])
         print(f"{name:60s} {len(t):6d} {statistics.median(t):8.2f}ms {pct(t, 99):8.2f}ms "
-              f"{'' if counts is None else f'{d:+.2f}ms':>8s} {dropped:>8s} {ok:>14s}")
+              f"{'' if i == 0 else f'{d:+.2f}ms':>8s} {dropped:>8s} {ok:>14s}")
 
 
 def main(argv=None) -> int:

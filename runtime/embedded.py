@@ -29,7 +29,7 @@ import yaml
 from runtime import constants as C
 from runtime.children import die_with_parent, stop_process
 from runtime.plot import mission_chart
-from runtime.recording.recorder import RecordingError, close_recording, open_recording
+from runtime.recording.recorder import RecordingError, TruthFeed, close_recording, open_recording
 from runtime.runner import fly
 from runtime.settings import EXIT_BAD_INPUT, RunSettings
 
@@ -217,12 +217,16 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     sim.start()
     t0 = time.monotonic()
     runner_box = {}
+    truth = None
     try:
+        truth = TruthFeed(recorder, sim.zenoh_endpoint)   # the world's truth, live
         code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box,
                    recorder=recorder)
     finally:
+        if truth is not None:
+            truth.close()
         sim.stop()
-        recorder.put_world(sim.record())   # the world's truth, from its record at the end
+        recorder.put_world(sim.record())   # the closest approaches, from the world's record at the end
         close_recording(recorder)
     wall = time.monotonic() - t0
     if link_faults:

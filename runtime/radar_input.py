@@ -35,6 +35,9 @@ import zenoh
 from runtime.laserscan import MalformedScan, Scan, decode_laserscan
 
 DEFAULT_RADAR_KEY = "usv/radar/scan"
+DEFAULT_TRUTH_KEY = "usv/sim/truth"
+"""Where ``usv-sim-world`` publishes each scan's truth (JSON ``{"t", "obstacles": [{"id", "x", "y",
+"radius_m"}]}``, local ENU): the embedded mode records it live."""
 DEFAULT_STATUS_KEY = "usv/runtime/status"
 
 

@@ -49,8 +49,10 @@ class WorldSim:
 
     def __init__(self, scenario: Scenario, link: VehicleLink, publisher, *, duration_s: float | None = None,
                  quiet: bool = False, out=print, err=None, clock=time.monotonic,
-                 radar_faults: RadarFaults | None = None):
+                 radar_faults: RadarFaults | None = None, truth_publisher=None):
         self.scenario = scenario
+        self.truth_publisher = truth_publisher
+        """Where each scan's truth goes (``put(bytes)``, JSON :meth:`World.truth_sample`), or None."""
         self.radar_faults = RadarFaultModel(radar_faults, scenario.radar.range_m) if radar_faults and radar_faults.any \
             else None
         self.link = link
@@ -214,6 +216,8 @@ class WorldSim:
             return
         for event in world.advance(t_world, pose):
             self.say(event.t_s, event.message)
+        if self.truth_publisher is not None:
+            self.truth_publisher.put(json.dumps(world.truth_sample(), separators=(",", ":")).encode())
         rc = self.scenario.radar
 
         def encode(ranges, stamp):

@@ -45,7 +45,7 @@ from pathlib import Path
 
 from runtime.interrupt import Interrupted
 from runtime.link import LinkConfig, LinkError, VehicleLink
-from runtime.radar_input import DEFAULT_RADAR_KEY, open_session
+from runtime.radar_input import DEFAULT_RADAR_KEY, DEFAULT_TRUTH_KEY, open_session
 from sitl.radar_faults import RadarFaults
 from sitl.scenario import ScenarioError, load_scenario
 # the public names of the world simulator, importable from here
@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
     ap.add_argument("--zenoh-config", type=Path, help="a standard Zenoh JSON5 config file")
     ap.add_argument("--radar-key", default=DEFAULT_RADAR_KEY, help="default %(default)s")
+    ap.add_argument("--truth-key", default=DEFAULT_TRUTH_KEY,
+                    help="publish the vessels' true positions here each scan, JSON (default %(default)s; "
+                         "'' publishes none)")
     ap.add_argument("--radar-faults", default="", metavar="SPEC",
                     help="inject radar faults, e.g. dropout=0.2,freeze=0.01+2,nan=0.01+1,spurious=0.01+1,beams=60+720 "
                          "(see sitl/radar_faults.py)")
@@ -117,7 +120,7 @@ def main(argv=None) -> int:
         print(f"usv-sim-world: cannot open the Zenoh session: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
-    link = publisher = None
+    link = publisher = truth_publisher = None
     sim = None
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = {}
@@ -135,10 +138,13 @@ def main(argv=None) -> int:
             for s in (signal.SIGINT, signal.SIGTERM):
                 previous[s] = signal.signal(s, on_signal)
         publisher = session.declare_publisher(args.radar_key)
+        if args.truth_key:
+            truth_publisher = session.declare_publisher(args.truth_key, encoding="application/json")
         telemetry_hz = max(10.0, 2.0 * scenario.radar.rate_hz)
         link = VehicleLink(args.link, LinkConfig(source_system=SOURCE_SYSTEM, telemetry_rate_hz=telemetry_hz))
         sim = WorldSim(scenario, link, publisher, duration_s=args.duration, quiet=args.quiet,
-                       out=lambda text: print(text, flush=True), radar_faults=radar_faults)
+                       out=lambda text: print(text, flush=True), radar_faults=radar_faults,
+                       truth_publisher=truth_publisher)
         try:
             sim.start(args.connect_timeout, args.position_timeout)
         except LinkError as exc:
@@ -165,11 +171,12 @@ def main(argv=None) -> int:
                 print(f"usv-sim-world: cannot write the record {args.record}: {exc}", file=sys.stderr)
         for s, handler in previous.items():
             signal.signal(s, handler)
-        if publisher is not None:
-            try:
-                publisher.undeclare()
-            except Exception:
-                pass
+        for pub in (publisher, truth_publisher):
+            if pub is not None:
+                try:
+                    pub.undeclare()
+                except Exception:
+                    pass
         if link is not None:
             link.close()
         session.close()

@@ -223,6 +223,13 @@ class World:
         return cast_radar(own.xy, own.heading_rad, centres, radii, n_beams or self.radar.beams, self.radar.range_m,
                           active)[0]
 
+    def truth_sample(self) -> dict:
+        """The vessels now, as ``usv-sim-world`` publishes them each scan on its truth key
+        (docs/scenario-file.md): ``{"t", "obstacles": [{"id", "x", "y", "radius_m"}]}``, local ENU,
+        the vessels that are out (an encounter before its trigger is not)."""
+        return {"t": self.t_s, "obstacles": [{"id": o.id, "x": float(o.xy[0]), "y": float(o.xy[1]),
+                                              "radius_m": o.radius_m} for o in self.obstacles if o.active]}
+
     # ------------------------------------------------------------ record
     def record(self) -> dict:
         """Everything a plot of the run needs (Figure 21), JSON-ready; see docs/scenario-file.md."""

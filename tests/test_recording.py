@@ -294,8 +294,10 @@ def test_a_viewer_that_reads_nothing_never_slows_the_hand_off():
         counts = recorder.close()
         stalled.close()
     assert counts["dropped"] == 0 and counts["written"] == 40 * 33
-    # never waits on the socket; at worst on the interpreter lock the writer thread holds (5 ms slices)
-    assert np.median(times) < 1e-4 and max(times) < 0.05, (np.median(times), max(times))
+    # never waits on the socket (a blocked send would hold a put for the writer's whole backlog);
+    # at worst on the interpreter lock the writer thread holds (5 ms slices). Loose bounds: a shared
+    # machine; bench/bench_runtime.py measures the hand-off's cost
+    assert np.median(times) < 5e-4 and max(times) < 0.05, (np.median(times), max(times))
 
 
 def test_the_shipped_layout_shows_only_topics_the_runtime_writes():
@@ -362,5 +364,12 @@ def test_an_embedded_missions_recording_matches_its_outcome(tmp_path):
     assert s["mission_time_s"] == pytest.approx(figures["mission_time_s"])
     truth_ids = {v["id"] for sample in got[T.WORLD_TRUTH] for v in sample["obstacles"]}
     assert truth_ids == set(figures["closest_approach_m"]) == {"O1", "O2"}
+    # the truth was recorded live, as the world published it: written among the ticks, not after
+    # the summary; one sample per scan the world published (10 Hz), none lost on the way
+    with open(path, "rb") as f:
+        order = [channel.topic for _s, channel, _m in make_reader(f).iter_messages(log_time_order=False)]
+    assert order.index(T.WORLD_TRUTH) < order.index(T.STATUS, len(order) // 2) < order.index(T.SUMMARY)
+    stamps = [sample["t"] for sample in got[T.WORLD_TRUTH]]
+    assert stamps == sorted(stamps) and np.allclose(np.diff(stamps), 0.1, atol=0.051)
     assert (tmp_path / "replay.png").read_bytes()[:4] == b"\x89PNG"
     assert shutil.disk_usage(tmp_path).free > 0 and path.stat().st_size < 5 * 2**20

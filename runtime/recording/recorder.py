@@ -22,11 +22,12 @@ from pathlib import Path
 
 import foxglove
 import numpy as np
+import zenoh
 from foxglove import channels as fc
 from foxglove.mcap import MCAPWriteOptions
 
 from runtime import conventions as cv
-from runtime.radar_input import encode_status
+from runtime.radar_input import DEFAULT_TRUTH_KEY, encode_status, open_session
 from runtime.recording import messages as msg
 from runtime.recording import topics as T
 
@@ -131,6 +132,8 @@ class MissionRecorder:
         self._last_unix = time.time()
         self._origin = None
         self._last_scan_stamp = self._last_reference = None
+        self.truth_samples = 0
+        """World truth samples recorded live (:meth:`put_truth`)."""
         try:
             if self.path is not None or file is not None:
                 self._open_mcap(file if file is not None else _open_file(self.path))
@@ -211,8 +214,14 @@ class MissionRecorder:
         except queue.Full:
             self.dropped += 1
 
+    def put_truth(self, payload: bytes) -> None:
+        """One sample of the embedded world's truth as ``usv-sim-world`` publishes it each scan
+        (JSON, :data:`runtime.radar_input.DEFAULT_TRUTH_KEY`); called on a Zenoh thread."""
+        self._enqueue(({"truth": payload}, None))
+
     def put_world(self, world_record: dict) -> None:
-        """The embedded world's truth (the simulator's record at the end of the run)."""
+        """The embedded world's record at the end of the run: its closest approaches, and its
+        vessels' tracks where no truth came live (:meth:`put_truth`)."""
         self._enqueue(({"world": world_record}, None))
 
     # ------------------------------------------------------------ the writer thread
@@ -292,6 +301,8 @@ class MissionRecorder:
             self._log(T.SCENE, msg.mission_scene(unix, start), unix)
         elif "summary" in record:
             self._log(T.SUMMARY, record, unix)
+        elif "truth" in record:
+            self._truth(json.loads(record["truth"]))
         elif "world" in record:
             self._world(record["world"])
 
@@ -320,17 +331,24 @@ class MissionRecorder:
                                  "tracks": tracks}, unix)
             self._log(T.TRACKS_SCENE, msg.tracks_scene(unix, tracks), unix)
 
+    def _truth(self, sample: dict) -> None:
+        unix = self._unix(sample.get("t"))
+        self._log(T.WORLD_TRUTH, sample, unix)
+        self._log(T.WORLD_OBSTACLES, msg.truth_scene(unix, sample.get("obstacles", [])), unix)
+        self.truth_samples += 1
+
     def _world(self, world: dict) -> None:
-        """The simulated vessels' true tracks, each sample at its own time, and the closest approaches."""
-        samples: dict[float, list] = {}
-        for o in world.get("obstacles", []):
-            for row in o.get("track", []):
-                samples.setdefault(round(float(row[0]), 1), []).append(
-                    {"id": o.get("id"), "x": float(row[1]), "y": float(row[2]), "radius_m": o.get("radius_m", 0.75)})
-        for t in sorted(samples):
-            unix = self._unix(t)
-            self._log(T.WORLD_TRUTH, {"t": t, "obstacles": samples[t]}, unix)
-            self._log(T.WORLD_OBSTACLES, msg.truth_scene(unix, samples[t]), unix)
+        """The closest approaches, and the simulated vessels' true tracks, each sample at its own
+        time, when they were not recorded live."""
+        if not self.truth_samples:
+            samples: dict[float, list] = {}
+            for o in world.get("obstacles", []):
+                for row in o.get("track", []):
+                    samples.setdefault(round(float(row[0]), 1), []).append(
+                        {"id": o.get("id"), "x": float(row[1]), "y": float(row[2]),
+                         "radius_m": o.get("radius_m", 0.75)})
+            for t in sorted(samples):
+                self._truth({"t": t, "obstacles": samples[t]})
         closest = {"obstacles": {o.get("id"): o.get("closest_approach") for o in world.get("obstacles", [])},
                    "buoys": {b.get("id"): b.get("closest_approach") for b in world.get("buoys", [])},
                    "scenario": world.get("scenario"), "end_time_s": world.get("end_time_s")}
@@ -376,6 +394,29 @@ def open_recording(path: Path | None, live: str | None) -> MissionRecorder | Non
     where += [f"live view on ws://{live.rpartition(':')[0]}:{recorder.live_port} (Foxglove: open connection)"] if live else []
     print(f"usv-runtime: {'; '.join(where)}")
     return recorder
+
+
+class TruthFeed:
+    """The embedded world's truth into a recorder as it is published: a Zenoh session of its own
+    joined to ``endpoint``, subscribed to ``key``; :meth:`close` ends it."""
+
+    def __init__(self, recorder: MissionRecorder, endpoint: str, key: str = DEFAULT_TRUTH_KEY):
+        self.session = open_session([endpoint])
+        self.subscriber = self.session.declare_subscriber(key, self._on_sample)
+        self.recorder = recorder
+
+    def _on_sample(self, sample) -> None:
+        try:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.recorder.put_truth(sample.payload.to_bytes())
+        except Exception:   # never an exception on the Zenoh thread; the end record still has the tracks
+            pass
+
+    def close(self) -> None:
+        try:
+            self.subscriber.undeclare()
+        finally:
+            self.session.close()
 
 
 def close_recording(recorder: MissionRecorder | None) -> None:

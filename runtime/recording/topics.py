@@ -29,7 +29,8 @@ WORLD_RECORD = "/world/record"         # JSON: the world simulator's closest app
 RUNTIME_TOPICS = (FIX, POSE, SCAN, RADAR_IMAGE, SCENE, TRACKS_SCENE, LOG, STATUS, TRACKS, MISSION, SUMMARY)
 """Written by every recording (the radar image only while the avoidance policy steers)."""
 WORLD_TOPICS = (WORLD_OBSTACLES, WORLD_TRUTH, WORLD_RECORD)
-"""Written by the embedded simulator's recording, from the world's record at the end of the run."""
+"""Written by the embedded simulator's recording: the truth live, each sample as the world
+simulator publishes it, and the closest approaches from the world's record at the end."""
 
 _NUMBER = {"type": ["number", "null"]}
 _STRING = {"type": ["string", "null"]}
