@@ -23,6 +23,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from runtime.decide import DecideConfig
 from runtime.embedded import run_embedded
 from runtime.link import LinkConfig, parse_pwm
 from runtime.mission import MissionError, load_mission
@@ -84,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the boat's steering lag in seconds, which the keep-out allows for when it turns the boat "
                          "off a known buoy, --rudder-filter added (default: from the vehicle profile or the "
                          "identified response, 0.8 s until identified)")
+    ap.add_argument("--orbit-trim", type=float, metavar="S",
+                    help="time constant of the orbit's radial trim, the integral of the cross-track error added to "
+                         "the circle policy's d_e, which takes out a steady offset (a boat faster or slower than "
+                         f"the policy was trained at, wind, waves); 0: none (default {DecideConfig.orbit_trim_time_constant_s:g} s)")
     ap.add_argument("--override-timeout", type=float, metavar="S",
                     help="set the vehicle's RC_OVERRIDE_TIME to S seconds at start-up (how long a link cut carries "
                          "the last rudder; ArduRover's default 3 s; the value stays stored on the vehicle). "
@@ -174,6 +179,8 @@ def main(argv=None) -> int:
             raise BadInput("--link-faults and --radar-faults belong to the embedded simulator (no --link); on a "
                            "vehicle link put usv-fault-proxy between the autopilot and the runtime")
         resume = checked_resume(args)
+        if args.orbit_trim is not None and not 0.0 <= args.orbit_trim < float("inf"):
+            raise BadInput(f"--orbit-trim: a time constant in seconds ≥ 0 (0: no trim), got {args.orbit_trim:g}")
         if args.link is not None:
             mavsdk_url(args.link)   # the preflight's MAVSDK client must take it too
     except (BadInput, PolicyFileError, VehicleProfileError, ConnectionStringError) as e:

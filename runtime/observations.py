@@ -68,12 +68,36 @@ def goal_observation(theta_e_rad, d_g_m, yaw_rate_rps):
 
 
 class OrbitProgress:
-    """θ_total bookkeeping for one buoy (a small state machine around :func:`update_orbit_angle`)."""
+    """θ_total bookkeeping for one buoy (a small state machine around :func:`update_orbit_angle`),
+    and the orbit's radial trim (:meth:`update_trim`)."""
 
     def __init__(self, tolerance_m: float = ORBIT_TOLERANCE_M):
         self.tolerance_m = tolerance_m
         self.theta_total_rad = 0.0
         self._bearing_prev_rad: float | None = None
+        self.trim_m = 0.0
+        """Added to d_e in the circle policy's observation: the integral of the cross-track error."""
+        self._trim_t_s: float | None = None
+
+    def update_trim(self, t_s: float, d_e_m: float, time_constant_s: float, limit_m: float,
+                    band_m: float, settled: bool) -> float:
+        """Integral action around the circle policy: trim += d_e·dt / time_constant_s, within ±limit_m.
+
+        The policy was trained at one speed, with no wind and no waves. On a boat that runs
+        faster or is set off, it holds a circle a steady distance off the orbit. The policy is
+        then fed d_e + trim, and the trim grows until the boat's mean cross-track error is zero.
+        The trim integrates only while ``settled`` (the orbit is under way, no avoidance), and
+        d_e clipped to ±band_m. Otherwise it holds its value, so an entry or an avoidance
+        manoeuvre does not wind it up. ``time_constant_s`` 0 turns the trim off."""
+        if time_constant_s <= 0:
+            return self.trim_m
+        t_prev, self._trim_t_s = self._trim_t_s, float(t_s)
+        if t_prev is None or not settled:
+            return self.trim_m
+        dt = min(max(float(t_s) - t_prev, 0.0), 1.0)   # a gap in the ticks is not integrated over
+        error = min(max(float(d_e_m), -band_m), band_m)
+        self.trim_m = float(np.clip(self.trim_m + error * dt / time_constant_s, -limit_m, limit_m))
+        return self.trim_m
 
     def forget_bearing(self) -> None:
         """Start the next Δψ_goal afresh (after a gap in observation): θ_total is kept."""

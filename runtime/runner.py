@@ -204,7 +204,7 @@ class MissionRunner:
         resolved = self.mission.resolve(origin[0], origin[1], boat_xy=(float(x0), float(y0)))
         plan = MissionPlan.from_resolved(resolved)
         image_size = self.policies["avoid"].image_size_px if "avoid" in self.policies else DecideConfig.image_size_px
-        self.step = ControlStep(plan, self.policies, DecideConfig(image_size_px=image_size),
+        self.step = ControlStep(plan, self.policies, DecideConfig(image_size_px=image_size, **st.decide_overrides()),
                                 ControlConfig(period_s=self.period_s, rudder_filter_s=st.rudder_filter_s,
                                               steering_lag_s=st.steering_lag_s, radar_required=self.radar is not None,
                                               identify_steering=st.identify_steering))

@@ -38,6 +38,8 @@ class RunSettings:
     steering_lag_s: float = C.STEERING_LAG_S
     identify_steering: bool = False
     """Identify the boat's steering response in flight and set filter and lag from it."""
+    orbit_trim_s: float | None = None
+    """The orbit's radial trim time constant (``--orbit-trim``); None: the decide unit's default."""
     vehicle: VehicleProfile | None = None
     override_timeout_s: float | None = None
     """Set the vehicle's RC_OVERRIDE_TIME to this at start-up; None: leave it."""
@@ -54,6 +56,10 @@ class RunSettings:
     """Go on when a preflight check fails (warned, not refused)."""
     models_dir: Path | None = None
     """The policy folder the policies were loaded from (named in the preflight's table)."""
+
+    def decide_overrides(self) -> dict:
+        """The :class:`runtime.decide.DecideConfig` fields the flags set."""
+        return {} if self.orbit_trim_s is None else {"orbit_trim_time_constant_s": float(self.orbit_trim_s)}
 
     @classmethod
     def from_args(cls, args, pwm: tuple[int, int, int] | None = None,
@@ -75,6 +81,7 @@ class RunSettings:
             rudder_filter_s=pick(args.rudder_filter, vehicle and vehicle.rudder_filter_s, 0.0),
             steering_lag_s=pick(args.steering_lag, vehicle and vehicle.steering_lag_s, C.STEERING_LAG_S),
             identify_steering=vehicle is None and args.rudder_filter is None and args.steering_lag is None,
+            orbit_trim_s=getattr(args, "orbit_trim", None),
             vehicle=vehicle, override_timeout_s=args.override_timeout, radar_timeout_s=args.radar_timeout,
             connect_timeout_s=args.connect_timeout, position_timeout_s=args.position_timeout,
             arm_timeout_s=args.arm_timeout, link_lost_timeout_s=args.link_lost_timeout,

@@ -98,3 +98,35 @@ def test_local_frame_inverts(x, y, psi, vx, vy, r, xr, yr, tr):
     assert back[3] == pytest.approx(vx, abs=tol) and back[4] == pytest.approx(vy, abs=tol)
     # distances and speeds are preserved by the rotation
     assert math.hypot(m[0], m[1]) == pytest.approx(math.hypot(x - xr, y - yr), rel=1e-5, abs=1e-3)
+
+
+# ------------------------------------------------------------ the orbit's radial trim
+def test_the_radial_trim_integrates_the_cross_track_error_by_hand():
+    progress = ob.OrbitProgress()
+    # 0.1 m outside for 10 s at 5 Hz, time constant 5 s: 0.1 · 10 / 5 = 0.2 m (the first tick only
+    # starts the clock)
+    for k in range(51):
+        trim = progress.update_trim(0.2 * k, 0.1, time_constant_s=5.0, limit_m=0.3, band_m=0.3, settled=True)
+    assert trim == pytest.approx(0.2)
+    # inside the orbit it integrates back down: 0.05 m inside for 4 s → 0.2 − 0.05·4/5 = 0.16 m
+    for k in range(51, 71):
+        trim = progress.update_trim(0.2 * k, -0.05, 5.0, 0.3, 0.3, True)
+    assert trim == pytest.approx(0.16)
+
+
+def test_the_radial_trim_clips_its_error_and_itself_and_holds_when_not_settled():
+    progress = ob.OrbitProgress()
+    progress.update_trim(0.0, 2.0, 5.0, 0.3, 0.3, True)
+    # a 2 m error counts as the band's 0.3 m: one 0.2 s tick adds 0.3 · 0.2 / 5 = 0.012 m
+    assert progress.update_trim(0.2, 2.0, 5.0, 0.3, 0.3, True) == pytest.approx(0.012)
+    # not settled (an entry, an avoidance manoeuvre): the trim holds, whatever the error
+    assert progress.update_trim(0.4, -1.0, 5.0, 0.3, 0.3, False) == pytest.approx(0.012)
+    # and resumes from the tick after, not over the time it held: 0.012 + 0.1 · 0.2 / 5
+    assert progress.update_trim(0.6, 0.1, 5.0, 0.3, 0.3, True) == pytest.approx(0.016)
+    # a 30 s gap in the ticks counts as 1 s at most: + 0.3 · 1 / 5
+    assert progress.update_trim(30.6, 0.5, 5.0, 0.3, 0.3, True) == pytest.approx(0.076)
+    for k in range(200):   # never beyond ±limit
+        trim = progress.update_trim(31.0 + k, 0.5, 5.0, 0.25, 0.3, True)
+    assert trim == pytest.approx(0.25)
+    off = ob.OrbitProgress()
+    assert [off.update_trim(t, 0.4, 0.0, 0.3, 0.3, True) for t in (0.0, 0.2, 0.4)] == [0.0, 0.0, 0.0]

@@ -196,3 +196,40 @@ def test_usv_runtime_refuses_a_bad_vehicle_profile_before_anything_starts(tmp_pa
     proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", "examples/buoys.yaml", "--vehicle",
                            str(bad), "--link", "udpin:127.0.0.1:9"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "yaw_time_constant_s is missing" in proc.stderr
+
+
+def steady_cross_track_m(track, centre, radius_m, band_m=1.5):
+    """d − R from half a lap to two laps after the first sample within ``band_m`` of the orbit
+    (the orbit benchmark's steady window), laps counted as the angle swept about ``centre``."""
+    xy = np.array([(x, y) for _t, x, y, _m in track])
+    e = np.hypot(xy[:, 0] - centre[0], xy[:, 1] - centre[1]) - radius_m
+    i0 = int(np.flatnonzero(np.abs(e) <= band_m)[0])
+    swept = np.unwrap(np.arctan2(xy[i0:, 1] - centre[1], xy[i0:, 0] - centre[0]))
+    swept = np.maximum.accumulate(np.abs(swept - swept[0]))
+    a, b = int(np.flatnonzero(swept >= math.pi)[0]), int(np.flatnonzero(swept >= 4 * math.pi)[0])
+    return e[i0 + a:i0 + b + 1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sense", ["cw", "ccw"])
+def test_the_radial_trim_takes_out_the_offset_of_a_boat_faster_than_the_policy_was_trained_at(sense):
+    """At 2.5 m/s instead of 2.0 the circle policy alone holds a circle about 0.1 m outside the
+    orbit (ArduRover's motorboat did the same, docs/ardurover.md); the trim brings the mean
+    back within 0.05 m. Model figures (our hull, 1 m/s wind)."""
+    from runtime.decide import DecideConfig, MissionPlan
+    from runtime.policy import load_policies
+    from sitl import vessel as V
+    from sitl.closed_loop import fly
+
+    centre = (0.0, 18.0)
+    plan = MissionPlan.of([centre], (0.0, 0.0), laps=3, directions=[sense])
+    fast = V.VesselParams(wind_speed_mps=1.0, wind_direction_rad=0.0).replace(hull_speed_mps=2.5)
+    policies = load_policies()
+    mean = {}
+    for trim_s in (0.0, DecideConfig.orbit_trim_time_constant_s):
+        f = fly(plan, policies, DecideConfig(orbit_trim_time_constant_s=trim_s), params=fast, identify_steering=True,
+                max_time_s=300.0)
+        assert f.completed
+        mean[trim_s] = float(np.mean(steady_cross_track_m(f.track, centre, 5.0)))
+    assert mean[0.0] > 0.08                               # the offset, outside the orbit
+    assert abs(mean[DecideConfig.orbit_trim_time_constant_s]) < 0.05

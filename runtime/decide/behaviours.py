@@ -125,8 +125,8 @@ def orbit(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:
     theta_obs = math.copysign(math.fmod(abs(theta), 2 * math.pi), theta)
     sign = -1.0 if s.mirrored else 1.0
     theta_e = ob.heading_error(sit.course_rad, sit.target_bearing_rad)
-    obs = ob.circle_observation(sign * theta_e, sit.target_distance_m - float(plan.orbit_radius_m[k]),
-                                sign * boat.yaw_rate_rps, sign * theta_obs)
+    d_e = sit.target_distance_m - float(plan.orbit_radius_m[k]) + s.orbit.trim_m   # radial trim (progress.py)
+    obs = ob.circle_observation(sign * theta_e, d_e, sign * boat.yaw_rate_rps, sign * theta_obs)
     return Proposal("circle", {"obs": obs[None]}, f"circle buoy {plan.buoy_ids[k]}", rudder_sign=sign)
 
 

@@ -121,6 +121,15 @@ class DecideConfig:
     which eq. 11 resets on leaving it, is no progress)."""
     reapproach_distance_m: float = 10.0
     """The re-approach point lies this far outside the orbit, on the boat's side of the buoy."""
+    orbit_trim_time_constant_s: float = 5.0
+    """The orbit's radial trim (:meth:`runtime.observations.OrbitProgress.update_trim`): the
+    integral's time constant, a third of a lap of R = 5 m at 2 m/s (0: no trim) …"""
+    orbit_trim_limit_m: float = 0.3
+    """… its largest size …"""
+    orbit_trim_band_m: float = 0.3
+    """… the error it integrates is clipped to this …"""
+    orbit_trim_after_rad: float = math.pi / 2
+    """… and once this much of the lap is flown (the entry has settled)."""
     circle_sense: str | None = None
     """``cw``/``ccw``: the sense the circle policy flies when free to choose (its evaluation,
     :attr:`runtime.policy.OnnxPolicy.orbit_sense`; the control step fills it in). A buoy

@@ -44,7 +44,11 @@ def update_inspection(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat
         return
     k = s.buoy_index
     bearing, d = ob.goal_bearing(boat.x_m, boat.y_m, *plan.buoy_xy[k])
-    s.orbit.update(float(bearing), float(d - plan.orbit_radius_m[k]))
+    d_e = float(d - plan.orbit_radius_m[k])
+    s.orbit.update(float(bearing), d_e)
+    s.orbit.update_trim(boat.t_s, d_e, cfg.orbit_trim_time_constant_s, cfg.orbit_trim_limit_m, cfg.orbit_trim_band_m,
+                        settled=not (s.entering or s.avoiding or s.reapproach_xy is not None)
+                        and abs(s.orbit.theta_total_rad) >= cfg.orbit_trim_after_rad)
     watch_off_band(s, plan, cfg, boat, float(bearing), float(d), events)
     wanted = plan.direction(k)
     theta = s.orbit.theta_total_rad

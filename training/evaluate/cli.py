@@ -27,7 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     modules = list(EVALUATORS)
     p = argparse.ArgumentParser(prog="usv-eval", description="Evaluate trained policies (paper §4.2): navigation "
                                 "against the LOS baseline (Table 3), avoidance per COLREGs encounter.")
-    p.add_argument("module", choices=modules + ["all"], help="module to evaluate")
+    p.add_argument("module", choices=modules + ["all", "encounters"],
+                   help="module to evaluate; encounters: the scenario library's traffic in closed loop, avoidance "
+                   "on tracks against the range trigger (usv-eval encounters --help)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--checkpoint", type=Path, help="checkpoint of the one module evaluated")
     g.add_argument("--checkpoints", type=Path,
@@ -148,6 +150,10 @@ def write_results(path: Path | None, result: dict) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv_list = sys.argv[1:] if argv is None else list(argv)
+    if argv_list[:1] == ["encounters"]:   # the closed loop on ONNX policies, not checkpoints
+        from sitl.encounter_evaluation import main as encounters
+        return encounters(argv_list[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     argv_list = sys.argv[1:] if argv is None else list(argv)

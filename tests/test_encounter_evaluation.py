@@ -1,0 +1,100 @@
+"""The encounter evaluation's judge (sitl/encounter_evaluation.py, ``usv-eval encounters``) on
+flights built by hand, where each figure is worked out from the geometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime.decide import DecideConfig
+from sitl.closed_loop import Flight
+from sitl.encounter_evaluation import judge, main
+from sitl.scenario_library import Case
+
+DT = 0.2
+
+
+def own_track(turn_at_s=None, turn_rate_rps=0.0, t_end_s=20.0):
+    """North at 2 m/s from (0, 0); from ``turn_at_s`` on, turning at ``turn_rate_rps`` (ENU: + is to port)."""
+    out, x, y, psi = [], 0.0, 0.0, math.pi / 2
+    for k in range(int(t_end_s / DT) + 1):
+        t = k * DT
+        out.append((t, x, y, "goal"))
+        if turn_at_s is not None and t >= turn_at_s:
+            psi += turn_rate_rps * DT
+        x, y = x + 2.0 * math.cos(psi) * DT, y + 2.0 * math.sin(psi) * DT
+    return out
+
+
+def vessel_track(start_xy, velocity_xy, t_end_s=20.0):
+    return [(k * DT, start_xy[0] + velocity_xy[0] * k * DT, start_xy[1] + velocity_xy[1] * k * DT)
+            for k in range(int(t_end_s / DT) + 1)]
+
+
+def flight(track, vessels, starts, closest):
+    return Flight(True, track[-1][0], {"B1": 10.0}, min(closest.values()), 0, 0,
+                  events=[(t, "goal -> avoid: a danger") for t in starts], track=track,
+                  vessel_tracks=vessels, closest_by_vessel_m=closest)
+
+
+def case(*obstacles):
+    return Case("hand", "by hand", "one_buoy", tuple(obstacles))
+
+
+def test_a_head_on_vessel_avoided_to_starboard_is_necessary_and_compliant():
+    # the vessel 40 m ahead, coming south at 1 m/s: closing at 3 m/s, CPA 0 in 13.3 s at t = 0;
+    # avoidance at t = 2 s (TCPA 12.7 s < 15 s horizon), then a turn to starboard (course decreasing)
+    own = own_track(turn_at_s=2.0, turn_rate_rps=-0.3)
+    ves = {"O1": vessel_track((0.0, 40.0), (0.0, -1.0))}
+    row = judge(flight(own, ves, [2.0], {"O1": 5.0}), case({"id": "O1", "encounter": "head_on", "behaviour": "hold"}),
+                DecideConfig())
+    assert row["unnecessary"] == 0 and not row["collision"]
+    assert row["vessels"]["O1"] == {"compliant": True, "closest_m": 5.0, "encounter": "head_on", "behaviour": "hold"}
+
+
+def test_a_turn_to_port_for_a_head_on_vessel_is_not_compliant_and_a_contact_is_a_collision():
+    own = own_track(turn_at_s=2.0, turn_rate_rps=+0.3)
+    ves = {"O1": vessel_track((0.0, 40.0), (0.0, -1.0))}
+    row = judge(flight(own, ves, [2.0], {"O1": 0.4}), case({"id": "O1", "encounter": "head_on", "behaviour": "ignore"}),
+                DecideConfig())
+    assert row["collision"] and row["closest_vessel_m"] == 0.4 and not row["vessels"]["O1"]["compliant"]
+
+
+def test_avoidance_for_a_vessel_whose_true_cpa_is_safe_is_unnecessary():
+    # 10 m abeam to the east on a parallel course: the CPA is 10 m, above the safe 4 m
+    own = own_track()
+    ves = {"O1": vessel_track((10.0, 20.0), (0.0, -1.0))}
+    row = judge(flight(own, ves, [1.0, 3.0], {"O1": 9.0}),
+                case({"id": "O1", "encounter": "head_on", "behaviour": "hold"}), DecideConfig())
+    assert row["avoidance_starts"] == 2 and row["unnecessary"] == 2
+    # the path: 2 m/s for 20 s
+    assert row["path_m"] == pytest.approx(40.0)
+
+
+def test_a_stand_on_vessel_acting_early_is_not_compliant_but_at_the_last_moment_it_is():
+    # a vessel from port crossing: from (-26, 26) east at 2 m/s meets us at (0, 26) at t = 13 s.
+    # Acting at t = 2 s (TCPA 11 s > 3.5 s): early, against rule 17(a). At t = 10 s (TCPA 3 s):
+    # rule 17(b), and the turn is to starboard
+    ves = {"O1": vessel_track((-26.0, 26.0), (2.0, 0.0))}
+    spec = {"id": "O1", "encounter": "left_crossing", "behaviour": "ignore"}
+    early = judge(flight(own_track(2.0, -0.3), ves, [2.0], {"O1": 3.0}), case(spec), DecideConfig())
+    late = judge(flight(own_track(10.0, -0.3), ves, [10.0], {"O1": 2.0}), case(spec), DecideConfig())
+    assert not early["vessels"]["O1"]["compliant"] and late["vessels"]["O1"]["compliant"]
+    assert early["unnecessary"] == late["unnecessary"] == 0
+
+
+def test_usv_eval_encounters_flies_a_library_case_with_both_triggers(capsys):
+    assert main(["--cases", "head_on_leaving_buoy"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| head_on_leaving_buoy |")]
+    assert [r.split(" | ")[1] for r in rows] == ["range", "tracks"]
+    assert "| head_on | give_way | 1 |" in out
+
+
+def test_usv_eval_encounters_refuses_an_unknown_case_or_trigger(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--cases", "no_such_case"])
+    assert e.value.code == 2 and "unknown case" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--triggers", "sonar"])
+    assert "is not range or tracks" in capsys.readouterr().err
