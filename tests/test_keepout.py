@@ -215,7 +215,7 @@ def test_the_keep_out_holds_through_blind_spells_and_clutter(policies):
     plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
     size = policies["avoid"].image_size_px
     spec = "dropout=0.2,freeze=0.01+2,nan=0.01+1.5,spurious=0.005+0.3,beams=100+720,seed={}"
-    seeds = (10, 28)     # two of the 60 seeds where the unchecked policy touched a buoy
+    seeds = (28, 29)     # the two of seeds 0–59 where the unchecked policy touches a buoy
     for seed in seeds:
         faults = RadarFaults.parse(spec.format(seed))
         unchecked = fly(plan, policies, DecideConfig(image_size_px=size, keep_out=False, avoid_trigger="range"),
