@@ -95,3 +95,33 @@ def test_the_encounter_and_tracking_benches_run_on_one_library_case(capsys):
     assert "| head_on_give_way | range |" in out and "| head_on_give_way | tracks |" in out
     assert load_bench("tracking").main(["--cases", "head_on_give_way", "--radar-faults", ""]) == 0
     assert "| clean radar |" in capsys.readouterr().out
+
+
+def test_sitl_encounters_reads_a_runs_log_and_world_record_as_the_judge_expects():
+    """bench_sitl_encounters turns the runtime's log and the world's record into the closed
+    loop's Flight: a hand-made run of a head-on vessel avoided to starboard, 5 m off."""
+    import math
+
+    from runtime.decide import DecideConfig
+    from sitl.encounter_evaluation import judge
+    from sitl.scenario_library import Case
+
+    bench = load_bench("sitl_encounters")
+    records, psi, x, y = [], math.pi / 2, 0.0, 0.0
+    for k in range(101):   # north at 2 m/s, a starboard turn from t = 2 s
+        t = 0.2 * k
+        records.append({"t": t, "x": x, "y": y, "heading": psi, "module": "avoid" if t >= 2.0 else "goal"})
+        psi -= 0.3 * 0.2 if t >= 2.0 else 0.0
+        x, y = x + 0.4 * math.cos(psi), y + 0.4 * math.sin(psi)
+    records.insert(11, {"t": 2.0, "event": "goal -> avoid: approaching obstacle at 9.0 m"})
+    records.append({"t": 20.0, "event": "home reached"})
+    world = {"obstacles": [{"id": "O1", "track": [[0.2 * k, 0.0, 40.0 - 0.2 * k] for k in range(101)],
+                            "closest_approach": {"surface_m": 5.0}}],
+             "buoys": [{"id": "B1", "closest_approach": {"surface_m": 12.0}}]}
+    flight = bench.as_flight(0, records, world)
+    assert flight.completed and flight.mission_time_s == pytest.approx(20.0)
+    assert flight.closest_by_vessel_m == {"O1": 5.0} and flight.closest_buoy_m == {"B1": 12.0}
+    row = judge(flight, Case("hand", "by hand", "one_buoy", ({"id": "O1", "encounter": "head_on"},)), DecideConfig())
+    assert row["avoidance_starts"] == 1 and row["unnecessary"] == 0 and not row["collision"]
+    assert row["vessels"]["O1"]["compliant"]
+    assert not bench.as_flight(3, records, world).completed   # a non-zero exit is not a completed mission
