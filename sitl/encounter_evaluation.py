@@ -106,7 +106,8 @@ def judge(flight, case, cfg: DecideConfig) -> dict:
             "collision": bool(closest and min(closest) < C.SAFETY_RADIUS_M),
             "closest_vessel_m": min(closest) if closest else None,
             "closest_buoy_m": min(flight.closest_buoy_m.values()),
-            "avoidance_starts": len(starts), "unnecessary": unnecessary, "vessels": per_vessel}
+            "avoidance_starts": len(starts), "unnecessary": unnecessary, "vessels": per_vessel,
+            "stand_offs": sum(e.startswith("standing off buoy") for _t, e in flight.events)}
 
 
 def main(argv=None, prog: str = "usv-eval encounters") -> int:
@@ -155,12 +156,14 @@ def _collisions(vessels) -> int:
 
 def table(results: list[dict], triggers: list[str]) -> str:
     out = ["| case | trigger | completed | collision | closest vessel (m) | avoidance starts | unnecessary "
-           "| compliant vessels | time lost (s) | distance lost (m) |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "| stand-offs | compliant vessels | time lost (s) | distance lost (m) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         v = r["vessels"].values()
         cv = "—" if r["closest_vessel_m"] is None else f"{r['closest_vessel_m']:.2f}"
         out.append(f"| {r['case']} | {r['trigger']} | {'yes' if r['completed'] else 'NO'} | "
                    f"{'**yes**' if r['collision'] else 'no'} | {cv} | {r['avoidance_starts']} | {r['unnecessary']} | "
+                   f"{r.get('stand_offs', 0)} | "
                    f"{sum(x['compliant'] for x in v)}/{len(v)} | {r['time_lost_s']:+.1f} | {r['distance_lost_m']:+.1f} |")
     out += ["", "| trigger | encounter | vessels | compliant | collisions |", "|---|---|---|---|---|"]
     for trig in triggers:

@@ -171,15 +171,20 @@ def main(argv=None) -> int:
                 print(f"usv-sim-world: cannot write the record {args.record}: {exc}", file=sys.stderr)
         for s, handler in previous.items():
             signal.signal(s, handler)
-        for pub in (publisher, truth_publisher):
-            if pub is not None:
-                try:
-                    pub.undeclare()
-                except Exception:
-                    pass
+        _undeclare(publisher, truth_publisher)
         if link is not None:
             link.close()
         session.close()
+
+
+def _undeclare(*publishers) -> None:
+    """Undeclare the Zenoh publishers that were declared (a closing session may refuse)."""
+    for pub in publishers:
+        if pub is not None:
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
 
 
 if __name__ == "__main__":

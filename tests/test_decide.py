@@ -118,16 +118,22 @@ def test_obstacle_appearing_mid_orbit_triggers_avoidance_and_orbit_resumes():
     b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
     cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, []))
     assert cmd.module == "avoid"
-    # it runs on past the boat: once its track opens, back to circling the same buoy
-    for k in range(8, 20):
+    # it runs on past the boat: once its track opens, avoidance ends; the boat stands off while the
+    # vessel is still inside the orbit (runtime/decide/stand_off.py), then circles the same buoy
+    events, modules = [], []
+    for k in range(8, 60):
         t += 0.2
         b = orbit_boat(t, (0.0, 50.0), 5.0, omega)
         obstacle = start - 3.0 * ahead * (k * 0.2)
         cmd = u.update(b, scan_at(t, (b.x_m, b.y_m), b.heading_rad, [(*obstacle, 0.75)]))
-        if cmd.module != "avoid":
+        events += cmd.events
+        modules.append(cmd.module)
+        if cmd.module == "circle":
             break
     assert cmd.module == "circle" and cmd.buoy_index == 0
-    assert any("tracks clear" in e for e in cmd.events)
+    assert any("tracks clear" in e for e in events)
+    assert set(modules[:-1]) <= {"avoid", "goal", "hold"}
+    assert ("goal" in modules or "hold" in modules) == (u.state.stand_offs == 1)
     assert cmd.theta_total_rad > theta_before  # still in the band: the count went on
 
 

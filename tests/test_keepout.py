@@ -186,14 +186,15 @@ def policies():
 
 @pytest.mark.slow
 def test_a_head_on_vessel_met_in_a_clockwise_orbit_no_longer_puts_the_boat_on_the_buoy(policies):
-    """The hazard exists with the policy unchecked (so this test can fail), and the keep-out
-    removes it, over a sweep of spawn times across the orbit."""
+    """The hazard exists with the policy unchecked (no keep-out, no stand-off: so this test can
+    fail), and the keep-out removes it, over a sweep of spawn times across the orbit."""
     from sitl.closed_loop import Encounter, fly
     plan = MissionPlan.of([(0.0, 60.0), (50.0, 90.0)], (0.0, 0.0))
     size = policies["avoid"].image_size_px
     unchecked, shipped = [], []
     for t_s in (27.0, 31.0, 35.0, 39.0):
-        for way, cfg in ((unchecked, DecideConfig(image_size_px=size, keep_out=False, avoid_mirror=False)),
+        for way, cfg in ((unchecked, DecideConfig(image_size_px=size, keep_out=False, avoid_mirror=False,
+                                                  stand_off=False)),
                          (shipped, DecideConfig(image_size_px=size))):
             f = fly(plan, policies, cfg, encounter=Encounter(t_s, "head_on"))
             assert f.completed

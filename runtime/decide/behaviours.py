@@ -4,13 +4,15 @@ training, and why) or None to let the next one bid. The unit takes the first bid
 (:class:`runtime.decide.unit.DecideAndEncode`); the keep-out constraint stands apart
 (:mod:`runtime.decide.keep_out`).
 
-1. :func:`avoidance` — the avoidance policy on the §3.4 local frame and radar image.
-2. :func:`departure` — the circle policy round the buoy just inspected, while the next
+1. :func:`stand_off` — off the orbit and stopped, while traffic crosses it; during an
+   avoidance manoeuvre only when its own course opens from every vessel.
+2. :func:`avoidance` — the avoidance policy on the §3.4 local frame and radar image.
+3. :func:`departure` — the circle policy round the buoy just inspected, while the next
    target lies beyond it.
-3. :func:`reapproach` — the goal policy to a point outside the orbit, after a lap off the band.
-4. :func:`orbit_entry` — the goal policy to the tangent entry of a ``cw``/``ccw`` orbit.
-5. :func:`orbit` — the circle policy round the target buoy on its §3.2.3 state.
-6. :func:`return_home` — the goal policy home on its §3.2.3 state.
+4. :func:`reapproach` — the goal policy to a point outside the orbit, after a lap off the band.
+5. :func:`orbit_entry` — the goal policy to the tangent entry of a ``cw``/``ccw`` orbit.
+6. :func:`orbit` — the circle policy round the target buoy on its §3.2.3 state.
+7. :func:`return_home` — the goal policy home on its §3.2.3 state.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime import observations as ob
+from runtime.decide import stand_off as so
 from runtime.decide.detection import RadarPicture
 from runtime.decide.geometry import orbit_entry_point
 from runtime.decide.plan import CIRCLE, HOLD, BoatState, DecideConfig, MissionPlan, Proposal
@@ -72,6 +75,48 @@ def avoidance(s: DecideState, sit: Situation, events: list[str]) -> Proposal | N
         image, motion = np.ascontiguousarray(image[:, ::-1]), ob.mirror_local_motion(motion)
     return Proposal("avoid", {"radar_image": image[None, None], "motion": motion[None]},
                     f"approaching obstacle at {radar.min_range_m:.1f} m", rudder_sign=-1.0 if s.avoid_mirrored else 1.0)
+
+
+def stand_off(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:
+    """Off the orbit to the stand-off point while a tracked vessel crosses it, stopped there;
+    back to the buoy once none does (:mod:`runtime.decide.stand_off`). Only near the buoy
+    being circled."""
+    if not sit.cfg.stand_off or s.phase != CIRCLE:
+        s.stand_off_xy = None
+        return None
+    plan, boat, k, cfg = sit.plan, sit.boat, s.buoy_index, sit.cfg
+    centre, radius = plan.buoy_xy[k], float(plan.orbit_radius_m[k])
+    near = sit.target_distance_m < radius + cfg.stand_off_distance_m + so.HOLD_WITHIN_M
+    crossing = so.crossing_tracks(sit.radar.tracks, centre, radius, cfg) if near or s.stand_off_xy is not None else []
+    if crossing:
+        s.stand_off_clear_since = None
+        moving = so.moving_vessels(sit.radar.tracks)   # the point keeps clear of every one of them
+        if s.stand_off_xy is None or so.clearance_m(s.stand_off_xy, moving) < cfg.safe_cpa_m + so.CLEAR_MARGIN_M:
+            first = s.stand_off_xy is None
+            s.stand_offs += first
+            s.stand_off_xy = so.stand_off_point((boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps), centre, radius,
+                                                moving, cfg)
+            where = f"({s.stand_off_xy[0]:.1f}, {s.stand_off_xy[1]:.1f})"
+            events.append(f"standing off buoy {plan.buoy_ids[k]} at {where}: "
+                          f"{', '.join(sorted(t.track_id for t in crossing))} crossing its orbit" if first else
+                          f"stand-off point of buoy {plan.buoy_ids[k]} moved to {where}: clear of "
+                          f"{', '.join(sorted(t.track_id for t in moving))}")
+    elif s.stand_off_xy is not None:
+        if s.stand_off_clear_since is None:
+            s.stand_off_clear_since = boat.t_s
+        if boat.t_s - s.stand_off_clear_since >= so.CLEAR_FOR_S:
+            s.stand_off_xy, s.stand_off_clear_since = None, None
+            events.append(f"orbit of buoy {plan.buoy_ids[k]} clear: back to it")
+    if s.stand_off_xy is None:
+        return None
+    if s.avoiding and not so.course_is_clear((boat.x_m, boat.y_m), s.stand_off_xy, max(math.hypot(boat.vx_mps,
+                                             boat.vy_mps), 1.0), sit.radar.tracks, cfg):
+        return None   # the avoidance policy steers
+    x, y = s.stand_off_xy
+    if math.hypot(boat.x_m - x, boat.y_m - y) < so.HOLD_WITHIN_M:
+        why = f"stopped at the stand-off point of buoy {plan.buoy_ids[k]}: traffic crossing its orbit"
+        return Proposal(HOLD, {}, why, safety_stop=why)
+    return _goal_to(sit, s.stand_off_xy, f"to the stand-off point of buoy {plan.buoy_ids[k]}")
 
 
 def departure(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:
@@ -137,5 +182,5 @@ def return_home(s: DecideState, sit: Situation, events: list[str]) -> Proposal |
     return Proposal("goal", {"obs": obs[None]}, "return home")
 
 
-BEHAVIOURS = (avoidance, departure, reapproach, orbit_entry, orbit, return_home)
+BEHAVIOURS = (stand_off, avoidance, departure, reapproach, orbit_entry, orbit, return_home)
 """In priority order: the first that bids steers."""

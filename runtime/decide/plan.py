@@ -130,6 +130,14 @@ class DecideConfig:
     """… the error it integrates is clipped to this …"""
     orbit_trim_after_rad: float = math.pi / 2
     """… and once this much of the lap is flown (the entry has settled)."""
+    stand_off: bool = True
+    """Leave the orbit and stop while a tracked vessel crosses it (:mod:`runtime.decide.stand_off`) …"""
+    stand_off_horizon_s: float = 20.0
+    """… when its straight track comes within the orbit radius + stand_off_margin_m of the buoy
+    within this many seconds …"""
+    stand_off_margin_m: float = 2.0
+    stand_off_distance_m: float = 6.0
+    """… waiting at most this far outside the orbit."""
     circle_sense: str | None = None
     """``cw``/``ccw``: the sense the circle policy flies when free to choose (its evaluation,
     :attr:`runtime.policy.OnnxPolicy.orbit_sense`; the control step fills it in). A buoy

@@ -45,6 +45,11 @@ class DecideState:
     mirror_flips: int = 0
     preferred_sense: str | None = None
     """The sense the unmirrored circle policy flies: known from its evaluation, or once seen."""
+    # ---- standing off an orbit that traffic crosses (runtime.decide.stand_off)
+    stand_off_xy: np.ndarray | None = None
+    """Where the boat waits while a tracked vessel crosses the orbit; None: not standing off."""
+    stand_off_clear_since: float | None = None
+    stand_offs: int = 0
     # ---- avoidance (§3.4)
     avoiding: bool = False
     reference: tuple[float, float, float] = (0.0, 0.0, math.pi / 2)

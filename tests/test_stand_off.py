@@ -1,0 +1,76 @@
+"""Standing off an orbit that traffic crosses (runtime/decide/stand_off.py): the geometry by hand,
+and the scenario library's overtaken vessel crossing the orbit in closed loop (model figures)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from runtime.decide import DecideConfig
+from runtime.decide import stand_off as so
+from runtime.tracking.tracker import TargetTrack
+
+
+def track(x, y, vx, vy, status="confirmed", buoy_index=None, track_id="T1"):
+    return TargetTrack(track_id, status, x, y, vx, vy, math.hypot(x, y), math.atan2(y, x), math.inf, math.inf,
+                       5.0, 0.0, 0.3, buoy_index)
+
+
+def test_the_distance_from_a_point_to_a_straight_track_over_a_horizon_by_hand():
+    # from (−10, 3) east at 1 m/s: abeam of the origin at t = 10 s, 3 m off
+    assert so.path_distance_m((0, 0), (-10, 3), (1, 0), 20.0) == pytest.approx(3.0)
+    # a 5 s horizon ends at (−5, 3): √34
+    assert so.path_distance_m((0, 0), (-10, 3), (1, 0), 5.0) == pytest.approx(math.sqrt(34))
+    # opening: the present distance
+    assert so.path_distance_m((0, 0), (-10, 3), (-1, 0), 20.0) == pytest.approx(math.sqrt(109))
+
+
+def test_only_moving_confirmed_vessels_whose_track_meets_the_orbit_soon_are_crossing():
+    cfg = DecideConfig()   # 20 s ahead, the orbit radius + 2 m
+    through = track(-15, 1, 1, 0)                       # reaches 7 m of the centre in ~8 s
+    wide = track(-15, 10, 1, 0, track_id="T2")          # passes 10 m off
+    later = track(-40, 1, 1, 0, track_id="T3")          # 7 m of the centre only after 33 s
+    slow = track(-8, 1, 0.2, 0, track_id="T4")          # a buoy's shadow, a vessel at rest
+    tentative = track(-15, 1, 1, 0, status="tentative", track_id="T5")
+    buoy = track(-15, 1, 1, 0, buoy_index=0, track_id="B1")
+    got = so.crossing_tracks([through, wide, later, slow, tentative, buoy], (0.0, 0.0), 5.0, cfg)
+    assert [t.track_id for t in got] == ["T1"]
+
+
+def test_the_stand_off_point_is_where_the_boat_stops_if_that_is_clear_else_the_nearest_clear_ring_point():
+    cfg = DecideConfig()   # clear: the safe CPA 4 m + 1 m from every crossing track
+    crossing = [track(-20, 0, 1, 0)]                     # along y = 0, east, through the buoy
+    # the boat 6 m south, east at 2 m/s: it comes to rest 3 m on, at (3, −6), 6 m off the track
+    assert np.allclose(so.stand_off_point((0, -6), (2, 0), (0, 0), 5.0, crossing, cfg), (3, -6))
+    # 4.5 m south: at rest at (3, −4.5), too close. Ring points on 7, 9 and 11 m every 15°: the
+    # nearest with |y| ≥ 5 is on the 7 m ring at −60°, (3.50, −6.06), 1.64 m from (3, −4.5)
+    got = so.stand_off_point((0, -4.5), (2, 0), (0, 0), 5.0, crossing, cfg)
+    assert np.allclose(got, (7 * math.cos(math.radians(-60)), 7 * math.sin(math.radians(-60))))
+
+
+def test_the_stand_off_course_is_clear_only_when_it_opens_from_every_vessel():
+    cfg = DecideConfig()
+    vessel = [track(0, 5, 0, -1)]                         # 5 m north, coming south at 1 m/s
+    assert so.course_is_clear((0, 0), (0, -10), 2.0, vessel, cfg)       # going south faster: opening
+    assert not so.course_is_clear((0, 0), (0, 10), 2.0, vessel, cfg)    # towards it: CPA 0 in 1.7 s
+    assert not so.course_is_clear((0, 0), (0, 1), 2.0, vessel, cfg)     # at rest there: it comes on
+    assert so.course_is_clear((0, 0), (0, 10), 2.0, [track(8, 5, 0, 1)], cfg)   # 8 m abeam, opening
+
+
+@pytest.mark.slow
+def test_an_overtaken_vessel_crossing_the_orbit_is_waited_for_off_the_orbit():
+    """The library's overtaking case: the vessel the boat overtakes on its way holds its course
+    across B1's orbit. The boat stands off until it has crossed, then inspects B1 (model figures)."""
+    from runtime.policy import load_policies
+    from sitl.closed_loop import fly
+    from sitl.scenario_library import case_plan, case_traffic, get_case
+
+    policies = load_policies()
+    case = get_case("overtaking_hold")
+    cfg = DecideConfig(image_size_px=policies["avoid"].image_size_px)
+    flight = fly(case_plan("overtaking_hold"), policies, cfg, traffic=case_traffic("overtaking_hold"),
+                 max_time_s=case.max_time_s)
+    assert flight.completed
+    assert any(e.startswith("standing off buoy B1") for _t, e in flight.events)
+    assert any(e.startswith("orbit of buoy B1 clear") for _t, e in flight.events)
+    assert min(v for v in flight.closest_by_vessel_m.values() if v is not None) > 4.0
