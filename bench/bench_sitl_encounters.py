@@ -3,7 +3,8 @@ command (avoidance on radar target tracks), judged by the world simulator's trut
 same judge as the closed loop (:func:`sitl.encounter_evaluation.judge`).
 
 Per case: ArduRover SITL (motorboat, its own free instance, speed-up 5), ``usv-sim-world``
-playing the case's traffic on SERIAL1 and ``usv-runtime`` on SERIAL0. Both fly the case's
+playing the case's traffic on SERIAL1 (its world starting when the boat makes way, as in the
+closed loop) and ``usv-runtime`` on SERIAL0. Both fly the case's
 mission with an origin at SITL's start position, so that they place it alike. Prints exit code,
 collision, closest vessel and buoy, avoidance starts, unnecessary manoeuvres and compliant
 vessels per case, then the totals.
@@ -38,6 +39,10 @@ from sitl.closed_loop import Flight  # noqa: E402
 from sitl.encounter_evaluation import judge  # noqa: E402
 from sitl.scenario_library import case_names, get_case, write_case  # noqa: E402
 
+START_ON_WAY_MPS = 1.0
+"""The world starts when the boat first makes this speed (``usv-sim-world --start-on-way``): the
+closed loop's boat starts under way, while on SITL the runtime takes half a minute to check,
+arm and set off, and a constant vessel would otherwise have passed, or run into the boat at rest."""
 WALL_TIMEOUT_S = 420.0
 """A case that has not ended by then is stopped (the runtime gets SIGINT and holds the boat)."""
 
@@ -55,7 +60,8 @@ def fly_case(name: str, work: Path, waves: bool) -> tuple[int, list[dict], dict]
     with ArduRoverSitl(speedup=5, workdir=work / "sitl", params={"SIM_WAVE_ENABLE": int(waves)}) as sitl:
         with open(work / "world.log", "w") as world_log, open(work / "runtime.log", "w") as runtime_log:
             world = subprocess.Popen([sys.executable, "-m", "sitl.world_sim", "--scenario", str(scenario), "--link",
-                                      sitl.serial1, "--zenoh-listen", zenoh, "--record", str(record), "--quiet"],
+                                      sitl.serial1, "--zenoh-listen", zenoh, "--record", str(record),
+                                      "--start-on-way", str(START_ON_WAY_MPS), "--quiet"],
                                      stdout=world_log, stderr=subprocess.STDOUT, preexec_fn=die_with_parent())
             try:
                 runtime = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--link",
@@ -107,7 +113,7 @@ def main(argv=None) -> int:
         ap.error(str(e))
     cfg, rows, t0 = DecideConfig(), [], time.monotonic()
     print("| case | exit | completed | collision | closest vessel (m) | closest buoy (m) | avoidance starts | "
-          "unnecessary | compliant vessels |\n|---|---|---|---|---|---|---|---|---|", flush=True)
+          "unnecessary | stand-offs | compliant vessels |\n|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for n, case in cases.items():
         work = Path(tempfile.mkdtemp(prefix=f"usv-sitl-enc-{n}-"))
         code, records, world = fly_case(n, work, args.waves)
@@ -117,7 +123,7 @@ def main(argv=None) -> int:
         v = row["vessels"].values()
         cv = "—" if row["closest_vessel_m"] is None else f"{row['closest_vessel_m']:.2f}"
         print(f"| {n} | {code} | {'yes' if row['completed'] else 'NO'} | {'**yes**' if row['collision'] else 'no'} | "
-              f"{cv} | {row['closest_buoy_m']:.2f} | {row['avoidance_starts']} | {row['unnecessary']} | "
+              f"{cv} | {row['closest_buoy_m']:.2f} | {row['avoidance_starts']} | {row['unnecessary']} | {row['stand_offs']} | "
               f"{sum(x['compliant'] for x in v)}/{len(v)} |", flush=True)
         print(f"  ({time.monotonic() - t0:.0f} s; files in {work})", file=sys.stderr, flush=True)
     n_col = sum(r["collision"] for r in rows)

@@ -49,8 +49,13 @@ class WorldSim:
 
     def __init__(self, scenario: Scenario, link: VehicleLink, publisher, *, duration_s: float | None = None,
                  quiet: bool = False, out=print, err=None, clock=time.monotonic,
-                 radar_faults: RadarFaults | None = None, truth_publisher=None):
+                 radar_faults: RadarFaults | None = None, truth_publisher=None,
+                 start_on_way_mps: float | None = None):
         self.scenario = scenario
+        self.start_on_way_mps = start_on_way_mps
+        """The world waits, its vessels at their start positions, until the boat first makes this
+        speed over ground, and starts then; None: it runs from the vehicle's first position."""
+        self.way_made = start_on_way_mps is None
         self.truth_publisher = truth_publisher
         """Where each scan's truth goes (``put(bytes)``, JSON :meth:`World.truth_sample`), or None."""
         self.radar_faults = RadarFaultModel(radar_faults, scenario.radar.range_m) if radar_faults and radar_faults.any \
@@ -199,8 +204,15 @@ class WorldSim:
         return self.duration_s is None or world_time - world.start_time_s < self.duration_s - 1e-9
 
     def _tick(self, t_vehicle: float) -> None:
-        world = self.world
         pose = self._pose_at(t_vehicle)
+        if not self.way_made and pose is not None and math.hypot(pose.vx_mps, pose.vy_mps) >= self.start_on_way_mps:
+            self.way_made = True
+            next_k = self.next_k
+            self.begin(self.origin, self.origin_source, t_vehicle)
+            self.next_k = next_k   # this scan is being published now
+            self.say(t_vehicle, f"the boat makes way ({math.hypot(pose.vx_mps, pose.vy_mps):.1f} m/s): the world "
+                                "starts")
+        world = self.world
         if pose is None:
             self.skipped_stale += 1
             if not self.stale_warned:
@@ -214,8 +226,9 @@ class WorldSim:
         t_world = t_vehicle + self.clock_offset_s
         if world.t_s is not None and t_world < world.t_s:
             return
-        for event in world.advance(t_world, pose):
-            self.say(event.t_s, event.message)
+        if self.way_made:   # else the world waits for the boat, its vessels at their start positions
+            for event in world.advance(t_world, pose):
+                self.say(event.t_s, event.message)
         if self.truth_publisher is not None:
             self.truth_publisher.put(json.dumps(world.truth_sample(), separators=(",", ":")).encode())
         rc = self.scenario.radar

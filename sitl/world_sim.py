@@ -88,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--radar-faults", default="", metavar="SPEC",
                     help="inject radar faults, e.g. dropout=0.2,freeze=0.01+2,nan=0.01+1,spurious=0.01+1,beams=60+720 "
                          "(see sitl/radar_faults.py)")
+    ap.add_argument("--start-on-way", type=float, metavar="MPS",
+                    help="the world waits, its vessels at their start positions, until the boat first makes MPS m/s "
+                         "over ground, as the closed loop's boat starts under way (default: it runs from the vehicle's "
+                         "first position)")
     ap.add_argument("--record", type=Path, help="write tracks, trigger times and closest approaches here (JSON)")
     ap.add_argument("--duration", type=float, metavar="S",
                     help="stop after S seconds of vehicle time (default: the scenario's duration_s, else run until "
@@ -144,7 +148,7 @@ def main(argv=None) -> int:
         link = VehicleLink(args.link, LinkConfig(source_system=SOURCE_SYSTEM, telemetry_rate_hz=telemetry_hz))
         sim = WorldSim(scenario, link, publisher, duration_s=args.duration, quiet=args.quiet,
                        out=lambda text: print(text, flush=True), radar_faults=radar_faults,
-                       truth_publisher=truth_publisher)
+                       truth_publisher=truth_publisher, start_on_way_mps=args.start_on_way)
         try:
             sim.start(args.connect_timeout, args.position_timeout)
         except LinkError as exc:

@@ -398,3 +398,28 @@ def test_shell_clock_grid_stale_poses_and_reboot():
     link.set(0.9)
     sim.step()
     assert len(pub) == n and any("heartbeat lost" in w for w in warnings)
+
+
+def test_start_on_way_starts_the_world_when_the_boat_makes_way():
+    """--start-on-way 1: a constant vessel (from 20 m east, west at 1 m/s) stays at its start
+    while the boat lies at rest, and sets off, from its start, once the boat makes 1 m/s."""
+    from sitl.world_sim import WorldSim
+    link, pub = FakeLink(), ListPublisher()
+    scenario = parse_scenario({"buoys": [{"id": "B1", "position": {"x": 0, "y": 50}}],
+                               "obstacles": [{"id": "V1", "start": {"x": 20, "y": 0}, "course_deg": 270,
+                                              "speed_mps": 1.0}]}, "t.yaml")
+    sim = WorldSim(scenario, link, pub, out=lambda s: None, start_on_way_mps=1.0)
+    sim.begin(ORIGIN, "test", 10.0)
+    for ms in range(10_000, 20_000, 100):          # 10 s at rest
+        link.set(ms / 1000.0)
+        sim.step()
+    assert sim.world.obstacle("V1").xy[0] == pytest.approx(20.0)   # never moved: the world restarts
+    link.telemetry.vy_mps = 2.0                     # under way
+    for ms in range(20_000, 25_000, 100):
+        link.set(ms / 1000.0)
+        sim.step()
+    # started at the first scan under way (20.0 s); at the last, 24.9 s, it is 4.9 m on
+    assert sim.world.start_time_s == pytest.approx(20.0)
+    assert sim.world.obstacle("V1").xy[0] == pytest.approx(20.0 - 4.9, abs=1e-6)
+    stamps = [round(s.stamp_s, 6) for s in pub]
+    assert stamps == sorted(set(stamps))           # no scan twice
