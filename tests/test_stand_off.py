@@ -74,3 +74,30 @@ def test_an_overtaken_vessel_crossing_the_orbit_is_waited_for_off_the_orbit():
     assert any(e.startswith("standing off buoy B1") for _t, e in flight.events)
     assert any(e.startswith("orbit of buoy B1 clear") for _t, e in flight.events)
     assert min(v for v in flight.closest_by_vessel_m.values() if v is not None) > 4.0
+
+
+# ------------------------------------------------------------ rule 17(b): when a stand-on vessel acts
+def stand_on_assessment(range_m, tcpa_s, cpa_m=0.5):
+    from runtime.decide.encounters import Assessment
+    from runtime.tracking.colregs import STAND_ON
+    t = TargetTrack("T1", "confirmed", 0.0, -range_m, 0.0, 1.0, range_m, -math.pi / 2, cpa_m, tcpa_s, 5.0, 0.0, 0.3)
+    return Assessment(t, "overtaken", STAND_ON, True)
+
+
+@pytest.mark.parametrize("range_m, tcpa_s, acts", [
+    (20.0, 10.0, False),   # far and early: stand on, the overtaking vessel keeps clear (rule 13)
+    (10.0, 3.0, True),     # TCPA below 3.5 s: act (17(b))
+    (5.5, 5.5, True),      # a vessel from astern closing at 1 m/s: inside 6 m, act though TCPA is 5.5 s
+    (6.5, 6.5, False),
+])
+def test_a_stand_on_vessel_acts_when_the_danger_is_close_in_time_or_in_range(range_m, tcpa_s, acts):
+    from runtime.decide.encounters import avoidance_start
+    from runtime.decide.plan import BoatState
+    from runtime.decide.state import DecideState
+    from runtime.radar_image import RadarImageEncoder
+
+    s, events = DecideState(RadarImageEncoder(64)), []
+    boat = BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0)
+    got = avoidance_start(s, DecideConfig(), boat, [stand_on_assessment(range_m, tcpa_s)], False, events)
+    assert (got is not None) == acts
+    assert any(e.startswith("standing on for T1") for e in events) == (not acts)

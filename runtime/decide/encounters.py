@@ -15,7 +15,8 @@ give way             (head-on, crossing from starboard, overtaking, a stationary
 stand on             (crossing from port, being overtaken) the mission module keeps course
                      and speed while the give-way vessel acts; avoidance starts only when the
                      danger remains with TCPA below :attr:`DecideConfig.stand_on_act_tcpa_s`
-                     (rule 17(b)), and is then never flown mirrored (a turn to port, 17(c))
+                     or range below :attr:`DecideConfig.stand_on_act_range_m` (rule 17(b)),
+                     and is then never flown mirrored (a turn to port, 17(c))
 imminent             a confirmed track, or an untracked return on two scans in a row, inside
                      :attr:`DecideConfig.imminent_range_m` and closing: avoidance at once
 end                  every vessel track (coasting ones too) is safe or opening — on the
@@ -107,7 +108,7 @@ def avoidance_start(s: DecideState, cfg: DecideConfig, boat: BoatState, assessme
         return min(imminent, key=lambda a: a.track.range_m)
     dangers = sorted((a for a in assessments if a.danger), key=lambda a: a.track.tcpa_s)
     for a in dangers:
-        if a.role != STAND_ON or a.track.tcpa_s < cfg.stand_on_act_tcpa_s:
+        if a.role != STAND_ON or a.track.tcpa_s < cfg.stand_on_act_tcpa_s or a.track.range_m < cfg.stand_on_act_range_m:
             return a
         if a.track.track_id not in s.standing_on:
             s.standing_on.add(a.track.track_id)

@@ -100,7 +100,10 @@ class DecideConfig:
     release_cpa_margin_m: float = 0.5
     """Avoidance ends only when every track passes at least safe_cpa_m plus this (or opens)."""
     stand_on_act_tcpa_s: float = 3.5
-    """Stand-on vessel (rule 17(b)): act when a danger remains this close in time."""
+    """Stand-on vessel (rule 17(b)): act when a danger remains this close in time …"""
+    stand_on_act_range_m: float = 6.0
+    """… or this close in range: a vessel overtaking from astern closes slowly (1 m/s), and TCPA
+    3.5 s alone finds it 3.5 m off, too close to turn clear."""
     avoid_horizon_steps: int = 100
     """The avoidance training episode's length: a longer manoeuvre re-locks its reference."""
     static_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
