@@ -233,3 +233,19 @@ def test_the_radial_trim_takes_out_the_offset_of_a_boat_faster_than_the_policy_w
         mean[trim_s] = float(np.mean(steady_cross_track_m(f.track, centre, 5.0)))
     assert mean[0.0] > 0.08                               # the offset, outside the orbit
     assert abs(mean[DecideConfig.orbit_trim_time_constant_s]) < 0.05
+
+
+def test_orbit_trim_flag_reaches_the_decide_unit_and_refuses_a_negative_time_constant():
+    import subprocess
+    import sys
+
+    from runtime.app import build_parser
+    from runtime.settings import RunSettings
+
+    args = build_parser().parse_args(["--mission", "examples/buoys.yaml", "--orbit-trim", "0"])
+    assert RunSettings.from_args(args).decide_overrides() == {"orbit_trim_time_constant_s": 0.0}
+    args = build_parser().parse_args(["--mission", "examples/buoys.yaml"])
+    assert RunSettings.from_args(args).decide_overrides() == {}
+    proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", "examples/buoys.yaml", "--orbit-trim",
+                           "-1", "--link", "udpin:127.0.0.1:9"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--orbit-trim: a time constant in seconds ≥ 0" in proc.stderr
