@@ -214,7 +214,7 @@ def steady_cross_track_m(track, centre, radius_m, band_m=1.5):
 @pytest.mark.parametrize("sense", ["cw", "ccw"])
 def test_the_radial_trim_takes_out_the_offset_of_a_boat_faster_than_the_policy_was_trained_at(sense):
     """At 2.5 m/s instead of 2.0 the circle policy alone holds a circle about 0.1 m outside the
-    orbit (ArduRover's motorboat did the same, docs/ardurover.md); the trim brings the mean
+    orbit (ArduRover's motorboat did the same, docs/vehicle.md); the trim brings the mean
     back within 0.05 m. Model figures (our hull, 1 m/s wind)."""
     from runtime.decide import DecideConfig, MissionPlan
     from runtime.policy import load_policies
