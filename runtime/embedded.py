@@ -219,7 +219,10 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     runner_box = {}
     truth = None
     try:
-        truth = TruthFeed(recorder, sim.zenoh_endpoint)   # the world's truth, live
+        try:   # the world's truth, live; without it the recording takes it from the world's record
+            truth = TruthFeed(recorder, sim.zenoh_endpoint)
+        except Exception as e:   # zenoh's own errors: a recording never stops the mission
+            print(f"usv-runtime: warning: the world's truth is not recorded live ({e})", file=sys.stderr)
         code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box,
                    recorder=recorder)
     finally:

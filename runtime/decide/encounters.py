@@ -108,7 +108,8 @@ def avoidance_start(s: DecideState, cfg: DecideConfig, boat: BoatState, assessme
         return min(imminent, key=lambda a: a.track.range_m)
     dangers = sorted((a for a in assessments if a.danger), key=lambda a: a.track.tcpa_s)
     for a in dangers:
-        if a.role != STAND_ON or a.track.tcpa_s < cfg.stand_on_act_tcpa_s or a.track.range_m < cfg.stand_on_act_range_m:
+        if a.role != STAND_ON or a.track.tcpa_s < cfg.stand_on_act_tcpa_s \
+                or a.track.range_m < cfg.stand_on_act_range_m:
             return a
         if a.track.track_id not in s.standing_on:
             s.standing_on.add(a.track.track_id)

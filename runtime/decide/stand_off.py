@@ -13,11 +13,15 @@ crossing                          a confirmed vessel track, moving at ≥ 0.3 m/
                                   track over the next ``stand_off_horizon_s`` (20 s) passes the
                                   buoy's centre closer than the orbit radius +
                                   ``stand_off_margin_m`` (2 m), or is that close now
-stand-off point                   on a circle ``stand_off_distance_m`` (6 m) outside the orbit,
-                                  the one of 24 whose least distance to every crossing track
-                                  over the next 40 s is largest (nearest the boat on a tie
-                                  within 0.5 m); chosen once, when the stand-off starts
+stand-off point                   the nearest candidate that every moving vessel's track passes
+                                  by the safe CPA + 1 m over the next 40 s (the farthest from
+                                  them when none does). Candidates: where the boat comes to
+                                  rest if it stops now, and 24 points on each of three rings
+                                  2 m to ``stand_off_distance_m`` (6 m) outside the orbit.
+                                  Chosen again when a vessel's track comes too near it
 hold                              within 3 m of the point: throttle neutral, rudder amidships
+avoidance                         during an avoidance manoeuvre the stand-off steers only when
+                                  its course to the point opens from every vessel
 end                               no crossing track for 2 s: back to the buoy (the lap restarts,
                                   as after any excursion off the band, eq. 11)
 ================================  ===========================================================
@@ -52,17 +56,17 @@ def path_distance_m(point_xy, track_xy, velocity_xy, horizon_s: float) -> float:
     """Least distance between a fixed point and a track moving straight at ``velocity_xy`` over
     the next ``horizon_s`` seconds (the present distance when the track is opening)."""
     p = np.asarray(track_xy, dtype=float) - np.asarray(point_xy, dtype=float)
-    v = np.asarray(velocity_xy, dtype=float)
-    v2 = float(v @ v)
-    t = 0.0 if v2 == 0.0 else min(max(-float(p @ v) / v2, 0.0), horizon_s)
-    return float(math.hypot(*(p + v * t)))
+    cpa, tcpa = closest_point_of_approach(p, velocity_xy)
+    if tcpa <= horizon_s:
+        return cpa
+    return float(math.hypot(*(p + np.asarray(velocity_xy, dtype=float) * horizon_s)))
 
 
 def crossing_tracks(tracks, centre_xy, radius_m: float, cfg: DecideConfig) -> list:
     """The confirmed vessel tracks about to cross (or crossing) the orbit of ``radius_m`` round
     ``centre_xy``."""
-    return [t for t in tracks if t.is_vessel and t.confirmed and t.speed_mps >= MIN_SPEED_MPS
-            and path_distance_m(centre_xy, (t.x_m, t.y_m), (t.vx_mps, t.vy_mps), cfg.stand_off_horizon_s)
+    return [t for t in moving_vessels(tracks)
+            if path_distance_m(centre_xy, (t.x_m, t.y_m), (t.vx_mps, t.vy_mps), cfg.stand_off_horizon_s)
             < radius_m + cfg.stand_off_margin_m]
 
 
