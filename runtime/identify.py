@@ -100,7 +100,9 @@ class SteeringIdentifier:
     """Online identification during a mission: one sample per control tick while a
     navigation module steers; an estimate once the rudder has moved enough to tell.
     ``dead_zone``: the vehicle's steering dead zone as a fraction of the full rudder (a rudder
-    inside it does not act, and counts as none)."""
+    inside it does not act, and counts as none). ``settle_s``: the rudder must have moved enough
+    this long before the newest tick, so that the boat's answer to it is in the data (a fit
+    taken as a turn begins sees the rudder and not yet the yaw rate, and reads any lag)."""
 
     PLAUSIBLE_K = (0.05, 2.0)
     """/(m·rad): a fit outside is the closed loop fooling the regression (a policy whose rudder
@@ -108,8 +110,10 @@ class SteeringIdentifier:
     PLAUSIBLE_T_S = (0.0, 2.0)
 
     def __init__(self, period_s: float, min_samples: int = 50, min_rudder_std_rad: float = 0.05,
-                 min_speed_mps: float = 0.5, min_r_squared: float = 0.8, dead_zone: float = 0.0):
+                 min_speed_mps: float = 0.5, min_r_squared: float = 0.8, dead_zone: float = 0.0,
+                 settle_s: float = 2.0):
         self.period_s, self.dead_zone = period_s, dead_zone
+        self.settle_ticks = int(math.ceil(settle_s / period_s - 1e-9))
         self.min_samples, self.min_rudder_std_rad = min_samples, min_rudder_std_rad
         self.min_speed_mps, self.min_r_squared = min_speed_mps, min_r_squared
         self._run: list[tuple[float, float, float]] = []
@@ -132,16 +136,17 @@ class SteeringIdentifier:
         self._run = []
 
     def estimate(self) -> NomotoFit | None:
-        """The fit over every unbroken run so far, once there is enough, it explains the yaw
-        rate (R² ≥ ``min_r_squared``) and its K and T are a boat's; else None (ask again later,
-        with more ticks)."""
+        """The fit over every unbroken run so far, once there is enough, the rudder moved enough
+        ``settle_s`` before the newest tick, the fit explains the yaw rate (R² ≥ ``min_r_squared``)
+        and its K and T are a boat's; else None (ask again later, with more ticks)."""
         runs = self._runs + ([self._run] if len(self._run) >= 3 else [])
         n = sum(len(run) - 1 for run in runs)
         if n < self.min_samples:
             return None
         rudder = np.concatenate([np.asarray(run)[:-1, 2] for run in runs])
-        if float(np.std(rudder)) < self.min_rudder_std_rad:
-            return None
+        settled = rudder[:rudder.size - self.settle_ticks]
+        if settled.size < 2 or float(np.std(settled)) < self.min_rudder_std_rad:
+            return None            # not enough rudder, or too recent to have been answered yet
         fit = fit_runs(self.period_s, [(np.asarray(run)[:, 0], np.asarray(run)[:, 1] * np.asarray(run)[:, 2])
                                        for run in runs])
         plausible = (self.PLAUSIBLE_K[0] <= fit.rudder_gain_per_m <= self.PLAUSIBLE_K[1]

@@ -41,6 +41,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from runtime.conventions import wrap_angle
+from runtime.tracking import closest_point_of_approach
 
 BEHAVIOURS = ("hold", "give_way", "late", "ignore")
 """The behaviours a scenario's ``behaviour:`` key and :data:`PRESETS` know."""
@@ -174,26 +175,6 @@ class TrafficState:
         return TrafficState(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
-def cpa_tcpa(offset_xy, relative_velocity_xy) -> tuple[np.ndarray, np.ndarray]:
-    """Closest point of approach of two vessels holding their velocities: (CPA m, TCPA s).
-
-    ``offset_xy`` (…, 2): one vessel from the other; ``relative_velocity_xy`` the same
-    difference of velocities. TCPA = −p·w / |w|² (negative: the closest approach is past);
-    CPA = |p + w·TCPA|. Without relative motion TCPA is 0 and CPA the present range."""
-    p, w = np.asarray(offset_xy, float), np.asarray(relative_velocity_xy, float)
-    ww = np.sum(w * w, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tcpa = np.where(ww > 1e-12, -np.sum(p * w, axis=-1) / ww, 0.0)
-    return np.linalg.norm(p + w * tcpa[..., None], axis=-1), tcpa
-
-
-def future_cpa_m(offset_xy, relative_velocity_xy) -> np.ndarray:
-    """The closest approach from now on: the CPA, or the present range once it is past."""
-    p, w = np.asarray(offset_xy, float), np.asarray(relative_velocity_xy, float)
-    _, tcpa = cpa_tcpa(p, w)
-    return np.linalg.norm(p + w * np.maximum(tcpa, 0.0)[..., None], axis=-1)
-
-
 def encounter_role(vessel_xy, course_rad, own_xy, own_velocity_xy) -> np.ndarray:
     """The vessel's role towards the own ship, from its own point of view (COLREGs). Arrays
     broadcast together: positions and the own ship's velocity over ground (…, 2), course (…).
@@ -237,7 +218,7 @@ def _manoeuvre(offset_xy, own_v, course_rad, speed_mps, b: BehaviourArrays):
                              (speed_mps * b.slow_speed_fraction)[..., None]], axis=-1)
     courses = course_rad[..., None] - turns
     v = np.stack([speeds * np.cos(courses), speeds * np.sin(courses)], axis=-1)
-    cpa = future_cpa_m(offset_xy[..., None, :], v - own_v[..., None, :])
+    cpa, _ = closest_point_of_approach(offset_xy[..., None, :], v - own_v[..., None, :])
     enough = cpa >= b.safe_cpa_m[..., None]
     pick = np.where(enough.any(axis=-1), np.argmax(enough, axis=-1), np.argmax(cpa, axis=-1))
     take = lambda a: np.take_along_axis(a, pick[..., None], axis=-1)[..., 0]  # noqa: E731
@@ -269,7 +250,7 @@ def steer(state: TrafficState, b: BehaviourArrays, vessel_xy, own_xy, own_veloci
     own = np.asarray(own_xy, float).reshape(-1, 1, 2)
     own_v = np.broadcast_to(np.asarray(own_velocity_xy, float).reshape(-1, 1, 2), xy.shape)
     offset = xy - own
-    cpa, tcpa = cpa_tcpa(offset, state.velocity_xy - own_v)
+    cpa, tcpa = closest_point_of_approach(offset, state.velocity_xy - own_v)
     distance = np.linalg.norm(offset, axis=-1)
     risk = (tcpa > 0.0) & (cpa < b.safe_cpa_m) & (tcpa <= b.assess_tcpa_s) & (distance <= b.assess_range_m)
     role = np.where((state.role == NO_ROLE) & risk, encounter_role(xy, state.course_rad, own, own_v), state.role)
@@ -277,7 +258,7 @@ def steer(state: TrafficState, b: BehaviourArrays, vessel_xy, own_xy, own_veloci
              & (tcpa <= b.action_tcpa_s) & (distance <= b.action_range_m))
     nominal_v = np.stack([state.nominal_speed_mps * np.cos(state.nominal_course_rad),
                           state.nominal_speed_mps * np.sin(state.nominal_course_rad)], axis=-1)
-    clear = future_cpa_m(offset, nominal_v - own_v) >= b.safe_cpa_m + b.clear_margin_m
+    clear = closest_point_of_approach(offset, nominal_v - own_v)[0] >= b.safe_cpa_m + b.clear_margin_m
     resume = state.manoeuvring & clear
     target_course = np.where(resume, state.nominal_course_rad, state.target_course_rad)
     target_speed = np.where(resume, state.nominal_speed_mps, state.target_speed_mps)

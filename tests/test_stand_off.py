@@ -101,3 +101,24 @@ def test_a_stand_on_vessel_acts_when_the_danger_is_close_in_time_or_in_range(ran
     got = avoidance_start(s, DecideConfig(), boat, [stand_on_assessment(range_m, tcpa_s)], False, events)
     assert (got is not None) == acts
     assert any(e.startswith("standing on for T1") for e in events) == (not acts)
+
+
+def test_a_stand_off_point_astern_is_reached_turning_away_from_the_nearest_vessel():
+    # heading north: a vessel 5 m to the west lies to port, so the turn is to starboard, and
+    # the other way round; with no vessel, to starboard (rule 8)
+    assert so.turn_away((0, 0), math.pi / 2, [track(-5, 0, 0, 1)]) == -1.0
+    assert so.turn_away((0, 0), math.pi / 2, [track(5, 0, 0, 1), track(-9, 0, 0, 1, track_id="T2")]) == 1.0
+    assert so.turn_away((0, 0), math.pi / 2, []) == -1.0
+
+
+def test_the_goal_policy_sees_a_point_astern_on_the_side_it_must_turn_to():
+    from runtime.decide.behaviours import Situation, _goal_to
+    from runtime.decide.plan import BoatState
+    boat = BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0)        # heading north at 2 m/s
+    sit = Situation(None, DecideConfig(), boat, None, math.pi / 2, None, 0.0, 0.0)
+    theta_e = lambda point, sign: float(_goal_to(sit, point, "", sign).inputs["obs"][0, 0])  # noqa: E731
+    # (−1, −10): 174° to port (θ_e = 90° − (−95.7°) wrapped = −174.3°)
+    assert theta_e((-1, -10), 0.0) == pytest.approx(math.radians(-174.29), abs=1e-3)
+    assert theta_e((-1, -10), 1.0) == pytest.approx(math.radians(-174.29), abs=1e-3)   # port: its way already
+    assert theta_e((-1, -10), -1.0) == pytest.approx(math.pi - 0.01)                   # starboard: the long way
+    assert theta_e((-5, 1), -1.0) == pytest.approx(math.radians(-78.69), abs=1e-3)     # within 90°: untouched

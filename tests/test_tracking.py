@@ -42,6 +42,17 @@ def test_no_relative_motion_never_closes():
     assert cpa == pytest.approx(5.0) and tcpa == math.inf
 
 
+def test_cpa_of_arrays_is_the_cpa_of_each_pair():
+    # the four cases above at once, as (2, 2) arrays against the scalar answers by hand
+    rel = np.array([[[3.0, 20.0], [10.0, -10.0]], [[0.0, 5.0], [3.0, 4.0]]])
+    vel = np.array([[[0.0, -3.0], [0.0, 1.0]], [[0.0, 1.0], [0.0, 0.0]]])
+    cpa, tcpa = closest_point_of_approach(rel, vel)
+    assert cpa.shape == tcpa.shape == (2, 2)
+    assert cpa == pytest.approx(np.array([[3.0, 10.0], [5.0, 5.0]]))
+    assert tcpa[0] == pytest.approx([20.0 / 3.0, 10.0]) and tcpa[1, 0] == pytest.approx(-5.0)
+    assert tcpa[1, 1] == math.inf
+
+
 # --------------------------------------------------------------------------- detections
 def cast(own_xy, heading, centres, radii, n_beams=360):
     centres = np.asarray(centres, float).reshape(1, -1, 2)

@@ -7,6 +7,7 @@ import pathlib
 import numpy as np
 import pytest
 
+from runtime.tracking import closest_point_of_approach
 from sitl import traffic as T
 from sitl.scenario import load_scenario, parse_scenario
 from sitl.world_truth import OwnPose, World
@@ -44,15 +45,6 @@ def min_distance(rows):
 
 
 # ------------------------------------------------------------------ geometry
-def test_cpa_and_tcpa_by_hand():
-    cpa, tcpa = T.cpa_tcpa([0.0, 10.0], [1.0, -1.0])      # TCPA = -p·w/|w|² = 10/2; CPA = |(5, 5)|
-    assert tcpa == pytest.approx(5.0) and cpa == pytest.approx(math.sqrt(50.0))
-    cpa, tcpa = T.cpa_tcpa([0.0, 10.0], [0.0, 1.0])       # opening: the closest approach is past
-    assert tcpa == pytest.approx(-10.0) and cpa == pytest.approx(0.0)
-    assert T.future_cpa_m([0.0, 10.0], [0.0, 1.0]) == pytest.approx(10.0)
-    assert T.cpa_tcpa([3.0, 4.0], [0.0, 0.0]) == (pytest.approx(5.0), 0.0)
-
-
 def test_roles_from_the_vessels_point_of_view():
     own, north = np.zeros(2), OWN_V
     east, west, south = 0.0, math.pi, -math.pi / 2
@@ -72,7 +64,7 @@ def test_give_way_in_a_port_crossing_turns_to_starboard_by_the_set_angle_when_tc
     the CPA |p × w| / |w| = 8.07 m, beyond the 4 m safe distance. Past and clear, it resumes."""
     b = T.PRESETS["give_way"]
     rows = run("give_way", collision_start([1.0, 0.0], 60.0), [1.0, 0.0], turn_rate_rps=math.inf)
-    tcpa = [float(T.cpa_tcpa(xy - own, s.velocity_xy[0, 0] - OWN_V)[1]) for _, xy, s, own in rows]
+    tcpa = [float(closest_point_of_approach(xy - own, s.velocity_xy[0, 0] - OWN_V)[1]) for _, xy, s, own in rows]
     first = next(k for k, t in enumerate(tcpa) if t <= b.action_tcpa_s)
     assert all(np.array_equal(s.velocity_xy[0, 0], [1.0, 0.0]) for _, _, s, _ in rows[:first + 1])
     turned = rows[first + 1][2]
@@ -82,7 +74,7 @@ def test_give_way_in_a_port_crossing_turns_to_starboard_by_the_set_angle_when_tc
     by_hand = abs(p[0] * w[1] - p[1] * w[0]) / np.linalg.norm(w)
     assert by_hand == pytest.approx(8.07, abs=0.01) and by_hand > b.safe_cpa_m
     _, xy, _, own = rows[first + 1]
-    cpa_then = float(T.cpa_tcpa(xy - own, turned.velocity_xy[0, 0] - OWN_V)[0])
+    cpa_then = float(closest_point_of_approach(xy - own, turned.velocity_xy[0, 0] - OWN_V)[0])
     assert cpa_then == pytest.approx(by_hand, abs=0.1)           # TCPA crossed 20 s within one step
     # it resumes its course once that course passes safe_cpa_m + clear_margin_m clear: the pass
     assert min_distance(rows) == pytest.approx(b.safe_cpa_m + b.clear_margin_m, abs=0.1)
@@ -154,7 +146,7 @@ def test_late_gives_way_only_at_its_short_tcpa():
     rows = run("late", collision_start([1.0, 0.0], 60.0), [1.0, 0.0], turn_rate_rps=math.inf)
     k = next(i for i, (_, _, s, _) in enumerate(rows) if s.manoeuvring[0, 0])
     _, xy, before, own = rows[k - 1]
-    tcpa = float(T.cpa_tcpa(xy - own, before.velocity_xy[0, 0] - OWN_V)[1])
+    tcpa = float(closest_point_of_approach(xy - own, before.velocity_xy[0, 0] - OWN_V)[1])
     assert late.action_tcpa_s - 2 * DT < tcpa <= late.action_tcpa_s + DT
     assert min_distance(rows) < T.PRESETS["give_way"].safe_cpa_m      # too late to open the CPA fully
     assert min_distance(rows) > min_distance(run("ignore", collision_start([1.0, 0.0], 60.0), [1.0, 0.0]))

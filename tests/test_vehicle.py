@@ -77,6 +77,31 @@ def test_the_online_identifier_waits_for_enough_rudder_and_joins_runs_across_gap
     assert fit.yaw_time_constant_s == pytest.approx(0.4, abs=0.05)
 
 
+def test_the_identifier_waits_until_the_boat_has_answered_the_rudder():
+    """A straight run from rest, then a hard turn begins: the first ticks of it show the
+    rudder but hardly the yaw rate (here one tick of transport delay, as ArduRover's). Fitted
+    then, the yaw lag is anyone's guess (0.8 s below for a boat of 0.05 s + 0.2 s delay); the
+    identifier waits until the turn is settle_s old."""
+    rng = np.random.default_rng(1)
+
+    def flown(turn_ticks, **kw):
+        n = 49 + turn_ticks
+        rudder = np.concatenate([0.02 * np.sin(np.arange(49) * 0.3), np.full(turn_ticks, -1.0)])
+        speed = np.linspace(0.6, 2.0, n)
+        r = first_order_response(0.75, 0.05, speed, np.concatenate([[0.0], rudder[:-1]]), 0.2)
+        ident = SteeringIdentifier(0.2, **kw)
+        for k in range(n):
+            ident.add(0.2 * k, r[k] + rng.normal(0.0, 0.003), speed[k], rudder[k])
+        return ident.estimate()
+
+    hasty = flown(5, settle_s=0.0)
+    assert hasty is not None and hasty.yaw_time_constant_s >= 0.6      # taken as the turn begins
+    assert flown(5) is None and flown(10) is None                     # 1 s and 2 s of the turn: wait
+    fit = flown(15)                                                    # 3 s: the delay reads as lag
+    assert fit.rudder_gain_per_m == pytest.approx(0.75, rel=0.1)
+    assert 0.2 <= fit.yaw_time_constant_s <= 0.45
+
+
 def test_a_dead_zone_is_allowed_for_or_it_hides_the_boat():
     """ArduRover ignores steering within RCn_DZ (30 µs of 500: 6 %) of trim: small rudders do
     nothing. Fed the rudder commanded, an identifier that knows the dead zone recovers K and T;

@@ -45,10 +45,16 @@ class Situation:
     target_distance_m: float
 
 
-def _goal_to(sit: Situation, point_xy, reason: str) -> Proposal:
+def _goal_to(sit: Situation, point_xy, reason: str, turn_sign: float = 0.0) -> Proposal:
+    """The goal policy to ``point_xy``. ``turn_sign`` +1 (port) or −1 (starboard): a point more
+    than 90° off the course is reached turning that way, the long way round if need be (the
+    policy sees it just short of dead astern on that side); 0: the policy's own way."""
     b = sit.boat
     bearing, dist = ob.goal_bearing(b.x_m, b.y_m, point_xy[0], point_xy[1])
-    obs = ob.goal_observation(ob.heading_error(sit.course_rad, bearing), dist, b.yaw_rate_rps)
+    theta_e = ob.heading_error(sit.course_rad, bearing)   # + : the point lies to starboard
+    if turn_sign and abs(theta_e) > math.pi / 2 and theta_e * turn_sign > 0:
+        theta_e = -turn_sign * (math.pi - 0.01)
+    obs = ob.goal_observation(theta_e, dist, b.yaw_rate_rps)
     return Proposal("goal", {"obs": obs[None]}, reason)
 
 
@@ -116,7 +122,8 @@ def stand_off(s: DecideState, sit: Situation, events: list[str]) -> Proposal | N
     if math.hypot(boat.x_m - x, boat.y_m - y) < so.HOLD_WITHIN_M:
         why = f"stopped at the stand-off point of buoy {plan.buoy_ids[k]}: traffic crossing its orbit"
         return Proposal(HOLD, {}, why, safety_stop=why)
-    return _goal_to(sit, s.stand_off_xy, f"to the stand-off point of buoy {plan.buoy_ids[k]}")
+    return _goal_to(sit, s.stand_off_xy, f"to the stand-off point of buoy {plan.buoy_ids[k]}",
+                    so.turn_away((boat.x_m, boat.y_m), sit.course_rad, so.moving_vessels(sit.radar.tracks)))
 
 
 def departure(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:

@@ -43,12 +43,15 @@ def orbit_entry_point(boat_xy, centre_xy, radius_m: float, direction: str):
 
 def course_after_lag(boat: BoatState, lag_s: float) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """(position, velocity over ground) of the boat after ``lag_s`` at its present speed and
-    yaw rate (a circular arc), then as it is now: the two courses the keep-out checks."""
-    p, v = (boat.x_m, boat.y_m), (boat.vx_mps, boat.vy_mps)
-    speed, r = math.hypot(*v), boat.yaw_rate_rps
+    yaw rate (a circular arc), then as it is now: the two courses the keep-out checks. The
+    velocity points along :func:`runtime.observations.course_over_ground` (the heading while
+    the boat is slower than it takes for the course to mean where it goes)."""
+    p, r = (boat.x_m, boat.y_m), boat.yaw_rate_rps
+    speed = math.hypot(boat.vx_mps, boat.vy_mps)
+    c0 = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
+    v = (speed * math.cos(c0), speed * math.sin(c0))
     if lag_s <= 0.0 or speed < 1e-9:
         return [(p, v)]
-    c0 = math.atan2(v[1], v[0])
     c1 = c0 + r * lag_s
     if abs(r) < 1e-6:
         dx, dy = speed * lag_s * math.cos(c0), speed * lag_s * math.sin(c0)

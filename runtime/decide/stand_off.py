@@ -19,6 +19,8 @@ stand-off point                   the nearest candidate that every moving vessel
                                   rest if it stops now, and 24 points on each of three rings
                                   2 m to ``stand_off_distance_m`` (6 m) outside the orbit.
                                   Chosen again when a vessel's track comes too near it
+on the way                        the goal policy; a point more than 90° off the course is
+                                  reached by a turn away from the nearest vessel
 hold                              within 3 m of the point: throttle neutral, rudder amidships
 avoidance                         during an avoidance manoeuvre the stand-off steers only when
                                   its course to the point opens from every vessel
@@ -95,6 +97,17 @@ def stand_off_point(boat_xy, boat_v_xy, centre_xy, radius_m: float, crossing, cf
 def moving_vessels(tracks) -> list:
     """The confirmed vessel tracks that move (:data:`MIN_SPEED_MPS` or faster)."""
     return [t for t in tracks if t.is_vessel and t.confirmed and t.speed_mps >= MIN_SPEED_MPS]
+
+
+def turn_away(boat_xy, course_rad: float, vessels) -> float:
+    """The way to turn for a stand-off point astern: +1 (port) when the nearest of ``vessels``
+    lies to starboard of the course, else −1 (starboard, rule 8's preference, also with none)."""
+    if not vessels:
+        return -1.0
+    near = min(vessels, key=lambda t: math.hypot(t.x_m - boat_xy[0], t.y_m - boat_xy[1]))
+    rel_x, rel_y = near.x_m - boat_xy[0], near.y_m - boat_xy[1]
+    to_port = math.cos(course_rad) * rel_y - math.sin(course_rad) * rel_x > 0.0
+    return -1.0 if to_port else 1.0
 
 
 def course_is_clear(boat_xy, point_xy, speed_mps: float, tracks, cfg: DecideConfig) -> bool:

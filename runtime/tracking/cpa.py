@@ -16,18 +16,22 @@ STILL_MPS = 1e-6
 """Relative speeds below this count as no relative motion (the distance never changes)."""
 
 
-def closest_point_of_approach(rel_xy, rel_v_xy) -> tuple[float, float]:
+def closest_point_of_approach(rel_xy, rel_v_xy):
     """(CPA m, TCPA s) of a target at ``rel_xy`` (m) moving at ``rel_v_xy`` (m/s), both relative
     to the own ship. TCPA < 0: the closest point is past (opening), and the CPA is then the
-    present distance. No relative motion: (present distance, +inf)."""
+    present distance. No relative motion: (present distance, +inf). Arrays (…, 2) give arrays
+    (…) of both, broadcast together; a single pair of vectors gives two floats."""
     p = np.asarray(rel_xy, dtype=float)
     v = np.asarray(rel_v_xy, dtype=float)
-    v2 = float(v @ v)
-    if v2 < STILL_MPS ** 2:
-        return float(math.hypot(*p)), math.inf
-    tcpa = -float(p @ v) / v2
-    closest = p + v * max(tcpa, 0.0)
-    return float(math.hypot(*closest)), tcpa
+    v2 = np.sum(v * v, axis=-1)
+    still = v2 < STILL_MPS ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tcpa = np.where(still, math.inf, -np.sum(p * v, axis=-1) / np.where(still, 1.0, v2))
+    ahead = np.where(still, 0.0, np.maximum(tcpa, 0.0))
+    cpa = np.linalg.norm(p + v * ahead[..., None], axis=-1)
+    if np.ndim(cpa) == 0:
+        return float(cpa), float(tcpa)
+    return cpa, tcpa
 
 
 def range_rate_mps(rel_xy, rel_v_xy) -> float:
