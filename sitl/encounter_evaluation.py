@@ -15,14 +15,24 @@ Judged from the world's truth, not from what the runtime believed:
 * **unnecessary manoeuvre**: an avoidance start while every vessel's true CPA with the own
   ship (both straight on at their velocities then, centres) was at least the safe 4 m, or
   its TCPA more than 15 s away or past;
-* **compliance**, per vessel of a give-way encounter (head-on, crossing from starboard,
-  overtaking; rules 13–16): no collision, and every avoidance manoeuvre flown for it starts
-  to starboard (course decreasing over its first 2 s); per vessel of a stand-on encounter
-  (crossing from port; rule 17): no collision, no avoidance start while its true TCPA was
-  above the stand-on threshold (3.5 s), and no manoeuvre to port;
-* **time / distance lost**: mission time and path length beyond the same mission without traffic.
+* **compliance**, per vessel: no collision, and every avoidance manoeuvre judged by the duty
+  the true geometry gave the own ship when it started. Each start is for the dangerous
+  vessels then (true CPA under 4 m, TCPA ahead). If the own ship had to give way to one of
+  them (head-on, crossing from starboard, overtaking it, a vessel at rest; rules 13–16), the
+  manoeuvre is for the soonest such vessel and must start to starboard (course decreasing
+  over its first 2 s). If it stood on for all of them (crossing from port, being overtaken;
+  rules 13, 15, 17), it is for the soonest, and it may start only when that vessel's true
+  TCPA is under 3.5 s or it lies within 6 m (rule 17(b): so close that the give-way vessel
+  alone can no longer avoid a collision), and never to port. The duty comes from the
+  world's own classifier (:func:`sitl.traffic.encounter_role`), not the runtime's; the tables
+  group vessels by the encounter they were spawned in, and each failure says why;
+* **time / distance lost**: mission time and path length beyond the same mission without traffic;
+* **a vessel through a buoy**: a vessel's hull overlapping a buoy's at some time. The world's
+  vessels do not see buoys, so a random case can send one through a buoy (and through the
+  radar's buoy mask, which hides it); such missions are counted apart in the summary.
 
     usv-eval encounters [--cases NAME,...] [--triggers range,tracks] [--avoid-mirror] [--json FILE]
+    usv-eval encounters --random N [--seed S] ...      (N cases drawn at random, for collision rates)
 """
 
 from __future__ import annotations
@@ -42,11 +52,14 @@ from runtime.decide import DecideConfig
 from runtime.policy import load_policies
 from runtime.tracking import closest_point_of_approach
 from sitl.closed_loop import fly
-from sitl.scenario_library import case_names, case_plan, case_traffic, get_case
+from sitl.traffic import CROSSING_GIVE_WAY, OVERTAKING, OWN_STOPPED, encounter_role
+from sitl.scenario_library import case_names, case_plan, case_traffic, get_case, random_cases
 
 GIVE_WAY_ENCOUNTERS = ("head_on", "right_crossing", "overtaking")
 STAND_ON_ENCOUNTERS = ("left_crossing",)
 TURN_WINDOW_S = 2.0
+STOPPED_MPS = 0.1
+"""A vessel slower than this is at rest: an obstacle to keep clear of, whatever its heading."""
 
 
 def _course_at(track: np.ndarray, t_s: float) -> float:
@@ -62,6 +75,17 @@ def _state_at(track: np.ndarray, t_s: float):
     dt = track[i, 0] - track[i - 1, 0]
     v = (track[i, 1:3] - track[i - 1, 1:3]) / dt if dt > 0 else np.zeros(2)
     return (*track[i, 1:3], *v)
+
+
+def stands_on(vessel, own) -> bool:
+    """Is the own ship the stand-on vessel towards ``vessel``, by the true geometry (x, y, vx, vy
+    of both)? Yes when the vessel must keep out of the way: it has the own ship on its
+    starboard side in a crossing (rule 15) or overtakes it (rule 13), by the world's own
+    classifier (:func:`sitl.traffic.encounter_role`); a vessel at rest is kept clear of."""
+    if math.hypot(vessel[2], vessel[3]) < STOPPED_MPS:
+        return False
+    role = int(encounter_role(vessel[:2], math.atan2(vessel[3], vessel[2]), own[:2], own[2:4]))
+    return role in (CROSSING_GIVE_WAY, OVERTAKING, OWN_STOPPED)
 
 
 def avoidance_starts(flight) -> list[float]:
@@ -85,21 +109,30 @@ def judge(flight, case, cfg: DecideConfig) -> dict:
         if not any(cpa < cfg.safe_cpa_m and 0 < tcpa <= cfg.action_horizon_s for cpa, tcpa in truth.values()):
             unnecessary += 1
         turn = float(wrap_angle(_course_at(own, t + TURN_WINDOW_S) - _course_at(own, t)))
-        # the manoeuvre is for the vessel with the least TCPA among the dangerous ones
         dangerous = sorted((tcpa, k) for k, (cpa, tcpa) in truth.items() if cpa < cfg.safe_cpa_m and tcpa > 0)
-        if not dangerous:
-            continue
-        tcpa, k = dangerous[0]
-        if kinds.get(k) in GIVE_WAY_ENCOUNTERS and turn > 0:
-            per_vessel[k]["compliant"] = False          # a first turn to port
-        if kinds.get(k) in STAND_ON_ENCOUNTERS and (tcpa > cfg.stand_on_act_tcpa_s or turn > 0):
-            per_vessel[k]["compliant"] = False          # acted early, or to port
+        give_way = [k for _, k in dangerous if not stands_on(_state_at(vessels[k], t), o)]
+        if give_way:        # a manoeuvre for the nearest-in-time vessel it keeps out of the way of
+            if turn > 0:
+                per_vessel[give_way[0]].setdefault("why", []).append(f"turned to port at {t:.1f} s, giving way")
+        elif dangerous:     # standing on for every dangerous vessel: rule 17 for the soonest
+            tcpa, k = dangerous[0]
+            gap = float(np.hypot(*(np.asarray(_state_at(vessels[k], t)[:2]) - np.asarray(o[:2]))))
+            if turn > 0:
+                per_vessel[k].setdefault("why", []).append(f"turned to port at {t:.1f} s, standing on")
+            if tcpa > cfg.stand_on_act_tcpa_s and gap > cfg.stand_on_act_range_m:
+                per_vessel[k].setdefault("why", []).append(
+                    f"acted as the stand-on vessel at {t:.1f} s, TCPA {tcpa:.1f} s, {gap:.1f} m off")
     for k in per_vessel:
         closest = flight.closest_by_vessel_m.get(k)
         per_vessel[k]["closest_m"] = closest
         if closest is not None and closest < C.SAFETY_RADIUS_M:
-            per_vessel[k]["compliant"] = False
+            per_vessel[k].setdefault("why", []).append(f"collision ({closest:.2f} m)")
+        per_vessel[k]["compliant"] = not per_vessel[k].get("why")
         per_vessel[k]["encounter"], per_vessel[k]["behaviour"] = kinds.get(k), behaviours.get(k)
+    buoys = np.asarray(case_plan(case).buoy_xy, float).reshape(-1, 2)
+    through = sorted(k for k, tr in vessels.items()
+                     if np.min(np.hypot(tr[:, None, 1] - buoys[None, :, 0], tr[:, None, 2] - buoys[None, :, 1]))
+                     < C.BUOY_RADIUS_M + C.OBSTACLE_RADIUS_M)
     length = float(np.sum(np.hypot(*np.diff(own[:, 1:3], axis=0).T)))
     closest = [c for c in flight.closest_by_vessel_m.values() if c is not None]
     return {"completed": flight.completed, "mission_time_s": flight.mission_time_s, "path_m": length,
@@ -107,7 +140,8 @@ def judge(flight, case, cfg: DecideConfig) -> dict:
             "closest_vessel_m": min(closest) if closest else None,
             "closest_buoy_m": min(flight.closest_buoy_m.values()),
             "avoidance_starts": len(starts), "unnecessary": unnecessary, "vessels": per_vessel,
-            "stand_offs": sum(e.startswith("standing off buoy") for _t, e in flight.events)}
+            "stand_offs": sum(e.startswith("standing off buoy") for _t, e in flight.events),
+            "through_buoy": through}
 
 
 def main(argv=None, prog: str = "usv-eval encounters") -> int:
@@ -116,6 +150,9 @@ def main(argv=None, prog: str = "usv-eval encounters") -> int:
     ap.add_argument("--triggers", default="range,tracks")
     ap.add_argument("--avoid-mirror", action="store_true",
                     help="fly avoidance mirrored beside a buoy to starboard (DecideConfig.avoid_mirror)")
+    ap.add_argument("--random", type=int, default=0, metavar="N",
+                    help="fly N cases drawn at random (sitl.scenario_library.random_cases) instead of the library")
+    ap.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     names = [c for c in args.cases.split(",") if c] or case_names()
@@ -123,26 +160,31 @@ def main(argv=None, prog: str = "usv-eval encounters") -> int:
     for t in triggers:
         if t not in ("range", "tracks"):
             ap.error(f"--triggers: {t!r} is not range or tracks")
+    if args.random < 0:
+        ap.error("--random: the number of cases cannot be negative")
     try:
-        cases = {n: get_case(n) for n in names}
+        cases = ({c.name: c for c in random_cases(args.random, args.seed)} if args.random
+                 else {n: get_case(n) for n in names})
     except (KeyError, ValueError) as e:
         ap.error(str(e))
     policies = load_policies()
     size = policies["avoid"].image_size_px
-    results, t0 = [], time.perf_counter()
-    for n, case in cases.items():
-        plan = case_plan(n)
+    results, bases, t0 = [], {}, time.perf_counter()
+    for i, (n, case) in enumerate(cases.items()):
+        plan = case_plan(case)
         for trig in triggers:
             cfg = DecideConfig(image_size_px=size, avoid_trigger=trig, avoid_mirror=args.avoid_mirror)
-            base = fly(plan, policies, cfg, max_time_s=case.max_time_s)
-            row = judge(fly(plan, policies, cfg, traffic=case_traffic(n), max_time_s=case.max_time_s), case, cfg)
+            if (case.layout, case.max_time_s) not in bases:    # the same mission without traffic
+                base = fly(plan, policies, cfg, max_time_s=case.max_time_s)
+                bases[case.layout, case.max_time_s] = (base.mission_time_s, judge(base, case, cfg)["path_m"])
+            base_time_s, base_path_m = bases[case.layout, case.max_time_s]
+            row = judge(fly(plan, policies, cfg, traffic=case_traffic(case), max_time_s=case.max_time_s), case, cfg)
             row.update(case=n, trigger=trig, behaviours=sorted({o.get("behaviour", "hold") for o in case.obstacles}),
-                       time_lost_s=row["mission_time_s"] - base.mission_time_s,
-                       distance_lost_m=row["path_m"] - judge(base, case, cfg)["path_m"])
+                       time_lost_s=row["mission_time_s"] - base_time_s, distance_lost_m=row["path_m"] - base_path_m)
             results.append(row)
-        print(f"  {n:40s} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+        print(f"  [{i + 1}/{len(cases)}] {n:40s} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     print()
-    print(table(results, triggers))
+    print(table(results, triggers, per_case=not args.random))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=1))
@@ -154,11 +196,13 @@ def _collisions(vessels) -> int:
     return sum(x["closest_m"] is not None and x["closest_m"] < C.SAFETY_RADIUS_M for x in vessels)
 
 
-def table(results: list[dict], triggers: list[str]) -> str:
+def table(results: list[dict], triggers: list[str], per_case: bool = True) -> str:
+    """The markdown tables: per case (``per_case``), per trigger and encounter type, per
+    encounter type and traffic behaviour, per trigger."""
     out = ["| case | trigger | completed | collision | closest vessel (m) | avoidance starts | unnecessary "
            "| stand-offs | compliant vessels | time lost (s) | distance lost (m) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in results:
+           "|---|---|---|---|---|---|---|---|---|---|---|"] if per_case else []
+    for r in results if per_case else ():
         v = r["vessels"].values()
         cv = "—" if r["closest_vessel_m"] is None else f"{r['closest_vessel_m']:.2f}"
         out.append(f"| {r['case']} | {r['trigger']} | {'yes' if r['completed'] else 'NO'} | "
@@ -185,15 +229,17 @@ def table(results: list[dict], triggers: list[str]) -> str:
                 n = len(vs)
                 cells.append(f"{sum(x['compliant'] for x in vs)}/{len(vs)}, {_collisions(vs)}")
             out.append(f"| {enc} | {behaviour} | {n} | " + " | ".join(cells) + " |")
-    out += ["", "| trigger | missions | collisions | avoidance starts | unnecessary | time lost (median s) |",
-            "|---|---|---|---|---|---|"]
+    out += ["", "| trigger | missions | completed | collisions | avoidance starts | unnecessary "
+            "| time lost (median s) | a vessel through a buoy: missions, collisions |", "|---|---|---|---|---|---|---|---|"]
     for trig in triggers:
         rows = [r for r in results if r["trigger"] == trig]
-        out.append(f"| {trig} | {len(rows)} | {sum(r['collision'] for r in rows)} "
-                   f"({100 * sum(r['collision'] for r in rows) / max(len(rows), 1):.0f} %) | "
+        odd = [r for r in rows if r.get("through_buoy")]
+        out.append(f"| {trig} | {len(rows)} | {sum(r['completed'] for r in rows)} | {sum(r['collision'] for r in rows)} "
+                   f"({100 * sum(r['collision'] for r in rows) / max(len(rows), 1):.1f} %) | "
                    f"{sum(r['avoidance_starts'] for r in rows)} | {sum(r['unnecessary'] for r in rows)} | "
-                   f"{float(np.median([r['time_lost_s'] for r in rows])):+.1f} |")
-    return "\n".join(out)
+                   f"{float(np.median([r['time_lost_s'] for r in rows])):+.1f} | "
+                   f"{len(odd)}, {sum(r['collision'] for r in odd)} |")
+    return "\n".join(out if per_case else out[1:])
 
 
 if __name__ == "__main__":

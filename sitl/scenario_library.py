@@ -10,6 +10,7 @@ with 1 m/s of wind towards east (:func:`sitl.closed_loop.fly`'s defaults).
 function                          gives
 ================================  ===========================================================
 :func:`case_names`                every case's name, in library order
+:func:`random_cases`              cases drawn at random (seeded), beyond the library
 :func:`get_case`                  the :class:`Case` (``tests`` says what it tests)
 :func:`case_plan`                 its :class:`runtime.decide.MissionPlan`
 :func:`case_traffic`              its vessels for ``fly(plan, policies, traffic=...)``: the
@@ -25,10 +26,12 @@ A few cases are shipped in ``examples/scenarios/`` (written by :func:`write_case
 from __future__ import annotations
 
 import difflib
+import math
 import os
 import textwrap
 from dataclasses import dataclass
 
+import numpy as np
 import yaml
 
 from runtime.decide import MissionPlan
@@ -107,7 +110,7 @@ def _matrix() -> list[Case]:
 def _situations() -> list[Case]:
     head_on_exit = lambda b: _encounter("V1", "head_on", (0.0, 44.0), b, radius_m=6.0)  # noqa: E731
     overtaken = lambda b: _vessel("V1", (3.0, 45.0), 0.0, 0.5, b)                       # noqa: E731
-    crossers = lambda b, c: (_vessel("V1", (-30.0, 50.0), 90.0, 1.0, b),                # noqa: E731
+    crossers = lambda b, c: (_vessel("V1", (-30.0, 52.5), 90.0, 1.0, b),                # noqa: E731
                              _vessel("V2", (35.0, 47.0), 270.0, 1.0, c))
     faster = lambda b: _vessel("V1", (0.0, -14.0), 0.0, 3.0, b)                         # noqa: E731
     return [
@@ -121,8 +124,8 @@ def _situations() -> list[Case]:
         Case("overtaking_across_next_orbit_give_way", "as overtaking_across_next_orbit; the vessel stands on while "
              "overtaken and gives way once the orbiting own ship is on its starboard side", "two_buoys",
              (overtaken("give_way"),)),
-        Case("vessels_crossing_orbit", "two vessels crossing B1's orbit from either side while the own ship "
-             "circles it, both giving way as their role towards the orbiting own ship requires", "one_buoy",
+        Case("vessels_crossing_orbit", "two vessels crossing B1's orbit from either side, 2.5 m north and 3 m "
+             "south of the buoy, while the own ship circles it, both giving way as their role towards the orbiting own ship requires", "one_buoy",
              crossers("give_way", "give_way")),
         Case("vessels_crossing_orbit_hold", "as vessels_crossing_orbit, both holding course and speed",
              "one_buoy", crossers("hold", "hold")),
@@ -161,6 +164,44 @@ def get_case(name: str) -> Case:
     return CASES[name]
 
 
+def random_cases(count: int, seed: int = 0) -> list[Case]:
+    """``count`` cases drawn at random (reproducible by ``seed``), for collision rates the
+    library's few cases cannot show: a layout, 1–3 vessels (1 in half the cases, 3 in a fifth),
+    each of a random encounter type and behaviour, spawned 10.5–12 m away (just outside radar
+    range) when the own ship enters a trigger disc of 3–6 m: on the first leg (a third of
+    them), on a buoy's orbit (a third) or on the way home. Spawned on a collision course
+    missed by up to ±1 m, its course off the encounter's by up to ±15°, at 0.6–1.5 m/s
+    (overtaken vessels 0.4–0.8 m/s)."""
+    rng = np.random.default_rng(seed)
+    cases = []
+    for i in range(count):
+        layout = str(rng.choice(sorted(LAYOUTS)))
+        lay = LAYOUTS[layout]
+        centres = [np.array(xy) for _, xy in lay.buoys]
+        home = np.array(lay.home_xy)
+        vessels = []
+        for j in range(int(rng.choice([1, 2, 3], p=[0.5, 0.3, 0.2]))):
+            kind, behaviour = str(rng.choice(ENCOUNTERS)), str(rng.choice(BEHAVIOURS))
+            where = int(rng.integers(3))
+            if where == 0:      # on the first leg
+                at = home + rng.uniform(0.2, 0.8) * (centres[0] - home)
+            elif where == 1:    # on an orbit
+                angle = rng.uniform(0.0, 2 * math.pi)
+                at = centres[int(rng.integers(len(centres)))] + rng.uniform(4.0, 6.0) * np.array([math.cos(angle),
+                                                                                                     math.sin(angle)])
+            else:               # on the way home
+                at = centres[-1] + rng.uniform(0.3, 0.8) * (home - centres[-1])
+            speed = rng.uniform(0.4, 0.8) if kind == "overtaking" else rng.uniform(0.6, 1.5)
+            vessels.append(_encounter(f"V{j + 1}", kind, (round(float(at[0]), 2), round(float(at[1]), 2)), behaviour,
+                                      radius_m=round(float(rng.uniform(3.0, 6.0)), 2),
+                                      distance_m=round(float(rng.uniform(10.5, 12.0)), 2),
+                                      speed_mps=round(float(speed), 2),
+                                      course_offset_deg=round(float(rng.uniform(-15.0, 15.0)), 1),
+                                      miss_m=round(float(rng.uniform(-1.0, 1.0)), 2)))
+        cases.append(Case(f"random_{seed}_{i:04d}", "drawn by random_cases", layout, tuple(vessels)))
+    return cases
+
+
 def layout_mission_data(layout: str) -> dict:
     """The mission file (``docs/mission-file.md``) of a layout: its buoys and home."""
     lay = LAYOUTS[layout]
@@ -168,22 +209,26 @@ def layout_mission_data(layout: str) -> dict:
             "home": {"x": lay.home_xy[0], "y": lay.home_xy[1]}}
 
 
-def case_scenario_data(name: str, mission_path: str | None = None) -> dict:
+def _case(name_or_case: str | Case) -> Case:
+    return name_or_case if isinstance(name_or_case, Case) else get_case(name_or_case)
+
+
+def case_scenario_data(name: str | Case, mission_path: str | None = None) -> dict:
     """The case's scenario file: ``mission: mission_path`` when given, else the buoys inline."""
-    case = get_case(name)
+    case = _case(name)
     where = {"mission": mission_path} if mission_path else {"buoys": layout_mission_data(case.layout)["buoys"]}
     return {**where, "obstacles": [dict(o) for o in case.obstacles], "wind": dict(WIND), "duration_s": case.max_time_s}
 
 
-def case_plan(name: str) -> MissionPlan:
-    lay = LAYOUTS[get_case(name).layout]
+def case_plan(name: str | Case) -> MissionPlan:
+    lay = LAYOUTS[_case(name).layout]
     return MissionPlan.of([xy for _, xy in lay.buoys], lay.home_xy, buoy_ids=[bid for bid, _ in lay.buoys])
 
 
-def case_traffic(name: str) -> list[ResolvedConstant | ResolvedEncounter]:
+def case_traffic(name: str | Case) -> list[ResolvedConstant | ResolvedEncounter]:
     """The case's vessels for :func:`sitl.closed_loop.fly` ``traffic=``, parsed and placed as
     ``usv-sim-world`` parses and places the case's file."""
-    scenario = parse_scenario(case_scenario_data(name), f"<case {name}>")
+    scenario = parse_scenario(case_scenario_data(name), f"<case {_case(name).name}>")
     return list(scenario.resolve().obstacles)
 
 

@@ -83,6 +83,29 @@ def test_a_stand_on_vessel_acting_early_is_not_compliant_but_at_the_last_moment_
     assert early["unnecessary"] == late["unnecessary"] == 0
 
 
+def test_the_own_ships_duty_comes_from_the_true_geometry():
+    from sitl.encounter_evaluation import stands_on
+    north = (0.0, 0.0, 0.0, 2.0)
+    assert stands_on((-10.0, 10.0, 1.0, 0.0), north)        # from port, heading east: it gives way
+    assert not stands_on((10.0, 10.0, -1.0, 0.0), north)    # from starboard, heading west: we do
+    assert not stands_on((0.0, 20.0, 0.0, -1.0), north)     # head-on: both do
+    assert stands_on((0.0, -10.0, 0.0, 3.0), north)         # overtaking us from astern: it does
+    assert not stands_on((0.0, 10.0, 0.0, 1.0), north)      # we overtake it: we do
+    assert not stands_on((3.0, 10.0, 0.0, 0.0), north)      # at rest: kept clear of
+
+
+def test_a_manoeuvre_for_a_give_way_vessel_is_not_an_early_act_for_a_stand_on_one():
+    # at t = 2 s both are dangerous: O1 from port (stand on, TCPA 11.0 s) and O2 head-on (give
+    # way, TCPA 11.3 s). The starboard turn gives way to O2; it is no act of O1's stand-on vessel
+    ves = {"O1": vessel_track((-26.0, 26.0), (2.0, 0.0)), "O2": vessel_track((0.0, 40.0), (0.0, -1.0))}
+    specs = ({"id": "O1", "encounter": "left_crossing", "behaviour": "hold"},
+             {"id": "O2", "encounter": "head_on", "behaviour": "hold"})
+    row = judge(flight(own_track(2.0, -0.3), ves, [2.0], {"O1": 3.0, "O2": 3.0}), case(*specs), DecideConfig())
+    assert row["vessels"]["O1"]["compliant"] and row["vessels"]["O2"]["compliant"]
+    port = judge(flight(own_track(2.0, +0.3), ves, [2.0], {"O1": 3.0, "O2": 3.0}), case(*specs), DecideConfig())
+    assert port["vessels"]["O1"]["compliant"] and port["vessels"]["O2"]["why"] == ["turned to port at 2.0 s, giving way"]
+
+
 def test_usv_eval_encounters_flies_a_library_case_with_both_triggers(capsys):
     assert main(["--cases", "head_on_leaving_buoy"]) == 0
     out = capsys.readouterr().out
@@ -98,3 +121,41 @@ def test_usv_eval_encounters_refuses_an_unknown_case_or_trigger(capsys):
     with pytest.raises(SystemExit):
         main(["--triggers", "sonar"])
     assert "is not range or tracks" in capsys.readouterr().err
+
+
+def test_a_vessel_whose_hull_overlaps_a_buoy_is_flagged():
+    # one_buoy: B1 at (0, 50). V1 runs east along y = 51.5: 1.5 m from the centre, under 0.8 + 0.75 m;
+    # V2 along y = 47.0 keeps 3 m off
+    own = own_track(t_end_s=20.0)
+    vessels = {"V1": np.array(vessel_track((-5.0, 51.5), (1.0, 0.0))),
+               "V2": np.array(vessel_track((-5.0, 47.0), (1.0, 0.0)))}
+    row = judge(flight(own, vessels, [], {"V1": 30.0, "V2": 30.0}),
+                case({"id": "V1", "behaviour": "hold"}, {"id": "V2", "behaviour": "hold"}), DecideConfig())
+    assert row["through_buoy"] == ["V1"]
+
+
+def test_random_cases_are_reproducible_valid_scenarios_within_their_stated_ranges():
+    from sitl.scenario_library import LAYOUTS, case_traffic, random_cases
+    from sitl.traffic import BEHAVIOURS
+    from sitl.world import ENCOUNTERS
+    cases = random_cases(40, seed=3)
+    assert cases == random_cases(40, seed=3) and cases != random_cases(40, seed=4)
+    counts = [len(c.obstacles) for c in cases]
+    assert set(counts) == {1, 2, 3}
+    for c in cases:
+        assert c.layout in LAYOUTS and len(case_traffic(c)) == len(c.obstacles)   # parsed like a file
+        for o in c.obstacles:
+            assert o["encounter"] in ENCOUNTERS and o["behaviour"] in BEHAVIOURS
+            assert 10.5 <= o["distance_m"] <= 12.0 and 3.0 <= o["trigger"]["radius_m"] <= 6.0
+            assert abs(o["course_offset_deg"]) <= 15.0 and abs(o["miss_m"]) <= 1.0
+            low, high = (0.4, 0.8) if o["encounter"] == "overtaking" else (0.6, 1.5)
+            assert low <= o["speed_mps"] <= high
+
+
+def test_usv_eval_encounters_flies_random_cases_and_prints_only_the_summaries(capsys):
+    assert main(["--random", "1", "--seed", "5", "--triggers", "tracks"]) == 0
+    out = capsys.readouterr().out
+    assert "| random_5_0000 |" not in out
+    assert "| tracks | 1 | " in out and "a vessel through a buoy" in out
+    with pytest.raises(SystemExit):
+        main(["--random", "-1"])

@@ -43,9 +43,11 @@ def test_the_stand_off_point_is_where_the_boat_stops_if_that_is_clear_else_the_n
     # the boat 6 m south, east at 2 m/s: it comes to rest 3 m on, at (3, −6), 6 m off the track
     assert np.allclose(so.stand_off_point((0, -6), (2, 0), (0, 0), 5.0, crossing, cfg), (3, -6))
     # 4.5 m south: at rest at (3, −4.5), too close. Ring points on 7, 9 and 11 m every 15°: the
-    # nearest with |y| ≥ 5 is on the 7 m ring at −60°, (3.50, −6.06), 1.64 m from (3, −4.5)
+    # nearest with |y| ≥ 5 is on the 7 m ring at −60°, (3.50, −6.06), 1.64 m from (3, −4.5); but
+    # within 3 m of where it comes to rest the boat stays there, so the point is the nearest
+    # beyond: on the 9 m ring at −60°, (4.50, −7.79), 3.62 m off (the 7 m ring's −90° is 3.91 m)
     got = so.stand_off_point((0, -4.5), (2, 0), (0, 0), 5.0, crossing, cfg)
-    assert np.allclose(got, (7 * math.cos(math.radians(-60)), 7 * math.sin(math.radians(-60))))
+    assert np.allclose(got, (9 * math.cos(math.radians(-60)), 9 * math.sin(math.radians(-60))))
 
 
 def test_the_stand_off_course_is_clear_only_when_it_opens_from_every_vessel():
@@ -55,6 +57,12 @@ def test_the_stand_off_course_is_clear_only_when_it_opens_from_every_vessel():
     assert not so.course_is_clear((0, 0), (0, 10), 2.0, vessel, cfg)    # towards it: CPA 0 in 1.7 s
     assert not so.course_is_clear((0, 0), (0, 1), 2.0, vessel, cfg)     # at rest there: it comes on
     assert so.course_is_clear((0, 0), (0, 10), 2.0, [track(8, 5, 0, 1)], cfg)   # 8 m abeam, opening
+    # with the course over ground: a point 180° or 46° off it is not steered for, 28.6° off it is;
+    # nor does the course matter for a point within the 3 m where the boat stops
+    assert not so.course_is_clear((0, 0), (0, -10), 2.0, vessel, cfg, course_rad=math.pi / 2)
+    assert not so.course_is_clear((0, 0), (0, -10), 2.0, vessel, cfg, course_rad=-math.pi / 2 + math.radians(46))
+    assert so.course_is_clear((0, 0), (0, -10), 2.0, vessel, cfg, course_rad=-math.pi / 2 + 0.5)
+    assert so.course_is_clear((0, 0), (0, 1), 2.0, [track(8, 5, 0, 1)], cfg, course_rad=math.pi)
 
 
 @pytest.mark.slow

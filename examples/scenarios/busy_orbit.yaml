@@ -8,7 +8,7 @@ obstacles:
 - id: V1
   start:
     x: -30.0
-    y: 50.0
+    y: 52.5
   course_deg: 90.0
   speed_mps: 1.0
   behaviour: give_way

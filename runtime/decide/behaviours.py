@@ -115,8 +115,9 @@ def stand_off(s: DecideState, sit: Situation, events: list[str]) -> Proposal | N
             events.append(f"orbit of buoy {plan.buoy_ids[k]} clear: back to it")
     if s.stand_off_xy is None:
         return None
-    if s.avoiding and not so.course_is_clear((boat.x_m, boat.y_m), s.stand_off_xy, max(math.hypot(boat.vx_mps,
-                                             boat.vy_mps), 1.0), sit.radar.tracks, cfg):
+    speed = math.hypot(boat.vx_mps, boat.vy_mps)
+    if s.avoiding and not so.course_is_clear((boat.x_m, boat.y_m), s.stand_off_xy, max(speed, 1.0), sit.radar.tracks,
+                                             cfg, sit.course_rad if speed >= so.MAKING_WAY_MPS else None):
         return None   # the avoidance policy steers
     x, y = s.stand_off_xy
     if math.hypot(boat.x_m - x, boat.y_m - y) < so.HOLD_WITHIN_M:

@@ -23,7 +23,8 @@ on the way                        the goal policy; a point more than 90° off th
                                   reached by a turn away from the nearest vessel
 hold                              within 3 m of the point: throttle neutral, rudder amidships
 avoidance                         during an avoidance manoeuvre the stand-off steers only when
-                                  its course to the point opens from every vessel
+                                  the point lies within 45° of the course over ground and the
+                                  straight course to it opens from every vessel
 end                               no crossing track for 2 s: back to the buoy (the lap restarts,
                                   as after any excursion off the band, eq. 11)
 ================================  ===========================================================
@@ -35,6 +36,7 @@ import math
 
 import numpy as np
 
+from runtime.conventions import wrap_angle
 from runtime.decide.plan import DecideConfig
 from runtime.tracking import closest_point_of_approach
 
@@ -46,6 +48,11 @@ LOOKAHEAD_S = 40.0
 """How far along each crossing track the candidates are judged."""
 HOLD_WITHIN_M = 3.0
 """The boat stops this close to the stand-off point."""
+STRAIGHT_WITHIN_RAD = math.radians(45.0)
+"""During avoidance, a boat making way (:data:`MAKING_WAY_MPS`) is steered by the stand-off
+only for a point this close to its course over ground."""
+MAKING_WAY_MPS = 1.0
+"""Slower than this, a boat turns nearly on the spot: any bearing is as good as the course."""
 CLEAR_FOR_S = 2.0
 """No crossing track for this long ends the stand-off."""
 CLEAR_MARGIN_M = 1.0
@@ -88,6 +95,8 @@ def stand_off_point(boat_xy, boat_v_xy, centre_xy, radius_m: float, crossing, cf
     candidates = np.vstack([coast, np.asarray(centre_xy, dtype=float) + (rings[:, None, None] * unit[None]).reshape(-1, 2)])
     clearance = np.array([clearance_m(c, crossing) for c in candidates])
     near = np.hypot(*(candidates - coast).T)
+    # a point within HOLD_WITHIN_M of where the boat comes to rest is where it stays: no clearer
+    clearance[near < HOLD_WITHIN_M] = np.minimum(clearance[near < HOLD_WITHIN_M], clearance[0])
     clear = np.flatnonzero(clearance >= cfg.safe_cpa_m + CLEAR_MARGIN_M)
     if clear.size:
         return candidates[clear[np.argmin(near[clear])]]
@@ -110,12 +119,18 @@ def turn_away(boat_xy, course_rad: float, vessels) -> float:
     return -1.0 if to_port else 1.0
 
 
-def course_is_clear(boat_xy, point_xy, speed_mps: float, tracks, cfg: DecideConfig) -> bool:
+def course_is_clear(boat_xy, point_xy, speed_mps: float, tracks, cfg: DecideConfig,
+                    course_rad: float | None = None) -> bool:
     """True when the boat, going straight for ``point_xy`` at ``speed_mps`` (at rest once within
     :data:`HOLD_WITHIN_M` of it), passes every confirmed vessel track at the safe CPA or more
-    within the action horizon: then the stand-off, not the avoidance policy, steers."""
+    within the action horizon: then the stand-off, not the avoidance policy, steers. With
+    ``course_rad``, a point more than :data:`STRAIGHT_WITHIN_RAD` off that course is never
+    clear (the turn onto the straight course sweeps ground the straight course does not)."""
     to_point = np.asarray(point_xy, dtype=float) - np.asarray(boat_xy, dtype=float)
     dist = float(math.hypot(*to_point))
+    if course_rad is not None and dist >= HOLD_WITHIN_M \
+            and abs(wrap_angle(math.atan2(to_point[1], to_point[0]) - course_rad)) > STRAIGHT_WITHIN_RAD:
+        return False
     own_v = np.zeros(2) if dist < HOLD_WITHIN_M else to_point / dist * speed_mps
     for t in tracks:
         if not (t.is_vessel and t.confirmed):
