@@ -13,24 +13,23 @@ import numpy as np
 from runtime.conventions import wrap_angle
 from runtime.constants import ORBIT_TOLERANCE_M
 
-MIN_SPEED_FOR_COURSE_MPS = 0.5
-"""Below this speed over ground (a quarter of cruise) the heading stands in for the course: the
-velocity of a boat at rest or just getting under way is the drift of wind and current (0.26 m/s
-east in our hull's 1 m/s wind), and it goes where its bow points once it makes way."""
+MIN_SPEED_FOR_COURSE_MPS = 0.1
+"""Below this speed over ground the velocity direction is noise; the heading stands in (the
+policies' θ_v, as they were trained)."""
 
 CIRCLE_OBS_NAMES = ("theta_e", "d_e", "yaw_rate", "theta_total")
 GOAL_OBS_NAMES = ("theta_e", "d_g", "yaw_rate")
 MOTION_NAMES = ("x_local", "y_local", "psi_local", "vx_local", "vy_local", "yaw_rate")
 
 
-def course_over_ground(vx_mps, vy_mps, heading_rad):
+def course_over_ground(vx_mps, vy_mps, heading_rad, min_speed_mps: float = MIN_SPEED_FOR_COURSE_MPS):
     """θ_v = atan2(ẏ, ẋ), the direction of the velocity over ground (§3.2.3).
 
-    Falls back to the heading where the boat is (almost) stopped
-    (:data:`MIN_SPEED_FOR_COURSE_MPS`), where the velocity is drift or noise.
+    Falls back to the heading where the boat is slower than ``min_speed_mps`` (almost stopped,
+    by default), where atan2 would return an arbitrary angle.
     """
     vx, vy = np.asarray(vx_mps, dtype=float), np.asarray(vy_mps, dtype=float)
-    course = np.where(np.hypot(vx, vy) >= MIN_SPEED_FOR_COURSE_MPS, np.arctan2(vy, vx), heading_rad)
+    course = np.where(np.hypot(vx, vy) >= min_speed_mps, np.arctan2(vy, vx), heading_rad)
     return float(course) if course.ndim == 0 else course
 
 

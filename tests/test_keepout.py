@@ -243,3 +243,16 @@ def test_a_buoy_dead_ahead_inside_the_turn_is_turned_away_from_not_circled():
     assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 1.0, [(1.0, 0.45)], 2.8, 6.0) == (0, -1.0)
     assert keep_out_turn((0.0, 0.0), (2.0, 0.0), 1.0, [(3.0, 0.45)], 2.8, 6.0) == (0, 1.0)
     assert keep_out_turn((0.0, 0.0), (2.0, 0.0), -1.0, [(1.0, -0.45)], 2.8, 6.0) == (0, 1.0)   # the mirror image
+
+
+def test_a_boat_barely_making_way_is_going_where_its_bow_points():
+    from runtime.decide.geometry import HEADING_LEADS_BELOW_MPS, course_after_lag
+    from runtime.decide.plan import BoatState
+    # heading north, drifting east at 0.3 m/s (the wind): the keep-out's course is north at 0.3 m/s
+    drifting = BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.3, 0.0, 0.0)
+    (_, v), = course_after_lag(drifting, 0.0)
+    assert v == pytest.approx((0.0, 0.3), abs=1e-12)
+    # making way at the threshold: the velocity is the course
+    under_way = BoatState(0.0, 0.0, 0.0, math.pi / 2, HEADING_LEADS_BELOW_MPS, 0.0, 0.0)
+    (_, v), = course_after_lag(under_way, 0.0)
+    assert v == pytest.approx((HEADING_LEADS_BELOW_MPS, 0.0))

@@ -14,6 +14,12 @@ from runtime.decide.plan import BoatState
 from runtime.radar_image import sanitize_ranges
 
 
+HEADING_LEADS_BELOW_MPS = 0.5
+"""Below this speed over ground (a quarter of cruise) the heading, not the velocity, says where
+the boat is about to go: the velocity of a boat at rest or getting under way is the drift of
+wind and current (0.26 m/s in our hull's 1 m/s wind), and it goes where its bow points."""
+
+
 def pass_geometry(from_xy, direction_xy, point_xy) -> tuple[float, float]:
     """(distance ahead, distance abeam) of ``point_xy`` along the ray from ``from_xy`` in
     ``direction_xy`` (any length, not zero): where a straight course passes the point."""
@@ -44,11 +50,11 @@ def orbit_entry_point(boat_xy, centre_xy, radius_m: float, direction: str):
 def course_after_lag(boat: BoatState, lag_s: float) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """(position, velocity over ground) of the boat after ``lag_s`` at its present speed and
     yaw rate (a circular arc), then as it is now: the two courses the keep-out checks. The
-    velocity points along :func:`runtime.observations.course_over_ground` (the heading while
-    the boat is slower than it takes for the course to mean where it goes)."""
+    velocity points along the course over ground, or along the heading below
+    :data:`HEADING_LEADS_BELOW_MPS`."""
     p, r = (boat.x_m, boat.y_m), boat.yaw_rate_rps
     speed = math.hypot(boat.vx_mps, boat.vy_mps)
-    c0 = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad)
+    c0 = ob.course_over_ground(boat.vx_mps, boat.vy_mps, boat.heading_rad, HEADING_LEADS_BELOW_MPS)
     v = (speed * math.cos(c0), speed * math.sin(c0))
     if lag_s <= 0.0 or speed < 1e-9:
         return [(p, v)]
