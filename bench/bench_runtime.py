@@ -217,7 +217,7 @@ class BenchVehicle(threading.Thread):
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
         self.stop = threading.Event()
         self.overrides: list[float] = []
-        self.mode, self.armed, self.t0 = 0, False, time.monotonic()
+        self.mode, self.armed, self.t0 = 0, True, time.monotonic()   # armed by its operator
 
     def run(self):
         last = 0.0
@@ -268,7 +268,11 @@ def cross_process(seconds: float):
                              f"udpin:127.0.0.1:{mav_port}", "--zenoh-connect", f"tcp/127.0.0.1:{z_port}", "--quiet",
                              "--log", str(work / "runtime.jsonl"),
                              "--max-mission-time", str(seconds * 3),
-                             "--fly-despite-failed-preflight"],   # the bench's vehicle is no ArduRover
+                             # the bench's vehicle is no ArduRover: it reports no parameters and no GPS
+                             # fix, so the preflight's checks fail (flown anyway) and nothing is read
+                             # from it that would wait for an answer
+                             "--fly-despite-failed-preflight", "--position-timeout", "3",
+                             "--pwm", "1000,1500,2000", "--rudder-filter", "0", "--steering-lag", "0.8"],
                             stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     ranges = obstacle_ranges()

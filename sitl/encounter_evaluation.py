@@ -24,7 +24,9 @@ Judged from the world's truth, not from what the runtime believed:
   rules 13, 15, 17), it is for the soonest, and it may start only when that vessel's true
   TCPA is under 3.5 s or it lies within 6 m (rule 17(b): so close that the give-way vessel
   alone can no longer avoid a collision), and never to port. The duty comes from the
-  world's own classifier (:func:`sitl.traffic.encounter_role`), not the runtime's; the tables
+  world's own classifier (:func:`sitl.traffic.encounter_role`), not the runtime's; where a
+  vessel's course 15° either way (a radar track's error) would change it, the own ship is in
+  doubt and may give way (rules 13(c), 14(c): in doubt, assume the give-way duty); the tables
   group vessels by the encounter they were spawned in, and each failure says why;
 * **time / distance lost**: mission time and path length beyond the same mission without traffic;
 * **a vessel through a buoy**: a vessel's hull overlapping a buoy's at some time. The world's
@@ -58,6 +60,9 @@ from sitl.scenario_library import case_names, case_plan, case_traffic, get_case,
 GIVE_WAY_ENCOUNTERS = ("head_on", "right_crossing", "overtaking")
 STAND_ON_ENCOUNTERS = ("left_crossing",)
 TURN_WINDOW_S = 2.0
+DOUBT_RAD = math.radians(15.0)
+"""A course this far either way of a vessel's true one could be its radar track's (the tracker's
+p95 course error: 11–16°, ``bench/bench_tracking.py``): a duty that changes within it is in doubt."""
 STOPPED_MPS = 0.1
 """A vessel slower than this is at rest: an obstacle to keep clear of, whatever its heading."""
 
@@ -81,11 +86,15 @@ def stands_on(vessel, own) -> bool:
     """Is the own ship the stand-on vessel towards ``vessel``, by the true geometry (x, y, vx, vy
     of both)? Yes when the vessel must keep out of the way: it has the own ship on its
     starboard side in a crossing (rule 15) or overtakes it (rule 13), by the world's own
-    classifier (:func:`sitl.traffic.encounter_role`); a vessel at rest is kept clear of."""
+    classifier (:func:`sitl.traffic.encounter_role`), and stays so with its course
+    :data:`DOUBT_RAD` either way; in doubt the own ship gives way (rules 13(c), 14(c)). A
+    vessel at rest is kept clear of."""
     if math.hypot(vessel[2], vessel[3]) < STOPPED_MPS:
         return False
-    role = int(encounter_role(vessel[:2], math.atan2(vessel[3], vessel[2]), own[:2], own[2:4]))
-    return role in (CROSSING_GIVE_WAY, OVERTAKING, OWN_STOPPED)
+    course = math.atan2(vessel[3], vessel[2])
+    roles = encounter_role(np.asarray(vessel[:2], float), course + np.array([-DOUBT_RAD, 0.0, DOUBT_RAD]),
+                           np.asarray(own[:2], float), np.asarray(own[2:4], float))
+    return bool(np.all(np.isin(roles, (CROSSING_GIVE_WAY, OVERTAKING, OWN_STOPPED))))
 
 
 def avoidance_starts(flight) -> list[float]:

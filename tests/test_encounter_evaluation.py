@@ -92,6 +92,15 @@ def test_the_own_ships_duty_comes_from_the_true_geometry():
     assert stands_on((0.0, -10.0, 0.0, 3.0), north)         # overtaking us from astern: it does
     assert not stands_on((0.0, 10.0, 0.0, 1.0), north)      # we overtake it: we do
     assert not stands_on((3.0, 10.0, 0.0, 0.0), north)      # at rest: kept clear of
+    # a vessel 10 m off, 20° on our port bow, at (−3.42, 9.40): we bear −70° (ENU) from it, so
+    # −70° − c from its bow on course c. c = 0° (east): −70°, our side of its beam, it gives way
+    # (rule 15), and so for 0° ± 15°. c = 40°: −110°, still crossing, but 55° puts us −125°,
+    # abaft its beam (> 112.5°), where we would overtake it: in doubt, we give way. c = 70°: −140°
+    def course(deg):
+        return (-10 * math.sin(math.radians(20)), 10 * math.cos(math.radians(20)),
+                math.cos(math.radians(deg)), math.sin(math.radians(deg)))
+    assert stands_on(course(0), north)
+    assert not stands_on(course(40), north) and not stands_on(course(70), north)
 
 
 def test_a_manoeuvre_for_a_give_way_vessel_is_not_an_early_act_for_a_stand_on_one():
