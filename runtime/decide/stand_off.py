@@ -17,14 +17,17 @@ stand-off point                   the nearest candidate that every moving vessel
                                   by the safe CPA + 1 m over the next 40 s (the farthest from
                                   them when none does). Candidates: where the boat comes to
                                   rest if it stops now, and 24 points on each of three rings
-                                  2 m to ``stand_off_distance_m`` (6 m) outside the orbit.
-                                  Chosen again when a vessel's track comes too near it
+                                  2 m to ``stand_off_distance_m`` (6 m) outside the orbit; one
+                                  within 3 m of where the boat comes to rest is where it stays,
+                                  and counts no clearer than that. Chosen again when a
+                                  vessel's track comes too near it
 on the way                        the goal policy; a point more than 90° off the course is
                                   reached by a turn away from the nearest vessel
 hold                              within 3 m of the point: throttle neutral, rudder amidships
 avoidance                         during an avoidance manoeuvre the stand-off steers only when
-                                  the point lies within 45° of the course over ground and the
-                                  straight course to it opens from every vessel
+                                  the straight course to the point opens from every vessel and,
+                                  for a boat making 1 m/s or more, lies within 45° of its course
+                                  over ground
 end                               no crossing track for 2 s: back to the buoy (the lap restarts,
                                   as after any excursion off the band, eq. 11)
 ================================  ===========================================================
