@@ -110,22 +110,22 @@ def judge(flight, case, cfg: DecideConfig) -> dict:
     unnecessary, per_vessel = 0, {k: {"compliant": True} for k in vessels}
     for t in starts:
         o = _state_at(own, t)
-        truth = {}
+        truth, state = {}, {}
         for k, tr in vessels.items():
             v = _state_at(tr, t)
             if v is not None and o is not None:
-                truth[k] = closest_point_of_approach((v[0] - o[0], v[1] - o[1]), (v[2] - o[2], v[3] - o[3]))
+                truth[k], state[k] = closest_point_of_approach((v[0] - o[0], v[1] - o[1]), (v[2] - o[2], v[3] - o[3])), v
         if not any(cpa < cfg.safe_cpa_m and 0 < tcpa <= cfg.action_horizon_s for cpa, tcpa in truth.values()):
             unnecessary += 1
         turn = float(wrap_angle(_course_at(own, t + TURN_WINDOW_S) - _course_at(own, t)))
         dangerous = sorted((tcpa, k) for k, (cpa, tcpa) in truth.items() if cpa < cfg.safe_cpa_m and tcpa > 0)
-        give_way = [k for _, k in dangerous if not stands_on(_state_at(vessels[k], t), o)]
+        give_way = [k for _, k in dangerous if not stands_on(state[k], o)]
         if give_way:        # a manoeuvre for the nearest-in-time vessel it keeps out of the way of
             if turn > 0:
                 per_vessel[give_way[0]].setdefault("why", []).append(f"turned to port at {t:.1f} s, giving way")
         elif dangerous:     # standing on for every dangerous vessel: rule 17 for the soonest
             tcpa, k = dangerous[0]
-            gap = float(np.hypot(*(np.asarray(_state_at(vessels[k], t)[:2]) - np.asarray(o[:2]))))
+            gap = float(math.hypot(state[k][0] - o[0], state[k][1] - o[1]))
             if turn > 0:
                 per_vessel[k].setdefault("why", []).append(f"turned to port at {t:.1f} s, standing on")
             if tcpa > cfg.stand_on_act_tcpa_s and gap > cfg.stand_on_act_range_m:
