@@ -10,6 +10,7 @@ collision, closest vessel and buoy, avoidance starts, unnecessary manoeuvres and
 vessels per case, then the totals.
 
     python bench/bench_sitl_encounters.py [--cases NAME,...] [--waves] [--json out/sitl-encounters.json]
+    python bench/bench_sitl_encounters.py --random N [--seed S] ...   (cases drawn as usv-eval encounters --random)
 
 Needs ``ARDUROVER_SITL`` (and ``ARDUROVER_DEFAULTS``; see sitl/ardurover.py). About a minute of
 wall time per case.
@@ -37,7 +38,8 @@ from runtime.embedded import free_port  # noqa: E402
 from sitl.ardurover import ArduRoverSitl, sitl_available  # noqa: E402
 from sitl.closed_loop import Flight  # noqa: E402
 from sitl.encounter_evaluation import judge  # noqa: E402
-from sitl.scenario_library import case_names, get_case, write_case  # noqa: E402
+from sitl.encounter_evaluation import GIVE_WAY_ENCOUNTERS, STAND_ON_ENCOUNTERS  # noqa: E402
+from sitl.scenario_library import Case, case_names, get_case, random_cases, write_case  # noqa: E402
 
 START_ON_WAY_MPS = 1.0
 """The world starts when the boat first makes this speed (``usv-sim-world --start-on-way``): the
@@ -47,9 +49,9 @@ WALL_TIMEOUT_S = 420.0
 """A case that has not ended by then is stopped (the runtime gets SIGINT and holds the boat)."""
 
 
-def fly_case(name: str, work: Path, waves: bool) -> tuple[int, list[dict], dict]:
+def fly_case(case: Case, work: Path, waves: bool) -> tuple[int, list[dict], dict]:
     """(runtime exit code, its log records, the world's record) of one case on SITL."""
-    scenario = Path(write_case(name, work))
+    scenario = Path(write_case(case, work))
     data = yaml.safe_load(scenario.read_text())
     mission = work / data["mission"]
     m = yaml.safe_load(mission.read_text())
@@ -100,15 +102,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", default="", help="comma-separated library cases (default: all)")
     ap.add_argument("--waves", action="store_true", help="SITL waves on (SIM_WAVE_ENABLE 1)")
+    ap.add_argument("--random", type=int, default=0, metavar="N",
+                    help="fly N cases drawn at random (sitl.scenario_library.random_cases) instead of the library")
+    ap.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
+    if args.random < 0:
+        ap.error("--random: the number of cases cannot be negative")
     missing = sitl_available()
     if missing:
         print(f"bench_sitl_encounters: no ArduRover SITL: {missing}", file=sys.stderr)
         return 2
     names = [c for c in args.cases.split(",") if c] or case_names()
     try:
-        cases = {n: get_case(n) for n in names}
+        cases = ({c.name: c for c in random_cases(args.random, args.seed)} if args.random
+                 else {n: get_case(n) for n in names})
     except (KeyError, ValueError) as e:
         ap.error(str(e))
     cfg, rows, t0 = DecideConfig(), [], time.monotonic()
@@ -116,7 +124,7 @@ def main(argv=None) -> int:
           "unnecessary | stand-offs | compliant vessels |\n|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for n, case in cases.items():
         work = Path(tempfile.mkdtemp(prefix=f"usv-sitl-enc-{n}-"))
-        code, records, world = fly_case(n, work, args.waves)
+        code, records, world = fly_case(case, work, args.waves)
         row = judge(as_flight(code, records, world), case, cfg)
         row.update(case=n, exit=code, work=str(work))
         rows.append(row)
@@ -130,6 +138,12 @@ def main(argv=None) -> int:
     print(f"\n{len(rows)} cases on ArduRover SITL (waves {'on' if args.waves else 'off'}): {n_col} with a collision, "
           f"{sum(r['completed'] for r in rows)} completed, {sum(r['unnecessary'] for r in rows)} unnecessary of "
           f"{sum(r['avoidance_starts'] for r in rows)} avoidance starts")
+    for enc in GIVE_WAY_ENCOUNTERS + STAND_ON_ENCOUNTERS:
+        vs = [x for r in rows for x in r["vessels"].values() if x["encounter"] == enc]
+        if vs:
+            print(f"  {enc}: {sum(x['compliant'] for x in vs)}/{len(vs)} vessels compliant")
+    odd = [r for r in rows if r["through_buoy"]]
+    print(f"  a vessel through a buoy: {len(odd)} missions, {sum(r['collision'] for r in odd)} with a collision")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))

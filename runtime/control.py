@@ -87,6 +87,8 @@ class Actuation:
     decision: Decision | None = None
     """The decide unit's output (None on a blind or no-position tick)."""
     keep_out_buoy: int | None = None
+    keep_out_track: str | None = None
+    """The vessel track the keep-out turns away from, or None."""
     stop_reason: str | None = None
     fault: str | None = None
     """A fault of this tick (a policy's non-finite output), or None."""
@@ -144,7 +146,8 @@ class ControlStep:
         if fault is not None:
             events.append(f"fault: non-finite {decision.module} output, rudder amidships")
         return Actuation(Outcome.RUNNING, decision.module, self.rudder_filter(rudder), 1.0, tuple(events), decision,
-                         keep_out_buoy=decision.keep_out_buoy, fault=fault)
+                         keep_out_buoy=decision.keep_out_buoy, fault=fault,
+                         keep_out_track=None if decision.keep_out is None else decision.keep_out.track_id)
 
     def _identify(self, t_s: float, boat: BoatState, act: Actuation) -> str | None:
         """Feed the identifier; once it has an estimate, take the steering settings from it

@@ -414,7 +414,7 @@ class MissionRunner:
                   "stop_reason": act.stop_reason,
                   "buoy_index": d.buoy_index if d else None,
                   "theta_total": d.theta_total_rad if d else None, "rudder": act.rudder_rad,
-                  "keep_out": self.plan.buoy_ids[act.keep_out_buoy] if act.keep_out_buoy is not None else None,
+                  "keep_out": self.plan.buoy_ids[act.keep_out_buoy] if act.keep_out_buoy is not None else act.keep_out_track,
                   "steering_pwm": steer_pwm, "throttle_pwm": thr_pwm,
                   "obstacle": d.obstacle if d else None,
                   "min_range": d.min_range_m if d and math.isfinite(d.min_range_m) else None,

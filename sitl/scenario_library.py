@@ -232,10 +232,11 @@ def case_traffic(name: str | Case) -> list[ResolvedConstant | ResolvedEncounter]
     return list(scenario.resolve().obstacles)
 
 
-def write_case(name: str, folder: str | os.PathLike) -> str:
-    """Write ``<folder>/<name>.yaml`` and its mission ``<folder>/missions/<layout>.yaml``;
-    returns the scenario's path."""
-    case = get_case(name)
+def write_case(name: str | Case, folder: str | os.PathLike) -> str:
+    """Write ``<folder>/<name>.yaml`` and its mission ``<folder>/missions/<layout>.yaml`` (a
+    library case by name, or any :class:`Case`); returns the scenario's path."""
+    case = _case(name)
+    name = case.name
     os.makedirs(os.path.join(folder, "missions"), exist_ok=True)
     mission = os.path.join("missions", f"{case.layout}.yaml")
     with open(os.path.join(folder, mission), "w") as f:

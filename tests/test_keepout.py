@@ -72,6 +72,61 @@ def test_the_unit_turns_away_holds_the_turn_and_releases_with_hysteresis():
     assert d.keep_out_turns == 1
 
 
+# ------------------------------------------------------------------ the vessel keep-out, by hand
+def vessel(x, y, vx, vy, status="confirmed", track_id="T1"):
+    from runtime.tracking.tracker import TargetTrack
+    return TargetTrack(track_id, status, x, y, vx, vy, math.hypot(x, y), math.atan2(y, x), 0.0, 0.0, 5.0, 0.0, 0.3)
+
+
+@pytest.mark.parametrize("track, expected", [
+    (vessel(1.2, 4.0, 0.0, 0.0), ("T1", +1.0, 2.0)),     # still, 4 m ahead, 1.2 m to starboard: port, in 2 s
+    (vessel(-1.2, 4.0, 0.0, 0.0), ("T1", -1.0, 2.0)),    # 1.2 m to port: starboard
+    (vessel(0.3, 4.0, 0.0, 0.0), ("T1", -1.0, 2.0)),     # nearly end on (0.3 m < 1 m): starboard
+    (vessel(1.0, 6.0, 0.0, 0.0), None),                  # 3 s ahead: beyond the 2.5 s horizon
+    (vessel(2.4, 4.0, 0.0, 0.0), None),                  # passes 2.4 m > 2.25 m
+    (vessel(0.5, 3.0, 0.0, 2.0), None),                  # moving with us: no relative motion
+    (vessel(0.5, 3.0, 0.0, 2.0, status="tentative"), None),
+    # from starboard heading west at 1 m/s: relative velocity (1, 2), the vessel at (3, 3) passes
+    # |3·2 − 3·1|/√5 = 1.34 m off the relative course, (3 + 6)/√5 = 4.02 m along it: 1.8 s away,
+    # on the starboard side of the relative course: turn to port
+    (vessel(3.0, 3.0, -1.0, 0.0), ("T1", +1.0, 1.8)),
+])
+def test_vessel_keep_out_turn_by_hand(track, expected):
+    from runtime.decide.keep_out import vessel_keep_out_turn
+    got = vessel_keep_out_turn((0.0, 0.0), (0.0, 2.0), 0.0, [track], pass_m=2.25, horizon_s=2.5)
+    if expected is None:
+        assert got is None
+    else:
+        assert got[:2] == expected[:2] and got[2] == pytest.approx(expected[2], abs=0.01)
+
+
+def test_the_clearing_turn_is_the_least_course_change_that_opens_the_pass_by_hand():
+    from runtime.decide.keep_out import clearing_turn_rad
+    # still vessel 4.18 m off, 16.7° to starboard of a course north: it passes at 2.25 m once
+    # the course is 32.6° from it: 15.9° to port, or 16.7° + 32.6° = 49.3° to starboard
+    t = vessel(1.2, 4.0, 0.0, 0.0)
+    assert math.degrees(clearing_turn_rad((0.0, 0.0), (0.0, 2.0), t, 2.25, +1.0)) == pytest.approx(15.9, abs=2.0)
+    assert math.degrees(clearing_turn_rad((0.0, 0.0), (0.0, 2.0), t, 2.25, -1.0)) == pytest.approx(49.3, abs=2.0)
+    # a vessel 1 m off the bow cannot be cleared by 2.25 m: inf either way
+    assert clearing_turn_rad((0.0, 0.0), (0.0, 2.0), vessel(0.0, 1.0, 0.0, 0.0), 2.25, +1.0) == math.inf
+
+
+def test_the_unit_turns_away_from_a_vessel_it_is_about_to_hit_and_not_when_at_rest():
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
+    boat = boat_at(0.0, 0.0, 0.0, math.pi / 2)
+    turn = d.keep_out.check(boat, "avoid", events := [], [vessel(1.2, 4.0, 0.0, 0.0)])
+    assert turn.rudder_rad == +RUDDER_LIMIT_RAD and turn.track_id == "T1" and turn.buoy_index is None
+    assert any("runs into vessel T1: full rudder to port" in e for e in events)
+    # turned 40° to port: the vessel (1.2, 4) now passes 4·sin 40° + 1.2·cos 40° = 3.49 m off: released
+    turned = boat_at(0.2, 0.0, 0.0, math.pi / 2 + math.radians(40.0))
+    assert d.keep_out.check(turned, "avoid", events := [], [vessel(1.2, 4.0, 0.0, 0.0)]) is None
+    assert any("course clear of vessel T1" in e for e in events)
+    # a boat at rest (0.3 m/s drift) is not steered by the vessel keep-out
+    d.keep_out.reset()
+    assert d.keep_out.check(boat_at(0.4, 0.0, 0.0, math.pi / 2, speed=0.3), "hold", [],
+                            [vessel(0.5, 1.5, 0.0, 0.0)]) is None
+
+
 def test_course_after_lag_is_the_arc_by_hand():
     from runtime.decide import course_after_lag
     # 2 m/s east turning at 0.5 rad/s for 1 s: radius 4 m, 0.5 rad of arc

@@ -132,6 +132,23 @@ def test_a_crossing_target_is_confirmed_on_its_third_scan_with_its_course_speed_
     assert abs(tr.tcpa_s) < 0.8                                      # the closest point is now
 
 
+def test_the_velocity_uncertainty_shrinks_as_a_track_ages_and_covers_its_error():
+    # the crossing target of the test above on noisy ranges: the reported 1σ velocity uncertainty
+    # falls scan by scan, and the true velocity lies within 3σ of the estimate nearly always
+    inside, total = 0, 0
+    for seed in range(10):
+        history = fly_target(Tracker(), (8.0, -6.0), (0.0, 1.0), seconds=6.0, noise_m=0.03, seed=seed)
+        sigmas = [tracks[0].velocity_sigma_mps for _t, _p, tracks in history if tracks]
+        assert sigmas[0] > 1.0 and sigmas[-1] < 0.25                  # scanty at first, settled after 5 s
+        assert all(b <= a + 1e-9 for a, b in zip(sigmas, sigmas[1:]))
+        for _t, _p, tracks in history:
+            if tracks:
+                tr = tracks[0]
+                inside += math.hypot(tr.vx_mps, tr.vy_mps - 1.0) < 3 * tr.velocity_sigma_mps
+                total += 1
+    assert inside / total > 0.9
+
+
 def test_cpa_is_relative_to_a_moving_own_ship():
     # own ship north at 2 m/s from the origin; a vessel 9 m north coming south at 1 m/s, 1 m east
     own = lambda t: ((0.0, 2.0 * t), (0.0, 2.0))                     # noqa: E731

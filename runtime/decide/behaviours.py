@@ -144,12 +144,21 @@ def reapproach(s: DecideState, sit: Situation, events: list[str]) -> Proposal | 
     """To the re-approach point; there the circle policy starts again as from the first approach."""
     if s.phase != CIRCLE or s.reapproach_xy is None:
         return None
-    p, boat, plan = s.reapproach_xy, sit.boat, sit.plan
+    p, boat, plan, k = s.reapproach_xy, sit.boat, sit.plan, s.buoy_index
     if math.hypot(boat.x_m - p[0], boat.y_m - p[1]) < 2.0:
         s.reapproach_xy = None
-        events.append(f"re-approach point reached: circling buoy {plan.buoy_ids[s.buoy_index]} again")
+        events.append(f"re-approach point reached: circling buoy {plan.buoy_ids[k]} again")
         return None
-    return _goal_to(sit, p, f"re-approach of buoy {plan.buoy_ids[s.buoy_index]}")
+    vessels = [t for t in sit.radar.tracks if t.is_vessel and t.confirmed]
+    clearance = so.clearance_m(p, vessels) if vessels else math.inf
+    if clearance < sit.cfg.safe_cpa_m + so.CLEAR_MARGIN_M:      # a vessel lingers there: another point
+        ring = float(math.hypot(*(np.asarray(p) - plan.buoy_xy[k])))
+        moved = so.clear_ring_point(plan.buoy_xy[k], ring, p, vessels, sit.cfg)
+        if so.clearance_m(moved, vessels) > clearance + 0.5:
+            s.reapproach_xy = p = moved
+            events.append(f"re-approach point of buoy {plan.buoy_ids[k]} moved to ({p[0]:.1f}, {p[1]:.1f}): "
+                          f"clear of " + ", ".join(t.track_id for t in vessels))
+    return _goal_to(sit, p, f"re-approach of buoy {plan.buoy_ids[k]}")
 
 
 def orbit_entry(s: DecideState, sit: Situation, events: list[str]) -> Proposal | None:

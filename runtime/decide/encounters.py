@@ -17,6 +17,10 @@ stand on             (crossing from port, being overtaken) the mission module ke
                      danger remains with TCPA below :attr:`DecideConfig.stand_on_act_tcpa_s`
                      or range below :attr:`DecideConfig.stand_on_act_range_m` (rule 17(b)),
                      and is then never flown mirrored (a turn to port, 17(c))
+role in doubt        a track whose course is too uncertain to tell give way from stand on
+                     (:func:`runtime.tracking.colregs.role_in_doubt`: a young track) is
+                     watched as a stand-on danger is until its role is known (rule 7(c): no
+                     assumption on scanty radar information)
 imminent             a confirmed track, or an untracked return on two scans in a row, inside
                      :attr:`DecideConfig.imminent_range_m` and closing: avoidance at once
 end                  every vessel track (coasting ones too) is safe or opening — on the
@@ -36,7 +40,7 @@ from runtime import observations as ob
 from runtime.decide.plan import CIRCLE, BoatState, DecideConfig, MissionPlan
 from runtime.decide.state import DecideState
 from runtime.tracking import CONFIRMED, TargetTrack
-from runtime.tracking.colregs import GIVE_WAY, ROLE, RULES, STAND_ON, classify
+from runtime.tracking.colregs import GIVE_WAY, ROLE, RULES, STAND_ON, classify, course_doubt_rad, role_in_doubt
 from runtime.tracking.tracker import relative_cpa
 
 
@@ -48,6 +52,8 @@ class Assessment:
     encounter: str
     role: str
     danger: bool
+    in_doubt: bool = False
+    """The track's course could give the other role (:func:`role_in_doubt`)."""
 
     def describe(self) -> str:
         t = self.track
@@ -77,7 +83,8 @@ def assess(cfg: DecideConfig, boat: BoatState, tracks, masked_buoys=()) -> list[
     for t in tracks:
         if t.is_vessel and t.confirmed:
             enc = classify(course, t)
-            out.append(Assessment(t, enc, ROLE[enc], t.status == CONFIRMED and is_danger(cfg, t.cpa_m, t.tcpa_s)))
+            out.append(Assessment(t, enc, ROLE[enc], t.status == CONFIRMED and is_danger(cfg, t.cpa_m, t.tcpa_s),
+                                  role_in_doubt(course, t, cfg.head_on_doubt_tcpa_s)))
         elif not t.is_vessel and t.buoy_index not in masked_buoys:
             danger = t.cpa_m < cfg.static_pass_m and 0.0 < t.tcpa_s < cfg.static_horizon_s
             out.append(Assessment(t, KNOWN_BUOY, GIVE_WAY, danger))
@@ -108,10 +115,14 @@ def avoidance_start(s: DecideState, cfg: DecideConfig, boat: BoatState, assessme
         return min(imminent, key=lambda a: a.track.range_m)
     dangers = sorted((a for a in assessments if a.danger), key=lambda a: a.track.tcpa_s)
     for a in dangers:
-        if a.role != STAND_ON or a.track.tcpa_s < cfg.stand_on_act_tcpa_s \
+        if (a.role != STAND_ON and not a.in_doubt) or a.track.tcpa_s < cfg.stand_on_act_tcpa_s \
                 or a.track.range_m < cfg.stand_on_act_range_m:
             return a
-        if a.track.track_id not in s.standing_on:
+        if a.in_doubt and (a.track.track_id, "doubt") not in s.standing_on:
+            s.standing_on.add((a.track.track_id, "doubt"))
+            events.append(f"watching {a.describe()}: its course (±{math.degrees(course_doubt_rad(a.track)):.0f}°) "
+                          f"leaves its encounter in doubt, course and speed kept (rule 7(c))")
+        elif not a.in_doubt and a.track.track_id not in s.standing_on:
             s.standing_on.add(a.track.track_id)
             events.append(f"standing on for {a.describe()}: course and speed kept while it gives way")
     return "untracked" if untracked_imminent else None

@@ -9,6 +9,12 @@ orders full rudder away from that buoy and holds it until the course passes
 :attr:`DecideConfig.keep_out_release_m` wider (or the buoy is no longer ahead). It needs only
 the pose and the mission, never the radar, so it also acts on blind ticks.
 
+Vessels (:func:`vessel_keep_out_turn`): the same test on the velocity relative to each
+confirmed vessel track — a closest approach under :attr:`DecideConfig.keep_out_vessel_pass_m`
+within :attr:`DecideConfig.keep_out_vessel_horizon_s` — for a boat making way: the last
+resort (rules 2(b), 17(b)) when the module steering does not clear a vessel. Where a buoy and
+a vessel both threaten, the one met sooner is turned from.
+
 Why: the avoidance policy was trained on vessels in open water and never saw a buoy; in a
 clockwise orbit the buoy lies on the starboard hand and the policy's trained starboard turn
 for a head-on vessel leads into it (docs/results.md measures it with
@@ -17,12 +23,18 @@ for a head-on vessel leads into it (docs/results.md measures it with
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from runtime.conventions import RUDDER_LIMIT_RAD
 from runtime.decide.geometry import course_after_lag, pass_geometry
 from runtime.decide.plan import BoatState, DecideConfig, KeepOutTurn, MissionPlan
+from runtime.tracking import closest_point_of_approach
 
+MAKING_WAY_MPS = 0.5
+"""The vessel keep-out acts only for a boat making this much way: the rudder of a boat at
+rest turns it on the spot, or not at all."""
 DEAD_AHEAD_M = 0.5
 """A course passing a buoy's centre closer than this has it dead ahead: the keep-out turns the
 way the boat already turns (a swing under way clears sooner than one reversed) — unless the
@@ -68,47 +80,110 @@ def inside_turn(boat_xy, velocity_xy, yaw_rate_rps: float, point_xy) -> bool:
     return float(np.hypot(*(np.asarray(point_xy, float) - centre))) < radius
 
 
+STARBOARD_BIAS_RAD = math.radians(20.0)
+"""The vessel keep-out turns to starboard unless a turn to port clears the vessel with this
+much less course change (rules 14, 15, 17(c): "if the circumstances of the case admit")."""
+TURN_STEP_RAD = math.radians(2.0)
+
+
+def clearing_turn_rad(boat_xy, velocity_xy, track, pass_m: float, sign: float) -> float:
+    """The least course change to port (``sign`` +1) or starboard (−1), at the present speed,
+    up to 90°, after which the vessel ``track`` passes at least ``pass_m`` (centres, relative
+    motion) or opens; inf when none does."""
+    speed = float(np.hypot(*velocity_xy))
+    turns = np.arange(0.0, math.pi / 2 + 1e-9, TURN_STEP_RAD)
+    course = math.atan2(velocity_xy[1], velocity_xy[0]) + sign * turns
+    rel_v = np.stack([track.vx_mps - speed * np.cos(course), track.vy_mps - speed * np.sin(course)], axis=1)
+    rel_p = np.array([track.x_m - boat_xy[0], track.y_m - boat_xy[1]])
+    cpa, _tcpa = closest_point_of_approach(np.broadcast_to(rel_p, rel_v.shape), rel_v)
+    ok = np.flatnonzero(np.asarray(cpa) >= pass_m)
+    return float(turns[ok[0]]) if ok.size else math.inf
+
+
+def vessel_keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, tracks, pass_m: float, horizon_s: float,
+                         only: str | None = None) -> tuple[str, float, float] | None:
+    """The soonest confirmed vessel track that the course over ground ``velocity_xy`` would pass
+    closer than ``pass_m`` (centres, relative motion: :func:`keep_out_turn` on the velocity
+    relative to the vessel) within ``horizon_s``: (track id, rudder sign, time to its closest
+    approach), or None. The turn is the way that clears with the smaller course change
+    (:func:`clearing_turn_rad`), starboard unless port is :data:`STARBOARD_BIAS_RAD` smaller.
+    ``only``: that track alone."""
+    hit = None
+    for t in tracks:
+        if not (t.is_vessel and t.confirmed) or (only is not None and t.track_id != only):
+            continue
+        rel_v = (velocity_xy[0] - t.vx_mps, velocity_xy[1] - t.vy_mps)
+        closing_mps = float(np.hypot(*rel_v))
+        turn = keep_out_turn(boat_xy, rel_v, yaw_rate_rps, [(t.x_m, t.y_m)], pass_m, horizon_s * closing_mps)
+        if turn is not None:
+            ahead, _ = pass_geometry(boat_xy, rel_v, (t.x_m, t.y_m))
+            port = clearing_turn_rad(boat_xy, velocity_xy, t, pass_m, +1.0)
+            starboard = clearing_turn_rad(boat_xy, velocity_xy, t, pass_m, -1.0)
+            sign = +1.0 if port + STARBOARD_BIAS_RAD < starboard else -1.0
+            if hit is None or ahead / closing_mps < hit[2]:
+                hit = (t.track_id, sign, ahead / closing_mps)
+    return hit
+
+
 class KeepOut:
     """The latched keep-out turn: :meth:`check` once per tick with the module that steers."""
 
     def __init__(self, plan: MissionPlan, cfg: DecideConfig):
         self.plan, self.cfg = plan, cfg
-        self.turn: tuple[int, float] | None = None
-        """(buoy index, rudder sign) of the turn in progress, or None."""
+        self.turn: tuple[int | str, float] | None = None
+        """(buoy index or vessel track id, rudder sign) of the turn in progress, or None."""
         self.turns = 0
         """Turns started so far (a mission figure)."""
 
     def reset(self) -> None:
         self.turn = None
 
-    def _hit(self, boat: BoatState, pass_m: float, only: int | None = None):
+    def _hit(self, boat: BoatState, tracks, release_m: float = 0.0, only: int | str | None = None):
+        """(buoy index or track id, rudder sign) of the soonest obstacle the course runs into."""
         cfg = self.cfg
+        making_way = np.hypot(boat.vx_mps, boat.vy_mps) >= MAKING_WAY_MPS
         for p, v in course_after_lag(boat, cfg.keep_out_lag_s):   # after the lag first: its side is the one
-            hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, pass_m,   # the boat will be on
-                                cfg.keep_out_lookahead_m, only)
-            if hit is not None:
-                return hit
+            hits = []                                              # the boat will be on
+            if only is None or isinstance(only, int):
+                hit = keep_out_turn(p, v, boat.yaw_rate_rps, self.plan.buoy_xy, cfg.keep_out_pass_m + release_m,
+                                    cfg.keep_out_lookahead_m, only)
+                if hit is not None:
+                    speed = max(float(np.hypot(*v)), 1e-6)
+                    hits.append((pass_geometry(p, v, self.plan.buoy_xy[hit[0]])[0] / speed, hit))
+            if cfg.keep_out_vessels and making_way and not isinstance(only, int):
+                vessel = vessel_keep_out_turn(p, v, boat.yaw_rate_rps, tracks, cfg.keep_out_vessel_pass_m + release_m,
+                                              cfg.keep_out_vessel_horizon_s, only)
+                if vessel is not None:
+                    hits.append((vessel[2], vessel[:2]))
+            if hits:
+                return min(hits, key=lambda h: h[0])[1]
         return None
 
-    def check(self, boat: BoatState, module: str, events: list[str]) -> KeepOutTurn | None:
-        """The turn away from a known buoy that ``module``'s course runs into, or None when clear."""
+    def _name(self, key: int | str) -> str:
+        return f"buoy {self.plan.buoy_ids[key]}" if isinstance(key, int) else f"vessel {key}"
+
+    def check(self, boat: BoatState, module: str, events: list[str], tracks=()) -> KeepOutTurn | None:
+        """The turn away from a known buoy, or a tracked vessel, that ``module``'s course runs
+        into, or None when clear."""
         cfg = self.cfg
         if not cfg.keep_out:
             return None
         if self.turn is not None:
-            k, _ = self.turn
-            if self._hit(boat, cfg.keep_out_pass_m + cfg.keep_out_release_m, only=k) is None:
+            key, _ = self.turn
+            if self._hit(boat, tracks, cfg.keep_out_release_m, only=key) is None:
                 self.turn = None
-                events.append(f"keep-out: course clear of buoy {self.plan.buoy_ids[k]}, "
+                events.append(f"keep-out: course clear of {self._name(key)}, "
                               + ("the rudder amidships again" if module == "blind" else f"{module} steers again"))
         if self.turn is None:
-            hit = self._hit(boat, cfg.keep_out_pass_m)
+            hit = self._hit(boat, tracks)
             if hit is None:
                 return None
             self.turn = hit
             self.turns += 1
-            k, sign = hit
-            events.append(f"keep-out: the {module} course runs into buoy {self.plan.buoy_ids[k]}: "
+            key, sign = hit
+            events.append(f"keep-out: the {module} course runs into {self._name(key)}: "
                           f"full rudder to {'port' if sign > 0 else 'starboard'}")
-        k, sign = self.turn
-        return KeepOutTurn(k, sign * RUDDER_LIMIT_RAD)
+        key, sign = self.turn
+        if isinstance(key, int):
+            return KeepOutTurn(key, sign * RUDDER_LIMIT_RAD)
+        return KeepOutTurn(None, sign * RUDDER_LIMIT_RAD, track_id=key)

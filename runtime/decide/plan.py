@@ -104,6 +104,9 @@ class DecideConfig:
     stand_on_act_range_m: float = 6.0
     """… or this close in range: a vessel overtaking from astern closes slowly (1 m/s), and TCPA
     3.5 s alone finds it 3.5 m off, too close to turn clear."""
+    head_on_doubt_tcpa_s: float = 5.0
+    """A target within 20° of the bow whose role is in doubt (a young track) is met as head-on
+    at once when its TCPA is below this (rule 14(c)); farther in time it is watched (7(c))."""
     avoid_horizon_steps: int = 100
     """The avoidance training episode's length: a longer manoeuvre re-locks its reference."""
     static_pass_m: float = C.BUOY_RADIUS_M + C.SAFETY_RADIUS_M + 1.0
@@ -170,6 +173,14 @@ class DecideConfig:
     by a blind spell needs the same room to turn away."""
     keep_out_release_m: float = 0.5
     """Once turning away, the override holds until the course passes this much wider."""
+    keep_out_vessels: bool = True
+    """The keep-out also turns away from a tracked vessel about to be hit (rules 2(b), 17(b))."""
+    keep_out_vessel_pass_m: float = C.SAFETY_RADIUS_M + C.OBSTACLE_RADIUS_M + 0.5
+    """Keep-out: no module may hold a course whose closest approach to a confirmed vessel
+    track (relative motion, centres) is below this (2.25 m: contact at 1.75 m, 0.5 m of
+    margin) …"""
+    keep_out_vessel_horizon_s: float = 2.5
+    """… within this many seconds: the last resort when the module steering fails to clear."""
     keep_out_lag_s: float = C.STEERING_LAG_S
     """Steering lag the keep-out allows for: the course is also checked as it will be after
     this long at the present yaw rate (a boat swinging towards a buoy keeps swinging until
@@ -179,11 +190,13 @@ class DecideConfig:
 
 @dataclass(frozen=True)
 class KeepOutTurn:
-    """The keep-out constraint's verdict: full rudder away from buoy ``buoy_index``."""
+    """The keep-out constraint's verdict: full rudder away from buoy ``buoy_index``, or from
+    the vessel track ``track_id`` (``buoy_index`` None)."""
 
-    buoy_index: int
+    buoy_index: int | None
     rudder_rad: float
     """+ turns the bow to port."""
+    track_id: str | None = None
 
 
 @dataclass(frozen=True)

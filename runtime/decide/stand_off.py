@@ -106,6 +106,26 @@ def stand_off_point(boat_xy, boat_v_xy, centre_xy, radius_m: float, crossing, cf
     return candidates[int(np.argmax(clearance))]
 
 
+def clear_ring_point(centre_xy, ring_m: float, preferred_xy, vessels, cfg: DecideConfig) -> np.ndarray:
+    """The point ``ring_m`` from ``centre_xy`` nearest in angle to ``preferred_xy`` (on that
+    ring) that every vessel track in ``vessels`` passes by the safe CPA + :data:`CLEAR_MARGIN_M`
+    over :data:`LOOKAHEAD_S`; the farthest from them when none does (a re-approach point
+    away from a vessel lingering beside the orbit)."""
+    c = np.asarray(centre_xy, dtype=float)
+    away = np.asarray(preferred_xy, dtype=float) - c
+    start = math.atan2(away[1], away[0])
+    steps = np.arange(POINTS) - POINTS // 2
+    angles = start + steps * 2 * math.pi / POINTS
+    candidates = c + ring_m * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    if not vessels:
+        return candidates[POINTS // 2]
+    clearance = np.array([clearance_m(p, vessels) for p in candidates])
+    clear = np.flatnonzero(clearance >= cfg.safe_cpa_m + CLEAR_MARGIN_M)
+    if clear.size:
+        return candidates[clear[np.argmin(np.abs(steps[clear]))]]
+    return candidates[int(np.argmax(clearance))]
+
+
 def moving_vessels(tracks) -> list:
     """The confirmed vessel tracks that move (:data:`MIN_SPEED_MPS` or faster)."""
     return [t for t in tracks if t.is_vessel and t.confirmed and t.speed_mps >= MIN_SPEED_MPS]

@@ -64,7 +64,8 @@ class DecideState:
     avoid_track: str | None = None
     """The track the avoidance in progress was started for (``untracked``: an untracked return)."""
     standing_on: set = field(default_factory=set)
-    """Tracks for which the own ship, as stand-on vessel, has announced that it stands on."""
+    """Tracks for which the own ship has announced that it stands on (track id), or that it
+    watches a track whose encounter is in doubt ((track id, "doubt"))."""
     untracked_scans: int = 0
     """Consecutive scans with an untracked return inside the imminent range."""
     # ---- what the unit said

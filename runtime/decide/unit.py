@@ -54,7 +54,7 @@ class DecideAndEncode:
         s.switch(boat.t_s, bid.module, bid.reason, events)
         if bid.safety_stop is not None:
             return self._decision(HOLD, {}, False, math.inf, events, safety_stop=bid.safety_stop)
-        turn = self.keep_out.check(boat, bid.module, events)
+        turn = self.keep_out.check(boat, bid.module, events, radar.tracks)
         return self._decision(bid.module, bid.inputs, radar.obstacle, radar.min_range_m, events,
                               rudder_sign=bid.rudder_sign, keep_out=turn, tracks=radar.tracks,
                               avoid_track=s.avoid_track if s.avoiding else None)

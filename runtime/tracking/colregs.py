@@ -20,6 +20,9 @@ encounter              test (first match)                              rule     
 ``crossing_port``      target on the port side (β > 0)                 15, 17       stand on
 =====================  ==============================================  ===========  ======
 
+A young track's course is scanty information (rule 7(c)): :func:`role_in_doubt` says whether a
+course within its velocity uncertainty (:func:`course_doubt_rad`) would give the other role.
+
 A give-way vessel acts early and substantially, to starboard (rules 8, 16); a stand-on vessel
 keeps course and speed (17(a)) and acts only when the give-way vessel's action is absent or
 too late (17(b)), and then not to port for a vessel on its own port side (17(c)).
@@ -52,22 +55,51 @@ def relative_bearing_rad(own_course_rad: float, target: TargetTrack) -> float:
     return float(wrap_angle(target.bearing_rad - own_course_rad))
 
 
-def aspect_rad(target: TargetTrack) -> float:
-    """α: the own ship's bearing from the target, measured from the target's course."""
-    return float(wrap_angle(target.bearing_rad + math.pi - target.course_rad))
+def aspect_rad(target: TargetTrack, course_offset_rad: float = 0.0) -> float:
+    """α: the own ship's bearing from the target, measured from the target's course (turned
+    by ``course_offset_rad``)."""
+    return float(wrap_angle(target.bearing_rad + math.pi - target.course_rad - course_offset_rad))
 
 
-def classify(own_course_rad: float, target: TargetTrack) -> str:
-    """The encounter (see the module table)."""
+def classify(own_course_rad: float, target: TargetTrack, course_offset_rad: float = 0.0) -> str:
+    """The encounter (see the module table); ``course_offset_rad`` turns the target's course
+    by that much (the classification of a course its track could also have)."""
     if target.speed_mps < STATIONARY_MPS:
         return "stationary"
+    course = target.course_rad + course_offset_rad
     beta = relative_bearing_rad(own_course_rad, target)
     closing = target.tcpa_s > 0
-    if closing and abs(aspect_rad(target)) > ABAFT_BEAM_RAD:
+    if closing and abs(aspect_rad(target, course_offset_rad)) > ABAFT_BEAM_RAD:
         return "overtaking"
     if closing and abs(beta) > ABAFT_BEAM_RAD:
         return "overtaken"
-    reciprocal = abs(float(wrap_angle(target.course_rad - own_course_rad - math.pi)))
+    reciprocal = abs(float(wrap_angle(course - own_course_rad - math.pi)))
     if reciprocal <= HEAD_ON_COURSE_RAD and abs(beta) <= HEAD_ON_BEARING_RAD:
         return "head_on"
     return "crossing_starboard" if beta < 0 else "crossing_port"
+
+
+DOUBT_SAMPLES = tuple(k / 4 for k in range(-4, 5))
+"""Course offsets tried, as fractions of the doubt (nine, both boundaries included)."""
+
+
+def course_doubt_rad(target: TargetTrack) -> float:
+    """How far either way the target's true course may lie from its track's: the angle its 1σ
+    velocity uncertainty subtends at its speed (π when that uncertainty exceeds the speed)."""
+    if target.velocity_sigma_mps >= target.speed_mps:
+        return math.pi
+    return math.asin(target.velocity_sigma_mps / target.speed_mps)
+
+
+def role_in_doubt(own_course_rad: float, target: TargetTrack, head_on_tcpa_s: float = 0.0) -> bool:
+    """Would a course within :func:`course_doubt_rad` of the track's change the own ship's role
+    (give way ↔ stand on)? Then the encounter is not yet known: rule 7(c), no assumption on
+    scanty radar information. A target ahead (within ``HEAD_ON_BEARING_RAD`` of the bow) and
+    closer in time than ``head_on_tcpa_s`` is not in doubt: in doubt whether she meets it
+    head-on, with no time left to watch, a vessel assumes she does (rule 14(c))."""
+    if abs(relative_bearing_rad(own_course_rad, target)) <= HEAD_ON_BEARING_RAD and target.tcpa_s < head_on_tcpa_s:
+        return False
+    doubt = course_doubt_rad(target)
+    roles = {ROLE[classify(own_course_rad, target, doubt * k)] for k in DOUBT_SAMPLES}
+    return len(roles) > 1
+

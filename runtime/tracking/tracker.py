@@ -92,6 +92,8 @@ class TargetTrack:
     since_update_s: float
     position_sigma_m: float
     buoy_index: int | None = None
+    velocity_sigma_mps: float = 0.0
+    """Standard deviation of the velocity estimate (the larger axis): large on a young track."""
 
     @property
     def speed_mps(self) -> float:
@@ -232,7 +234,7 @@ class Tracker:
             x, p = kf.predict(tr.x, tr.p, max(0.0, t_s - tr.t_s), self.cfg.accel_sigma_mps2)
             status = (COASTING if tr.last_update_s < self.last_scan_s else CONFIRMED) if tr.confirmed else TENTATIVE
             out.append(self._target(f"T{tr.number}", status, x, t_s - tr.first_s, t_s - tr.last_update_s,
-                                    math.sqrt(max(p[0, 0], p[1, 1])), own, None))
+                                    math.sqrt(max(p[0, 0], p[1, 1])), own, None, math.sqrt(max(p[2, 2], p[3, 3]))))
         for k, (d, seen_s) in sorted(self._buoys.items()):
             if t_s - seen_s <= self.cfg.coast_s:
                 name = self.buoy_ids[k] if k < len(self.buoy_ids) else f"buoy {k + 1}"
@@ -242,9 +244,9 @@ class Tracker:
         return out
 
     @staticmethod
-    def _target(track_id, status, x, age_s, since_s, sigma_m, own, buoy_index) -> TargetTrack:
+    def _target(track_id, status, x, age_s, since_s, sigma_m, own, buoy_index, velocity_sigma_mps=0.0) -> TargetTrack:
         rng = math.hypot(x[0] - own[0], x[1] - own[1])
         bearing = math.atan2(x[1] - own[1], x[0] - own[0])
         cpa, tcpa = relative_cpa(float(x[0]), float(x[1]), float(x[2]), float(x[3]), own)
         return TargetTrack(track_id, status, float(x[0]), float(x[1]), float(x[2]), float(x[3]), rng, bearing,
-                           cpa, tcpa, age_s, since_s, sigma_m, buoy_index)
+                           cpa, tcpa, age_s, since_s, sigma_m, buoy_index, velocity_sigma_mps)
