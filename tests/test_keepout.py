@@ -100,17 +100,6 @@ def test_vessel_keep_out_turn_by_hand(track, expected):
         assert got[:2] == expected[:2] and got[2] == pytest.approx(expected[2], abs=0.01)
 
 
-def test_the_clearing_turn_is_the_least_course_change_that_opens_the_pass_by_hand():
-    from runtime.decide.keep_out import clearing_turn_rad
-    # still vessel 4.18 m off, 16.7° to starboard of a course north: it passes at 2.25 m once
-    # the course is 32.6° from it: 15.9° to port, or 16.7° + 32.6° = 49.3° to starboard
-    t = vessel(1.2, 4.0, 0.0, 0.0)
-    assert math.degrees(clearing_turn_rad((0.0, 0.0), (0.0, 2.0), t, 2.25, +1.0)) == pytest.approx(15.9, abs=2.0)
-    assert math.degrees(clearing_turn_rad((0.0, 0.0), (0.0, 2.0), t, 2.25, -1.0)) == pytest.approx(49.3, abs=2.0)
-    # a vessel 1 m off the bow cannot be cleared by 2.25 m: inf either way
-    assert clearing_turn_rad((0.0, 0.0), (0.0, 2.0), vessel(0.0, 1.0, 0.0, 0.0), 2.25, +1.0) == math.inf
-
-
 def test_the_unit_turns_away_from_a_vessel_it_is_about_to_hit_and_not_when_at_rest():
     d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
     boat = boat_at(0.0, 0.0, 0.0, math.pi / 2)

@@ -23,14 +23,11 @@ for a head-on vessel leads into it (docs/results.md measures it with
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from runtime.conventions import RUDDER_LIMIT_RAD
 from runtime.decide.geometry import course_after_lag, pass_geometry
 from runtime.decide.plan import BoatState, DecideConfig, KeepOutTurn, MissionPlan
-from runtime.tracking import closest_point_of_approach
 
 MAKING_WAY_MPS = 0.5
 """The vessel keep-out acts only for a boat making this much way: the rudder of a boat at
@@ -80,34 +77,18 @@ def inside_turn(boat_xy, velocity_xy, yaw_rate_rps: float, point_xy) -> bool:
     return float(np.hypot(*(np.asarray(point_xy, float) - centre))) < radius
 
 
-STARBOARD_BIAS_RAD = math.radians(20.0)
-"""The vessel keep-out turns to starboard unless a turn to port clears the vessel with this
-much less course change (rules 14, 15, 17(c): "if the circumstances of the case admit")."""
-TURN_STEP_RAD = math.radians(2.0)
-
-
-def clearing_turn_rad(boat_xy, velocity_xy, track, pass_m: float, sign: float) -> float:
-    """The least course change to port (``sign`` +1) or starboard (−1), at the present speed,
-    up to 90°, after which the vessel ``track`` passes at least ``pass_m`` (centres, relative
-    motion) or opens; inf when none does."""
-    speed = float(np.hypot(*velocity_xy))
-    turns = np.arange(0.0, math.pi / 2 + 1e-9, TURN_STEP_RAD)
-    course = math.atan2(velocity_xy[1], velocity_xy[0]) + sign * turns
-    rel_v = np.stack([track.vx_mps - speed * np.cos(course), track.vy_mps - speed * np.sin(course)], axis=1)
-    rel_p = np.array([track.x_m - boat_xy[0], track.y_m - boat_xy[1]])
-    cpa, _tcpa = closest_point_of_approach(np.broadcast_to(rel_p, rel_v.shape), rel_v)
-    ok = np.flatnonzero(np.asarray(cpa) >= pass_m)
-    return float(turns[ok[0]]) if ok.size else math.inf
+EITHER_SIDE_M = 1.0
+"""A vessel whose relative course passes closer than this is met nearly end on: a turn either
+way clears it about as soon, and the vessel keep-out turns to starboard (rules 14, 15)."""
 
 
 def vessel_keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, tracks, pass_m: float, horizon_s: float,
                          only: str | None = None) -> tuple[str, float, float] | None:
     """The soonest confirmed vessel track that the course over ground ``velocity_xy`` would pass
     closer than ``pass_m`` (centres, relative motion: :func:`keep_out_turn` on the velocity
-    relative to the vessel) within ``horizon_s``: (track id, rudder sign, time to its closest
-    approach), or None. The turn is the way that clears with the smaller course change
-    (:func:`clearing_turn_rad`), starboard unless port is :data:`STARBOARD_BIAS_RAD` smaller.
-    ``only``: that track alone."""
+    relative to the vessel) within ``horizon_s``: (track id, rudder sign away from it, time to
+    its closest approach), or None; a relative course passing closer than :data:`EITHER_SIDE_M`
+    turns to starboard. ``only``: that track alone."""
     hit = None
     for t in tracks:
         if not (t.is_vessel and t.confirmed) or (only is not None and t.track_id != only):
@@ -116,10 +97,8 @@ def vessel_keep_out_turn(boat_xy, velocity_xy, yaw_rate_rps: float, tracks, pass
         closing_mps = float(np.hypot(*rel_v))
         turn = keep_out_turn(boat_xy, rel_v, yaw_rate_rps, [(t.x_m, t.y_m)], pass_m, horizon_s * closing_mps)
         if turn is not None:
-            ahead, _ = pass_geometry(boat_xy, rel_v, (t.x_m, t.y_m))
-            port = clearing_turn_rad(boat_xy, velocity_xy, t, pass_m, +1.0)
-            starboard = clearing_turn_rad(boat_xy, velocity_xy, t, pass_m, -1.0)
-            sign = +1.0 if port + STARBOARD_BIAS_RAD < starboard else -1.0
+            ahead, passing = pass_geometry(boat_xy, rel_v, (t.x_m, t.y_m))
+            sign = -1.0 if passing < EITHER_SIDE_M else turn[1]
             if hit is None or ahead / closing_mps < hit[2]:
                 hit = (t.track_id, sign, ahead / closing_mps)
     return hit
