@@ -247,6 +247,6 @@ def write_case(name: str | Case, folder: str | os.PathLike) -> str:
         f.write(f"# Scenario library case {name!r} (sitl/scenario_library.py), for usv-sim-world; the runtime\n"
                 f"# flies {mission}. Schema: docs/scenario-file.md.\n#\n")
         f.write("".join(f"# {line}\n" for line in textwrap.wrap(case.tests, 96)))
-        yaml.safe_dump(case_scenario_data(name, mission), f, sort_keys=False)
+        yaml.safe_dump(case_scenario_data(case, mission), f, sort_keys=False)
     return path
 

@@ -261,6 +261,17 @@ def test_the_shipped_scenario_files_are_the_librarys_cases(tmp_path):
         assert pathlib.Path(written).read_text() == path.read_text()
 
 
+def test_a_random_case_is_written_as_a_scenario_file_that_loads_as_its_traffic(tmp_path):
+    # the SITL bench flies random cases from the file write_case writes: it must place the same vessels
+    from sitl import scenario_library as L
+    case = L.random_cases(3, seed=7)[2]
+    written = pathlib.Path(L.write_case(case, tmp_path))
+    assert written.name == f"{case.name}.yaml" and (tmp_path / "missions" / f"{case.layout}.yaml").exists()
+    s = load_scenario(written)
+    assert list(s.resolve().obstacles) == L.case_traffic(case)
+    assert [b.id for b in s.buoys] == list(L.case_plan(case).buoy_ids)
+
+
 @pytest.mark.slow
 def test_a_library_case_flown_in_the_closed_loop_with_the_shipped_policies():
     from runtime import constants as C
