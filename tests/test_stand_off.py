@@ -130,3 +130,46 @@ def test_the_goal_policy_sees_a_point_astern_on_the_side_it_must_turn_to():
     assert theta_e((-1, -10), 1.0) == pytest.approx(math.radians(-174.29), abs=1e-3)   # port: its way already
     assert theta_e((-1, -10), -1.0) == pytest.approx(math.pi - 0.01)                   # starboard: the long way
     assert theta_e((-5, 1), -1.0) == pytest.approx(math.radians(-78.69), abs=1e-3)     # within 90°: untouched
+
+
+def test_a_re_approach_point_moves_round_the_ring_away_from_a_lingering_vessel():
+    # ring 15 m round the origin, wanted due east (15, 0), a vessel at rest there: a point at
+    # angle θ lies 30·sin(θ/2) m from it, 5 m (safe CPA 4 + 1) first reached past 19.2°; the
+    # candidates are 15° apart, so the nearest clear one is 30° round (7.76 m off)
+    cfg = DecideConfig()
+    still = track(15.0, 0.0, 0.0, 0.0)
+    p = so.clear_ring_point((0.0, 0.0), 15.0, (20.0, 0.0), [still], cfg)
+    assert math.hypot(*p) == pytest.approx(15.0)
+    assert abs(math.degrees(math.atan2(p[1], p[0]))) == pytest.approx(30.0)
+    assert math.dist(p, (15.0, 0.0)) == pytest.approx(30 * math.sin(math.radians(15.0)))
+    # no vessel, or one far away: the wanted point itself
+    np.testing.assert_allclose(so.clear_ring_point((0.0, 0.0), 15.0, (20.0, 0.0), [], cfg), (15.0, 0.0), atol=1e-9)
+    far = track(-40.0, 0.0, 0.0, 0.0)
+    np.testing.assert_allclose(so.clear_ring_point((0.0, 0.0), 15.0, (20.0, 0.0), [far], cfg), (15.0, 0.0), atol=1e-9)
+
+
+def test_the_re_approach_behaviour_moves_its_point_once_a_tracked_vessel_lingers_there():
+    from runtime.decide import MissionPlan
+    from runtime.decide.behaviours import Situation, reapproach
+    from runtime.decide.detection import RadarPicture
+    from runtime.decide.plan import BoatState
+    from runtime.decide.state import DecideState
+    from runtime.radar_image import RadarImageEncoder
+
+    plan, cfg = MissionPlan.of([(0.0, 0.0)], (-30.0, 0.0)), DecideConfig()
+    s = DecideState(RadarImageEncoder(64))
+    s.reapproach_xy = np.array([15.0, 0.0])
+    boat = BoatState(0.0, 6.0, 0.0, 0.0, 2.0, 0.0, 0.0)
+
+    def tick(tracks):
+        sit = Situation(plan, cfg, boat, RadarPicture(None, None, math.inf, False, tuple(tracks)), 0.0,
+                        s.reapproach_xy, 0.0, 9.0)
+        events = []
+        return reapproach(s, sit, events), events
+
+    bid, events = tick([])
+    assert bid.module == "goal" and not events and tuple(s.reapproach_xy) == (15.0, 0.0)
+    bid, events = tick([track(15.5, 0.5, 0.0, 0.0)])          # a vessel at rest beside the point
+    assert bid.module == "goal" and any(e.startswith("re-approach point of buoy B1 moved") for e in events)
+    assert math.dist(s.reapproach_xy, (15.5, 0.5)) >= cfg.safe_cpa_m + so.CLEAR_MARGIN_M
+    assert math.hypot(*s.reapproach_xy) == pytest.approx(15.0)
