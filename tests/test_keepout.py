@@ -79,17 +79,19 @@ def vessel(x, y, vx, vy, status="confirmed", track_id="T1"):
 
 
 @pytest.mark.parametrize("track, expected", [
-    (vessel(1.2, 4.0, 0.0, 0.0), ("T1", +1.0, 2.0)),     # still, 4 m ahead, 1.2 m to starboard: port, in 2 s
-    (vessel(-1.2, 4.0, 0.0, 0.0), ("T1", -1.0, 2.0)),    # 1.2 m to port: starboard
-    (vessel(0.3, 4.0, 0.0, 0.0), ("T1", -1.0, 2.0)),     # nearly end on (0.3 m < 1 m): starboard
+    (vessel(1.8, 4.0, 0.0, 0.0), ("T1", +1.0, 2.0)),     # still, 4 m ahead, 1.8 m to starboard: port, in 2 s
+    (vessel(-1.8, 4.0, 0.0, 0.0), ("T1", -1.0, 2.0)),    # 1.8 m to port: starboard
+    (vessel(1.2, 4.0, 0.0, 0.0), ("T1", -1.0, 2.0)),     # nearly end on (1.2 m < 1.5 m): starboard
     (vessel(1.0, 6.0, 0.0, 0.0), None),                  # 3 s ahead: beyond the 2.5 s horizon
     (vessel(2.4, 4.0, 0.0, 0.0), None),                  # passes 2.4 m > 2.25 m
     (vessel(0.5, 3.0, 0.0, 2.0), None),                  # moving with us: no relative motion
     (vessel(0.5, 3.0, 0.0, 2.0, status="tentative"), None),
-    # from starboard heading west at 1 m/s: relative velocity (1, 2), the vessel at (3, 3) passes
-    # |3·2 − 3·1|/√5 = 1.34 m off the relative course, (3 + 6)/√5 = 4.02 m along it: 1.8 s away,
-    # on the starboard side of the relative course: turn to port
-    (vessel(3.0, 3.0, -1.0, 0.0), ("T1", +1.0, 1.8)),
+    # from starboard heading west at 1 m/s: relative velocity (1, 2), the vessel at (3.5, 2.5)
+    # passes |3.5·2 − 2.5·1|/√5 = 2.01 m off the relative course, (3.5 + 5)/√5 = 3.80 m along it:
+    # 1.7 s away, on the starboard side of the relative course: turn to port
+    (vessel(3.5, 2.5, -1.0, 0.0), ("T1", +1.0, 1.7)),
+    # at (3, 3): 1.34 m off the relative course, nearly end on: starboard
+    (vessel(3.0, 3.0, -1.0, 0.0), ("T1", -1.0, 1.8)),
 ])
 def test_vessel_keep_out_turn_by_hand(track, expected):
     from runtime.decide.keep_out import vessel_keep_out_turn
@@ -103,12 +105,12 @@ def test_vessel_keep_out_turn_by_hand(track, expected):
 def test_the_unit_turns_away_from_a_vessel_it_is_about_to_hit_and_not_when_at_rest():
     d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
     boat = boat_at(0.0, 0.0, 0.0, math.pi / 2)
-    turn = d.keep_out.check(boat, "avoid", events := [], [vessel(1.2, 4.0, 0.0, 0.0)])
+    turn = d.keep_out.check(boat, "avoid", events := [], [vessel(1.8, 4.0, 0.0, 0.0)])
     assert turn.rudder_rad == +RUDDER_LIMIT_RAD and turn.track_id == "T1" and turn.buoy_index is None
     assert any("runs into vessel T1: full rudder to port" in e for e in events)
-    # turned 40° to port: the vessel (1.2, 4) now passes 4·sin 40° + 1.2·cos 40° = 3.49 m off: released
+    # turned 40° to port: the vessel (1.8, 4) now passes 4·sin 40° + 1.8·cos 40° = 3.95 m off: released
     turned = boat_at(0.2, 0.0, 0.0, math.pi / 2 + math.radians(40.0))
-    assert d.keep_out.check(turned, "avoid", events := [], [vessel(1.2, 4.0, 0.0, 0.0)]) is None
+    assert d.keep_out.check(turned, "avoid", events := [], [vessel(1.8, 4.0, 0.0, 0.0)]) is None
     assert any("course clear of vessel T1" in e for e in events)
     # a boat at rest (0.3 m/s drift) is not steered by the vessel keep-out
     d.keep_out.reset()

@@ -77,7 +77,7 @@ def inside_turn(boat_xy, velocity_xy, yaw_rate_rps: float, point_xy) -> bool:
     return float(np.hypot(*(np.asarray(point_xy, float) - centre))) < radius
 
 
-EITHER_SIDE_M = 1.0
+EITHER_SIDE_M = 1.5
 """A vessel whose relative course passes closer than this is met nearly end on: a turn either
 way clears it about as soon, and the vessel keep-out turns to starboard (rules 14, 15)."""
 
