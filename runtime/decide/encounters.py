@@ -53,7 +53,7 @@ class Assessment:
     role: str
     danger: bool
     in_doubt: bool = False
-    """The track's course could give the other role (:func:`role_in_doubt`)."""
+    """A danger whose track's course could give the other role (:func:`role_in_doubt`)."""
 
     def describe(self) -> str:
         t = self.track
@@ -83,8 +83,9 @@ def assess(cfg: DecideConfig, boat: BoatState, tracks, masked_buoys=()) -> list[
     for t in tracks:
         if t.is_vessel and t.confirmed:
             enc = classify(course, t)
-            out.append(Assessment(t, enc, ROLE[enc], t.status == CONFIRMED and is_danger(cfg, t.cpa_m, t.tcpa_s),
-                                  role_in_doubt(course, t, cfg.head_on_doubt_tcpa_s)))
+            danger = t.status == CONFIRMED and is_danger(cfg, t.cpa_m, t.tcpa_s)   # the doubt matters for a danger
+            out.append(Assessment(t, enc, ROLE[enc], danger,
+                                  danger and role_in_doubt(course, t, cfg.head_on_doubt_tcpa_s)))
         elif not t.is_vessel and t.buoy_index not in masked_buoys:
             danger = t.cpa_m < cfg.static_pass_m and 0.0 < t.tcpa_s < cfg.static_horizon_s
             out.append(Assessment(t, KNOWN_BUOY, GIVE_WAY, danger))
