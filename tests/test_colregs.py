@@ -65,6 +65,19 @@ def test_a_role_is_in_doubt_only_when_a_course_within_the_doubt_changes_it():
     assert not colregs.role_in_doubt(NORTH, target(2.0, 10.0, 250.0, 1.0, velocity_sigma_mps=0.4))
 
 
+
+def test_a_track_that_reads_stationary_may_be_a_slow_vessel_making_way():
+    # at age ~0.6 s a 0.35 m/s vessel can read 0.15 m/s with 1σ 0.75 m/s: 0.15 + 0.75 >= 0.4, so
+    # it may be making way on any course; on the port bow some of those courses cross from port
+    # (stand on) where "stationary" says give way
+    port_bow = target(-4.0, 8.0, 0.0, 0.15, velocity_sigma_mps=0.75)
+    assert colregs.classify(NORTH, port_bow) == "stationary"
+    assert colregs.role_in_doubt(NORTH, port_bow)
+    # on the starboard bow every course gives way (crossing from starboard, head-on, overtaking)
+    assert not colregs.role_in_doubt(NORTH, target(4.0, 8.0, 0.0, 0.15, velocity_sigma_mps=0.75))
+    # a settled track at rest: 0.05 + 0.2 < 0.4, at rest it is
+    assert not colregs.role_in_doubt(NORTH, target(-4.0, 8.0, 0.0, 0.05, velocity_sigma_mps=0.2))
+
 def decide(assessments):
     s, events = DecideState(RadarImageEncoder(64)), []
     boat = BoatState(0.0, 0.0, 0.0, NORTH, 0.0, 2.0, 0.0)

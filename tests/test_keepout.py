@@ -118,6 +118,15 @@ def test_the_unit_turns_away_from_a_vessel_it_is_about_to_hit_and_not_when_at_re
                             [vessel(0.5, 1.5, 0.0, 0.0)]) is None
 
 
+def test_a_turn_off_a_vessel_ends_on_a_blind_tick_and_says_why():
+    d = DecideAndEncode(MissionPlan.of([(0.0, 50.0)], (0.0, 0.0)), DecideConfig(image_size_px=64))
+    boat = boat_at(0.0, 0.0, 0.0, math.pi / 2)
+    assert d.keep_out.check(boat, "avoid", [], [vessel(1.8, 4.0, 0.0, 0.0)]).track_id == "T1"
+    # radar stale: no tracks to judge the vessel by; the blind rule's rudder amidships, said so
+    assert d.keep_out_on_blind(boat_at(0.1, 0.0, 0.2, math.pi / 2), events := []) is None
+    assert events == ["keep-out: vessel T1 is not tracked while the radar is blind: the rudder amidships"]
+
+
 def test_course_after_lag_is_the_arc_by_hand():
     from runtime.decide import course_after_lag
     # 2 m/s east turning at 0.5 rad/s for 1 s: radius 4 m, 0.5 rad of arc

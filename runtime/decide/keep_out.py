@@ -29,9 +29,9 @@ from runtime.conventions import RUDDER_LIMIT_RAD
 from runtime.decide.geometry import course_after_lag, pass_geometry
 from runtime.decide.plan import BoatState, DecideConfig, KeepOutTurn, MissionPlan
 
-MAKING_WAY_MPS = 0.5
-"""The vessel keep-out acts only for a boat making this much way: the rudder of a boat at
-rest turns it on the spot, or not at all."""
+STEERAGE_WAY_MPS = 0.5
+"""Steerage way: the vessel keep-out acts only for a boat this fast, whose rudder turns it off
+its course; the rudder of a boat at rest turns it on the spot, or not at all."""
 DEAD_AHEAD_M = 0.5
 """A course passing a buoy's centre closer than this has it dead ahead: the keep-out turns the
 way the boat already turns (a swing under way clears sooner than one reversed) — unless the
@@ -120,7 +120,7 @@ class KeepOut:
     def _hit(self, boat: BoatState, tracks, release_m: float = 0.0, only: int | str | None = None):
         """(buoy index or track id, rudder sign) of the soonest obstacle the course runs into."""
         cfg = self.cfg
-        making_way = np.hypot(boat.vx_mps, boat.vy_mps) >= MAKING_WAY_MPS
+        making_way = np.hypot(boat.vx_mps, boat.vy_mps) >= STEERAGE_WAY_MPS
         for p, v in course_after_lag(boat, cfg.keep_out_lag_s):   # after the lag first: its side is the one
             hits = []                                              # the boat will be on
             if only is None or isinstance(only, int):
@@ -141,20 +141,25 @@ class KeepOut:
     def _name(self, key: int | str) -> str:
         return f"buoy {self.plan.buoy_ids[key]}" if isinstance(key, int) else f"vessel {key}"
 
-    def check(self, boat: BoatState, module: str, events: list[str], tracks=()) -> KeepOutTurn | None:
+    def check(self, boat: BoatState, module: str, events: list[str], tracks=None) -> KeepOutTurn | None:
         """The turn away from a known buoy, or a tracked vessel, that ``module``'s course runs
-        into, or None when clear."""
+        into, or None when clear. ``tracks`` None: no radar picture (a blind tick), buoys only;
+        a turn off a vessel then ends, the rudder amidships as the blind rule has it."""
         cfg = self.cfg
         if not cfg.keep_out:
             return None
+        if self.turn is not None and tracks is None and isinstance(self.turn[0], str):
+            events.append(f"keep-out: {self._name(self.turn[0])} is not tracked while the radar is blind: "
+                          "the rudder amidships")
+            self.turn = None
         if self.turn is not None:
             key, _ = self.turn
-            if self._hit(boat, tracks, cfg.keep_out_release_m, only=key) is None:
+            if self._hit(boat, tracks or (), cfg.keep_out_release_m, only=key) is None:
                 self.turn = None
                 events.append(f"keep-out: course clear of {self._name(key)}, "
                               + ("the rudder amidships again" if module == "blind" else f"{module} steers again"))
         if self.turn is None:
-            hit = self._hit(boat, tracks)
+            hit = self._hit(boat, tracks or ())
             if hit is None:
                 return None
             self.turn = hit

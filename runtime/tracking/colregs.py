@@ -21,7 +21,8 @@ encounter              test (first match)                              rule     
 =====================  ==============================================  ===========  ======
 
 A young track's course is scanty information (rule 7(c)): :func:`role_in_doubt` says whether a
-course within its velocity uncertainty (:func:`course_doubt_rad`) would give the other role.
+course within its velocity uncertainty (:func:`course_doubt_rad`) would give the other role, and
+whether a track that reads as stationary may be a slow vessel making way (``UNDER_WAY_MPS``).
 
 A give-way vessel acts early and substantially, to starboard (rules 8, 16); a stand-on vessel
 keeps course and speed (17(a)) and acts only when the give-way vessel's action is absent or
@@ -31,6 +32,7 @@ too late (17(b)), and then not to port for a vessel on its own port side (17(c))
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from runtime.conventions import wrap_angle
 from runtime.tracking.tracker import TargetTrack
@@ -42,6 +44,9 @@ HEAD_ON_COURSE_RAD = math.radians(20.0)
 HEAD_ON_BEARING_RAD = math.radians(20.0)
 """… with the target this close to the bow ("ahead or nearly ahead")."""
 STATIONARY_MPS = 0.2
+UNDER_WAY_MPS = 2 * STATIONARY_MPS
+"""A track slower than ``STATIONARY_MPS`` whose speed plus its 1σ uncertainty reaches this may
+be a vessel making way, on any course: its encounter is in doubt (:func:`role_in_doubt`)."""
 
 GIVE_WAY, STAND_ON = "give way", "stand on"
 ROLE = {"stationary": GIVE_WAY, "overtaking": GIVE_WAY, "overtaken": STAND_ON, "head_on": GIVE_WAY,
@@ -93,13 +98,20 @@ def course_doubt_rad(target: TargetTrack) -> float:
 
 def role_in_doubt(own_course_rad: float, target: TargetTrack, head_on_tcpa_s: float = 0.0) -> bool:
     """Would a course within :func:`course_doubt_rad` of the track's change the own ship's role
-    (give way ↔ stand on)? Then the encounter is not yet known: rule 7(c), no assumption on
-    scanty radar information. A target ahead (within ``HEAD_ON_BEARING_RAD`` of the bow) and
+    (give way ↔ stand on)? Or, for a track that reads as stationary (rule 8: keep clear), would
+    the vessel making way that its speed uncertainty allows (``UNDER_WAY_MPS``), on any course?
+    Then the encounter is not yet known: rule 7(c), no assumption on scanty radar information. A target ahead (within ``HEAD_ON_BEARING_RAD`` of the bow) and
     closer in time than ``head_on_tcpa_s`` is not in doubt: in doubt whether she meets it
     head-on, with no time left to watch, a vessel assumes she does (rule 14(c))."""
     if abs(relative_bearing_rad(own_course_rad, target)) <= HEAD_ON_BEARING_RAD and target.tcpa_s < head_on_tcpa_s:
         return False
     doubt = course_doubt_rad(target)
     roles = {ROLE[classify(own_course_rad, target, doubt * k)] for k in DOUBT_SAMPLES}
+    fastest_mps = target.speed_mps + target.velocity_sigma_mps
+    if target.speed_mps < STATIONARY_MPS and fastest_mps >= UNDER_WAY_MPS:
+        # at rest by its track, or making way at up to speed + 1σ on a course not yet known
+        course = target.course_rad
+        moving = replace(target, vx_mps=fastest_mps * math.cos(course), vy_mps=fastest_mps * math.sin(course))
+        roles |= {ROLE[classify(own_course_rad, moving, math.pi * k)] for k in DOUBT_SAMPLES}
     return len(roles) > 1
 
