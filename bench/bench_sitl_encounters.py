@@ -33,7 +33,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from runtime.children import die_with_parent  # noqa: E402
-from runtime.decide import DecideConfig  # noqa: E402
 from runtime.embedded import free_port  # noqa: E402
 from sitl.ardurover import ArduRoverSitl, sitl_available  # noqa: E402
 from sitl.closed_loop import Flight  # noqa: E402
@@ -119,13 +118,13 @@ def main(argv=None) -> int:
                  else {n: get_case(n) for n in names})
     except (KeyError, ValueError) as e:
         ap.error(str(e))
-    cfg, rows, t0 = DecideConfig(), [], time.monotonic()
+    rows, t0 = [], time.monotonic()
     print("| case | exit | completed | collision | closest vessel (m) | closest buoy (m) | avoidance starts | "
           "unnecessary | stand-offs | compliant vessels |\n|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for n, case in cases.items():
         work = Path(tempfile.mkdtemp(prefix=f"usv-sitl-enc-{n}-"))
         code, records, world = fly_case(case, work, args.waves)
-        row = judge(as_flight(code, records, world), case, cfg)
+        row = judge(as_flight(code, records, world), case)
         row.update(case=n, exit=code, work=str(work))
         rows.append(row)
         v = row["vessels"].values()

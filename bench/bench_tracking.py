@@ -3,7 +3,9 @@
 Flies cases of the scenario library (:mod:`sitl.scenario_library`) in one process
 (:mod:`sitl.closed_loop`, the shipped policies, avoidance on tracks), clean and through the
 world simulator's radar fault model, and compares every confirmed vessel track of every tick
-(``Decision.tracks``) with the vessels' true motion (the world's tracks). Model figures.
+(``Decision.tracks``) with the vessels' true motion (the world's tracks), and once more in
+sea clutter (``clutter=1``: a spot the size of a small object on every scan on average, at a
+random place). Model figures.
 
 * a track is matched to the true vessel whose centre is nearest, within 2 m; else it is false;
 * course and speed error: against the vessel's true velocity (course only above 0.3 m/s);
@@ -13,7 +15,8 @@ world simulator's radar fault model, and compares every confirmed vessel track o
 * time to a confirmed track: from the moment a vessel's surface first comes within the
   radar's 10 m to its first matched confirmed track.
 
-    python bench/bench_tracking.py [--cases NAME,...] [--radar-faults SPEC] [--json out/tracking.json]
+    python bench/bench_tracking.py [--cases NAME,...] [--radar-faults SPEC] [--sea-clutter SPEC]
+                                   [--json out/tracking.json]
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ from sitl.scenario_library import case_names, case_plan, case_traffic, get_case 
 
 FAULTS = "dropout=0.2,freeze=0.01+2,nan=0.01+1.5,spurious=0.005+0.3,beams=100+720,seed={seed}"
 """The world simulator's radar fault setting of ``bench/bench_faults.py``."""
+SEA_CLUTTER = "clutter=1,seed={seed}"
+"""One spot of sea clutter per scan on average (a small object's worth of returns, never repeated)."""
 MATCH_M = 2.0
 TCPA_BINS_S = ((0.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, 15.0))
 
@@ -116,11 +121,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="", help="comma-separated library cases (default: all)")
     ap.add_argument("--radar-faults", default=FAULTS, metavar="SPEC",
                     help="the faulty radar's spec ({seed}: the case's index); '' for clean only")
+    ap.add_argument("--sea-clutter", default=SEA_CLUTTER, metavar="SPEC",
+                    help="the cluttered radar's spec (default %(default)s); '' to leave it out")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     names = [c for c in args.cases.split(",") if c] or case_names()
     policies = load_policies()
-    settings = {"clean radar": None} | ({"radar faults": args.radar_faults} if args.radar_faults else {})
+    settings = ({"clean radar": None} | ({"radar faults": args.radar_faults} if args.radar_faults else {})
+                | ({"sea clutter": args.sea_clutter} if args.sea_clutter else {}))
     results = {}
     for label, faults in settings.items():
         runs = [fly_case(n, policies, faults, i + 1) for i, n in enumerate(names)]

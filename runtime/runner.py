@@ -26,7 +26,7 @@ from runtime.mission import MissionError
 from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.policy import control_period_s, file_sha256
 from runtime.preflight.gate import preflight_gate
-from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session
+from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session, to_jsonable
 from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
 from runtime.signing import refused_count
 
@@ -53,14 +53,6 @@ class _Pacing:
     lost_since: float | None = None
     recover: bool = False
     t_start: float | None = None
-
-
-def json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 class MissionRunner:
@@ -101,7 +93,8 @@ class MissionRunner:
         if self.recorder is not None:   # never blocks: a queue and a writer thread (runtime/recording)
             self.recorder.put(record, act, self)
         if self.log_file is not None:
-            self.log_file.write(json.dumps(record, default=json_default) + "\n")
+            # standard JSON: a non-finite number (a TCPA with no relative motion) is null, as on Zenoh
+            self.log_file.write(json.dumps(to_jsonable(record), allow_nan=False) + "\n")
             self.log_file.flush()
 
     def event(self, t: float | None, text: str) -> None:

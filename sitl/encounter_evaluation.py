@@ -65,6 +65,14 @@ DOUBT_RAD = math.radians(15.0)
 p95 course error: 11–16°, ``bench/bench_tracking.py``): a duty that changes within it is in doubt."""
 STOPPED_MPS = 0.1
 """A vessel slower than this is at rest: an obstacle to keep clear of, whatever its heading."""
+SAFE_CPA_M = 4.0
+"""A vessel whose true CPA is under this, with TCPA ahead within ``HORIZON_S``, is a danger."""
+HORIZON_S = 15.0
+STAND_ON_ACT_TCPA_S = 3.5
+"""Rule 17(b) by the judge: a stand-on vessel may act once the danger's true TCPA is under this …"""
+STAND_ON_ACT_RANGE_M = 6.0
+"""… or the vessel lies within this. The judge's standard is its own, not read from the
+runtime's :class:`DecideConfig`: a change of the runtime's settings is judged by the same rules."""
 
 
 def _course_at(track: np.ndarray, t_s: float) -> float:
@@ -101,7 +109,7 @@ def avoidance_starts(flight) -> list[float]:
     return [t for t, e in flight.events if e.endswith("-> avoid") or "-> avoid:" in e]
 
 
-def judge(flight, case, cfg: DecideConfig) -> dict:
+def judge(flight, case) -> dict:
     own = np.array([(t, x, y) for t, x, y, _m in flight.track])
     vessels = {k: np.array(v) for k, v in flight.vessel_tracks.items() if len(v) >= 2}
     kinds = {o["id"]: o.get("encounter") for o in case.obstacles}
@@ -115,10 +123,10 @@ def judge(flight, case, cfg: DecideConfig) -> dict:
             v = _state_at(tr, t)
             if v is not None and o is not None:
                 truth[k], state[k] = closest_point_of_approach((v[0] - o[0], v[1] - o[1]), (v[2] - o[2], v[3] - o[3])), v
-        if not any(cpa < cfg.safe_cpa_m and 0 < tcpa <= cfg.action_horizon_s for cpa, tcpa in truth.values()):
+        if not any(cpa < SAFE_CPA_M and 0 < tcpa <= HORIZON_S for cpa, tcpa in truth.values()):
             unnecessary += 1
         turn = float(wrap_angle(_course_at(own, t + TURN_WINDOW_S) - _course_at(own, t)))
-        dangerous = sorted((tcpa, k) for k, (cpa, tcpa) in truth.items() if cpa < cfg.safe_cpa_m and tcpa > 0)
+        dangerous = sorted((tcpa, k) for k, (cpa, tcpa) in truth.items() if cpa < SAFE_CPA_M and tcpa > 0)
         give_way = [k for _, k in dangerous if not stands_on(state[k], o)]
         if give_way:        # a manoeuvre for the nearest-in-time vessel it keeps out of the way of
             if turn > 0:
@@ -128,7 +136,7 @@ def judge(flight, case, cfg: DecideConfig) -> dict:
             gap = float(math.hypot(state[k][0] - o[0], state[k][1] - o[1]))
             if turn > 0:
                 per_vessel[k].setdefault("why", []).append(f"turned to port at {t:.1f} s, standing on")
-            if tcpa > cfg.stand_on_act_tcpa_s and gap > cfg.stand_on_act_range_m:
+            if tcpa > STAND_ON_ACT_TCPA_S and gap > STAND_ON_ACT_RANGE_M:
                 per_vessel[k].setdefault("why", []).append(
                     f"acted as the stand-on vessel at {t:.1f} s, TCPA {tcpa:.1f} s, {gap:.1f} m off")
     for k in per_vessel:
@@ -185,9 +193,9 @@ def main(argv=None, prog: str = "usv-eval encounters") -> int:
             cfg = DecideConfig(image_size_px=size, avoid_trigger=trig, avoid_mirror=args.avoid_mirror)
             if (case.layout, case.max_time_s) not in bases:    # the same mission without traffic
                 base = fly(plan, policies, cfg, max_time_s=case.max_time_s)
-                bases[case.layout, case.max_time_s] = (base.mission_time_s, judge(base, case, cfg)["path_m"])
+                bases[case.layout, case.max_time_s] = (base.mission_time_s, judge(base, case)["path_m"])
             base_time_s, base_path_m = bases[case.layout, case.max_time_s]
-            row = judge(fly(plan, policies, cfg, traffic=case_traffic(case), max_time_s=case.max_time_s), case, cfg)
+            row = judge(fly(plan, policies, cfg, traffic=case_traffic(case), max_time_s=case.max_time_s), case)
             row.update(case=n, trigger=trig, behaviours=sorted({o.get("behaviour", "hold") for o in case.obstacles}),
                        time_lost_s=row["mission_time_s"] - base_time_s, distance_lost_m=row["path_m"] - base_path_m)
             results.append(row)

@@ -12,6 +12,9 @@ fault               effect
 ``nan=P+D``         with probability P per scan a burst of D s of scans whose every beam is NaN
 ``spurious=P+D``    with probability P per scan a burst of D s in which 5 % of the beams carry
                     a random false return U(0.5 m, range)
+``clutter=N``       sea clutter: on every scan a Poisson(N) number of spots, each 3–6 adjacent
+                    beams returning at one random range U(1 m, range − 0.5 m) (± 2 cm): each
+                    looks like a small object to the tracker, and none persists
 ``beams=T+N``       from vehicle time T on (seconds after the world started) the scan has N
                     beams over 360° instead of the scenario's count
 ``seed=S``          seed of the fault draws (default 0)
@@ -34,6 +37,7 @@ class RadarFaults:
     freeze: tuple[float, float] = (0.0, 0.0)
     nan: tuple[float, float] = (0.0, 0.0)
     spurious: tuple[float, float] = (0.0, 0.0)
+    clutter: float = 0.0
     beams: tuple[float, int] | None = None
     seed: int = 0
 
@@ -54,6 +58,10 @@ class RadarFaults:
                     if not (math.isfinite(duration) and duration > 0):
                         raise ValueError
                     setattr(f, key, (_probability(p), duration))
+                elif key == "clutter":
+                    f.clutter = float(value)
+                    if not (math.isfinite(f.clutter) and f.clutter >= 0):
+                        raise ValueError
                 elif key == "beams":
                     t, plus, n = value.partition("+")
                     if not plus or not float(t) >= 0 or int(n) < 1:
@@ -65,16 +73,17 @@ class RadarFaults:
                     raise KeyError
             except KeyError:
                 raise ValueError(f"radar fault {item!r}: expected KEY=VALUE with KEY one of "
-                                 "dropout, freeze, nan, spurious, beams, seed") from None
+                                 "dropout, freeze, nan, spurious, clutter, beams, seed") from None
             except ValueError:
                 expect = {"dropout": "a probability in [0, 1]", "beams": "T+N (seconds ≥ 0, beams ≥ 1)",
+                          "clutter": "a mean number of spots per scan ≥ 0",
                           "seed": "an integer"}.get(key, "P+D (a probability and a positive duration in s)")
                 raise ValueError(f"radar fault {item!r}: {key} expects {expect}") from None
         return f
 
     @property
     def any(self) -> bool:
-        return bool(self.dropout or self.freeze[0] or self.nan[0] or self.spurious[0] or self.beams)
+        return bool(self.dropout or self.freeze[0] or self.nan[0] or self.spurious[0] or self.clutter or self.beams)
 
     def describe(self) -> str:
         parts = [f"dropout {self.dropout:.0%}"] if self.dropout else []
@@ -82,6 +91,8 @@ class RadarFaults:
             p, d = getattr(self, name)
             if p:
                 parts.append(f"{name} bursts p={p:g} of {d:g} s")
+        if self.clutter:
+            parts.append(f"sea clutter {self.clutter:g} spots per scan")
         if self.beams:
             parts.append(f"{self.beams[1]} beams from t+{self.beams[0]:g} s")
         return ", ".join(parts) or "no radar faults"
@@ -104,7 +115,8 @@ class RadarFaultModel:
         self.burst: str | None = None
         self.burst_until_s = -math.inf
         self.last_payload: bytes | None = None
-        self.counts = {"scans": 0, "dropped": 0, "frozen": 0, "nan": 0, "spurious": 0, "bursts": 0}
+        self.counts = {"scans": 0, "dropped": 0, "frozen": 0, "nan": 0, "spurious": 0, "bursts": 0,
+                       "clutter_spots": 0}
 
     def beam_count(self, t_since_start_s: float, default: int) -> int:
         b = self.faults.beams
@@ -143,9 +155,20 @@ class RadarFaultModel:
             k = max(1, int(round(0.05 * ranges.size)))
             beams = self.rng.choice(ranges.size, size=min(k, ranges.size), replace=False)
             ranges[beams] = np.minimum(ranges[beams], self.rng.uniform(0.5, self.range_max_m, size=beams.size))
+        if self.faults.clutter:
+            self._sea_clutter(ranges)
         payload = encode(ranges, t_s)
         self.last_payload = payload
         return payload
+
+    def _sea_clutter(self, ranges: np.ndarray) -> None:
+        """Spots of 3–6 adjacent beams at one random range each (``clutter=N``), in place."""
+        for _ in range(self.rng.poisson(self.faults.clutter)):
+            width = int(self.rng.integers(3, 7))
+            beams = (int(self.rng.integers(ranges.size)) + np.arange(width)) % ranges.size
+            spot_m = self.rng.uniform(1.0, self.range_max_m - 0.5) + self.rng.normal(0.0, 0.02, width)
+            ranges[beams] = np.minimum(ranges[beams], spot_m)
+            self.counts["clutter_spots"] += 1
 
 
 def main(argv=None) -> int:

@@ -260,7 +260,7 @@ class WorldSim:
             c = self.radar_faults.counts
             self.say(self.world.t_s, f"radar faults ({self.radar_faults.faults.describe()}): {c['dropped']} dropped, "
                                      f"{c['frozen']} frozen, {c['nan']} all-NaN, {c['spurious']} with false returns, "
-                                     f"{c['bursts']} bursts")
+                                     f"{c['bursts']} bursts, {c['clutter_spots']} sea-clutter spots")
 
     def record(self) -> dict:
         rec = self.world.record() if self.world is not None else {"scenario": self.scenario.source}

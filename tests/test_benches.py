@@ -102,7 +102,6 @@ def test_sitl_encounters_reads_a_runs_log_and_world_record_as_the_judge_expects(
     loop's Flight: a hand-made run of a head-on vessel avoided to starboard, 5 m off."""
     import math
 
-    from runtime.decide import DecideConfig
     from sitl.encounter_evaluation import judge
     from sitl.scenario_library import Case
 
@@ -121,7 +120,7 @@ def test_sitl_encounters_reads_a_runs_log_and_world_record_as_the_judge_expects(
     flight = bench.as_flight(0, records, world)
     assert flight.completed and flight.mission_time_s == pytest.approx(20.0)
     assert flight.closest_by_vessel_m == {"O1": 5.0} and flight.closest_buoy_m == {"B1": 12.0}
-    row = judge(flight, Case("hand", "by hand", "one_buoy", ({"id": "O1", "encounter": "head_on"},)), DecideConfig())
+    row = judge(flight, Case("hand", "by hand", "one_buoy", ({"id": "O1", "encounter": "head_on"},)))
     assert row["avoidance_starts"] == 1 and row["unnecessary"] == 0 and not row["collision"]
     assert row["vessels"]["O1"]["compliant"]
     assert not bench.as_flight(3, records, world).completed   # a non-zero exit is not a completed mission

@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from runtime.decide import DecideConfig
 from sitl.closed_loop import Flight
 from sitl.encounter_evaluation import judge, main
 from sitl.scenario_library import Case
@@ -46,8 +45,7 @@ def test_a_head_on_vessel_avoided_to_starboard_is_necessary_and_compliant():
     # avoidance at t = 2 s (TCPA 12.7 s < 15 s horizon), then a turn to starboard (course decreasing)
     own = own_track(turn_at_s=2.0, turn_rate_rps=-0.3)
     ves = {"O1": vessel_track((0.0, 40.0), (0.0, -1.0))}
-    row = judge(flight(own, ves, [2.0], {"O1": 5.0}), case({"id": "O1", "encounter": "head_on", "behaviour": "hold"}),
-                DecideConfig())
+    row = judge(flight(own, ves, [2.0], {"O1": 5.0}), case({"id": "O1", "encounter": "head_on", "behaviour": "hold"}))
     assert row["unnecessary"] == 0 and not row["collision"]
     assert row["vessels"]["O1"] == {"compliant": True, "closest_m": 5.0, "encounter": "head_on", "behaviour": "hold"}
 
@@ -55,8 +53,7 @@ def test_a_head_on_vessel_avoided_to_starboard_is_necessary_and_compliant():
 def test_a_turn_to_port_for_a_head_on_vessel_is_not_compliant_and_a_contact_is_a_collision():
     own = own_track(turn_at_s=2.0, turn_rate_rps=+0.3)
     ves = {"O1": vessel_track((0.0, 40.0), (0.0, -1.0))}
-    row = judge(flight(own, ves, [2.0], {"O1": 0.4}), case({"id": "O1", "encounter": "head_on", "behaviour": "ignore"}),
-                DecideConfig())
+    row = judge(flight(own, ves, [2.0], {"O1": 0.4}), case({"id": "O1", "encounter": "head_on", "behaviour": "ignore"}))
     assert row["collision"] and row["closest_vessel_m"] == 0.4 and not row["vessels"]["O1"]["compliant"]
 
 
@@ -65,7 +62,7 @@ def test_avoidance_for_a_vessel_whose_true_cpa_is_safe_is_unnecessary():
     own = own_track()
     ves = {"O1": vessel_track((10.0, 20.0), (0.0, -1.0))}
     row = judge(flight(own, ves, [1.0, 3.0], {"O1": 9.0}),
-                case({"id": "O1", "encounter": "head_on", "behaviour": "hold"}), DecideConfig())
+                case({"id": "O1", "encounter": "head_on", "behaviour": "hold"}))
     assert row["avoidance_starts"] == 2 and row["unnecessary"] == 2
     # the path: 2 m/s for 20 s
     assert row["path_m"] == pytest.approx(40.0)
@@ -77,8 +74,8 @@ def test_a_stand_on_vessel_acting_early_is_not_compliant_but_at_the_last_moment_
     # rule 17(b), and the turn is to starboard
     ves = {"O1": vessel_track((-26.0, 26.0), (2.0, 0.0))}
     spec = {"id": "O1", "encounter": "left_crossing", "behaviour": "ignore"}
-    early = judge(flight(own_track(2.0, -0.3), ves, [2.0], {"O1": 3.0}), case(spec), DecideConfig())
-    late = judge(flight(own_track(10.0, -0.3), ves, [10.0], {"O1": 2.0}), case(spec), DecideConfig())
+    early = judge(flight(own_track(2.0, -0.3), ves, [2.0], {"O1": 3.0}), case(spec))
+    late = judge(flight(own_track(10.0, -0.3), ves, [10.0], {"O1": 2.0}), case(spec))
     assert not early["vessels"]["O1"]["compliant"] and late["vessels"]["O1"]["compliant"]
     assert early["unnecessary"] == late["unnecessary"] == 0
 
@@ -109,9 +106,9 @@ def test_a_manoeuvre_for_a_give_way_vessel_is_not_an_early_act_for_a_stand_on_on
     ves = {"O1": vessel_track((-26.0, 26.0), (2.0, 0.0)), "O2": vessel_track((0.0, 40.0), (0.0, -1.0))}
     specs = ({"id": "O1", "encounter": "left_crossing", "behaviour": "hold"},
              {"id": "O2", "encounter": "head_on", "behaviour": "hold"})
-    row = judge(flight(own_track(2.0, -0.3), ves, [2.0], {"O1": 3.0, "O2": 3.0}), case(*specs), DecideConfig())
+    row = judge(flight(own_track(2.0, -0.3), ves, [2.0], {"O1": 3.0, "O2": 3.0}), case(*specs))
     assert row["vessels"]["O1"]["compliant"] and row["vessels"]["O2"]["compliant"]
-    port = judge(flight(own_track(2.0, +0.3), ves, [2.0], {"O1": 3.0, "O2": 3.0}), case(*specs), DecideConfig())
+    port = judge(flight(own_track(2.0, +0.3), ves, [2.0], {"O1": 3.0, "O2": 3.0}), case(*specs))
     assert port["vessels"]["O1"]["compliant"] and port["vessels"]["O2"]["why"] == ["turned to port at 2.0 s, giving way"]
 
 
@@ -139,7 +136,7 @@ def test_a_vessel_whose_hull_overlaps_a_buoy_is_flagged():
     vessels = {"V1": np.array(vessel_track((-5.0, 51.5), (1.0, 0.0))),
                "V2": np.array(vessel_track((-5.0, 47.0), (1.0, 0.0)))}
     row = judge(flight(own, vessels, [], {"V1": 30.0, "V2": 30.0}),
-                case({"id": "V1", "behaviour": "hold"}, {"id": "V2", "behaviour": "hold"}), DecideConfig())
+                case({"id": "V1", "behaviour": "hold"}, {"id": "V2", "behaviour": "hold"}))
     assert row["through_buoy"] == ["V1"]
 
 

@@ -194,6 +194,23 @@ def test_radar_spurious_returns_only_shorten_5_percent_of_beams():
     assert touched == model.counts["spurious"] > 0
 
 
+
+def test_sea_clutter_spots_are_runs_of_3_to_6_beams_a_poisson_number_per_scan():
+    model = RadarFaultModel(RadarFaults.parse("clutter=1.5,seed=5"), 10.0)
+    out = [model.apply(0.1 * k, np.full(360, 10.0), encode) for k in range(2000)]   # nothing in view
+    spots = []
+    for o in out:
+        short = o[1] < 10.0
+        # runs of adjacent shortened beams (a spot never wraps here unless it straddles beam 0)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], short.astype(int), [0]])))
+        spots += [int(b - a) for a, b in zip(edges[::2], edges[1::2])]
+        assert np.all(o[1][short] >= 1.0 - 0.1)
+    # overlapping or wrapping spots merge into longer runs, rarely; most are 3–6 beams
+    assert sum(3 <= n <= 6 for n in spots) >= 0.95 * len(spots)
+    # Poisson(1.5) per scan over 2000 scans: 3000 spots, sd √3000 ≈ 55
+    assert abs(model.counts["clutter_spots"] - 3000) < 4 * math.sqrt(3000)
+    assert abs(len(spots) - model.counts["clutter_spots"]) < 0.05 * model.counts["clutter_spots"]
+
 def test_radar_beam_count_changes_at_the_given_time():
     model = RadarFaultModel(RadarFaults.parse("beams=60+720"), 10.0)
     assert model.beam_count(59.9, 360) == 360 and model.beam_count(60.0, 360) == 720

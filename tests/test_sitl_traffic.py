@@ -21,8 +21,9 @@ def children_before():
 
 @pytest.mark.timeout(420)
 def test_a_port_side_crossing_vessel_that_gives_way_is_stood_on_for(tmp_path, capsys, children_before):
-    """Left crossing, the vessel gives way as rule 15 asks: the boat stands on (course and speed
-    kept, rule 17(a)); no manoeuvre to port; no contact; the mission completes."""
+    """Left crossing, the vessel gives way as rule 15 asks: the boat stands on (rule 17(a)): it
+    starts no avoidance but for the crossing vessel as a stand-on one; no contact; the mission
+    completes. (Turn directions are judged by ``bench/bench_sitl_encounters.py``.)"""
     run = fly_on_sitl(tmp_path, SCENARIOS / "missions" / "one_buoy.yaml", SCENARIOS / "left_crossing_give_way.yaml")
     report(capsys, "left crossing, vessel gives way", run)
     assert run.code == 0, run.diagnosis()

@@ -243,3 +243,22 @@ def test_the_gate_distance_is_the_mahalanobis_distance_of_a_general_solver():
         x, z = rng.normal(size=4), rng.normal(size=2)
         nu, s = kf.innovation(x, p, z, 0.35)
         assert kf.mahalanobis2(x, p, z, 0.35) == pytest.approx(float(nu @ np.linalg.solve(s, nu)), rel=1e-9)
+
+
+def test_a_track_with_no_relative_motion_is_logged_as_standard_json():
+    # a buoy track seen from a boat at rest: no relative motion, TCPA infinite; the log line is
+    # standard JSON (a strict parser refuses Infinity) with tcpa_s null, as docs/interfaces.md says
+    import io
+    import json
+    from types import SimpleNamespace
+
+    from runtime.runner import MissionRunner
+    from runtime.tracking import TargetTrack
+    buoy = TargetTrack("B1", "confirmed", 0.0, 5.0, 0.0, 0.0, 5.0, math.pi / 2, 5.0, math.inf, 2.0, 0.0, 0.1, 0)
+    out = io.StringIO()
+    MissionRunner.log(SimpleNamespace(recorder=None, log_file=out), {"t": 1.0, "tracks": [buoy.as_dict()]})
+
+    def refuse(constant):
+        raise ValueError(f"non-standard JSON constant {constant}")
+    (logged,) = json.loads(out.getvalue(), parse_constant=refuse)["tracks"]
+    assert logged["tcpa_s"] is None and logged["cpa_m"] == 5.0 and logged["buoy_index"] == 0
