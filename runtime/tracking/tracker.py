@@ -66,8 +66,8 @@ class TrackerConfig:
     buoy_shadow_m: float = 2.5
     """A track slower than ``buoy_shadow_speed_mps`` whose centre stays within this of a known
     buoy's centre is that buoy's returns displaced (pose and scan out of step on a turning
-    boat), not a vessel: it is not reported. A vessel stopped against a buoy is kept off by
-    the keep-out's 2.8 m pass distance all the same."""
+    boat), not a vessel: it is not reported. So a vessel lying stopped against a buoy is not
+    reported either; the keep-out's 2.8 m pass of the buoy's centre does not keep the boat off it."""
     buoy_shadow_speed_mps: float = 0.3
 
 
