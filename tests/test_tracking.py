@@ -262,3 +262,58 @@ def test_a_track_with_no_relative_motion_is_logged_as_standard_json():
         raise ValueError(f"non-standard JSON constant {constant}")
     (logged,) = json.loads(out.getvalue(), parse_constant=refuse)["tracks"]
     assert logged["tcpa_s"] is None and logged["cpa_m"] == 5.0 and logged["buoy_index"] == 0
+
+
+# --------------------------------------------------------------------------- bad input: stops, turns, merges
+def fly_paths(tracker, paths, seconds, period_s=0.1):
+    """Targets at ``paths[i](t)`` (x, y), scans cast every period, the own ship still at the
+    origin; returns [(t, [true positions], tracks)]."""
+    out = []
+    for k in range(int(round(seconds / period_s)) + 1):
+        t = k * period_s
+        centres = [np.asarray(p(t), float) for p in paths]
+        ranges, angles = cast((0.0, 0.0), 0.0, centres, [C.OBSTACLE_RADIUS_M] * len(centres))
+        tracker.update(t, detect(ranges, angles, (0.0, 0.0, 0.0), C.RADAR_RANGE_M), (0.0, 0.0), C.RADAR_RANGE_M)
+        out.append((t, centres, [tr for tr in tracker.tracks(t, (0.0, 0.0, 0.0, 0.0)) if tr.is_vessel]))
+    return out
+
+
+def test_a_target_that_stops_keeps_its_track_and_reads_stationary():
+    # north at 1 m/s from (6, -4) for 3 s, then at rest at (6, -1)
+    stop = lambda t: (6.0, -4.0 + min(t, 3.0))                             # noqa: E731
+    history = fly_paths(Tracker(), [stop], seconds=7.0)
+    ids = {tr.track_id for _t, _c, tracks in history for tr in tracks if tr.confirmed}
+    assert ids == {"T1"}                                                     # never lost, never doubled
+    late = [tracks[0] for t, _c, tracks in history if t >= 6.0]
+    assert all(tr.speed_mps < 0.2 for tr in late)                            # at rest by its track 3 s on
+    assert all(math.dist((tr.x_m, tr.y_m), (6.0, -1.0)) < 0.3 for tr in late)
+
+
+def test_a_target_that_turns_hard_keeps_its_track_and_its_new_course():
+    # north at 1 m/s from (5, -4); at t = 3 s a 90° turn to the east (ENU course 0)
+    def turn(t):
+        return (5.0, -4.0 + t) if t <= 3.0 else (5.0 + (t - 3.0), -1.0)
+    history = fly_paths(Tracker(), [turn], seconds=6.0)
+    ids = {tr.track_id for _t, _c, tracks in history for tr in tracks if tr.confirmed}
+    assert ids == {"T1"}
+    # a constant-velocity filter lags a turn it does not model: on the new course 2.5 s later
+    late = [tracks[0] for t, _c, tracks in history if t >= 5.5]
+    assert all(abs(math.remainder(tr.course_rad, 2 * math.pi)) < math.radians(10.0) for tr in late)
+    assert all(tr.speed_mps == pytest.approx(1.0, abs=0.1) for tr in late)
+
+
+def test_targets_that_merge_and_split_leave_no_ghost_and_are_tracked_again():
+    # two vessels cross: from (4, -4) and (10, -4), 0.75 m/s inwards and 1 m/s north; their
+    # hulls overlap (one radar object) around t = 4 s at (7, 0), then separate
+    a = lambda t: (4.0 + 0.75 * t, -4.0 + t)                                 # noqa: E731
+    b = lambda t: (10.0 - 0.75 * t, -4.0 + t)                                # noqa: E731
+    history = fly_paths(Tracker(), [a, b], seconds=9.0)
+    for t, centres, tracks in history:
+        for tr in tracks:
+            if tr.confirmed:          # every confirmed track lies on one of the vessels: no ghost
+                assert min(math.dist((tr.x_m, tr.y_m), c) for c in centres) < 1.5, (t, tr)
+    # 1.5 s after the hulls are 3 m apart (t = 6 s), each vessel has a confirmed track on it again
+    for t, centres, tracks in history:
+        if t >= 7.5:
+            for c in centres:
+                assert any(tr.confirmed and math.dist((tr.x_m, tr.y_m), c) < 0.75 for tr in tracks), (t, c)
