@@ -35,6 +35,7 @@ Judged from the world's truth, not from what the runtime believed:
 
     usv-eval encounters [--cases NAME,...] [--triggers range,tracks] [--avoid-mirror] [--json FILE]
     usv-eval encounters --random N [--seed S] ...      (N cases drawn at random, for collision rates)
+    usv-eval encounters --radar-faults SPEC ...        (the traffic through the radar fault model)
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ from runtime.decide import DecideConfig
 from runtime.policy import load_policies
 from runtime.tracking import closest_point_of_approach
 from sitl.closed_loop import fly
+from sitl.radar_faults import RadarFaults
 from sitl.traffic import CROSSING_GIVE_WAY, OVERTAKING, OWN_STOPPED, encounter_role
 from sitl.scenario_library import case_names, case_plan, case_traffic, get_case, random_cases
 
@@ -170,9 +172,16 @@ def main(argv=None, prog: str = "usv-eval encounters") -> int:
     ap.add_argument("--random", type=int, default=0, metavar="N",
                     help="fly N cases drawn at random (sitl.scenario_library.random_cases) instead of the library")
     ap.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
+    ap.add_argument("--radar-faults", default="", metavar="SPEC",
+                    help="fly the traffic through the world simulator's radar fault model, e.g. clutter=1 "
+                         "({seed}: the case's index; the missions without traffic stay clean)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     names = [c for c in args.cases.split(",") if c] or case_names()
+    try:
+        RadarFaults.parse(args.radar_faults.replace("{seed}", "0"))
+    except ValueError as e:
+        ap.error(f"--radar-faults: {e}")
     triggers = [t for t in args.triggers.split(",") if t]
     for t in triggers:
         if t not in ("range", "tracks"):
@@ -195,7 +204,9 @@ def main(argv=None, prog: str = "usv-eval encounters") -> int:
                 base = fly(plan, policies, cfg, max_time_s=case.max_time_s)
                 bases[case.layout, case.max_time_s] = (base.mission_time_s, judge(base, case)["path_m"])
             base_time_s, base_path_m = bases[case.layout, case.max_time_s]
-            row = judge(fly(plan, policies, cfg, traffic=case_traffic(case), max_time_s=case.max_time_s), case)
+            faults = RadarFaults.parse(args.radar_faults.replace("{seed}", str(i))) if args.radar_faults else None
+            row = judge(fly(plan, policies, cfg, traffic=case_traffic(case), max_time_s=case.max_time_s,
+                            radar_faults=faults), case)
             row.update(case=n, trigger=trig, behaviours=sorted({o.get("behaviour", "hold") for o in case.obstacles}),
                        time_lost_s=row["mission_time_s"] - base_time_s, distance_lost_m=row["path_m"] - base_path_m)
             results.append(row)

@@ -182,6 +182,20 @@ def test_a_return_in_a_single_scan_is_confirmed_before_avoiding(trigger, scans):
     assert modules == ["circle"] * (scans - 1) + ["avoid"] * (4 - scans)
 
 
+
+def test_untracked_returns_close_by_start_avoidance_only_at_one_place_on_two_scans():
+    u = unit(buoys=((0.0, 100.0),))
+    boat = lambda t: BoatState(t, 0.0, 2.0 * t, math.pi / 2, 0.0, 2.0, 0.0)   # noqa: E731
+    scene = [[(1.8, 1.5, 0.3)], [(-1.8, 1.9, 0.3)],     # sea clutter: 2.3 m off, 3.6 m apart, two scans
+             [], [], [],
+             [(0.3, 4.5, 0.3)], [(0.3, 4.5, 0.3)]]      # an object at rest ahead: 2.5 m, then 2.1 m off
+    modules = []
+    for k, objects in enumerate(scene):
+        t = 0.2 * k
+        modules.append(u.update(boat(t), scan_at(t, (0.0, 2.0 * t), math.pi / 2, objects)).module)
+    # the clutter starts nothing; the object, on its second scan (no track yet: 2 hits), does
+    assert modules == ["circle"] * 6 + ["avoid"] and u.state.avoid_track == "untracked"
+
 def test_radar_blind_during_avoidance_stops():
     u = unit(buoys=((0.0, 100.0),))
     u.update(BoatState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 2.0, 0.0), scan_at(0.0, (0.0, 0.0), math.pi / 2, [(0.0, 3.0, 0.75)]))

@@ -105,9 +105,11 @@ def watch_tracks(s: DecideState, plan: MissionPlan, cfg: DecideConfig, boat: Boa
     updated = s.tracker.update(scan.stamp_s, detections, pose[:2], scan.range_max_m)
     tracks = tuple(s.tracker.tracks(boat.t_s, (boat.x_m, boat.y_m, boat.vx_mps, boat.vy_mps)))
     if updated:
-        close = [d for d in detections if d.buoy_index is None and d.range_m < cfg.imminent_range_m
-                 and not any(math.hypot(d.x_m - t.x_m, d.y_m - t.y_m) < 1.5 for t in tracks if t.is_vessel)]
-        s.untracked_scans = s.untracked_scans + 1 if close else 0
+        close = tuple((d.x_m, d.y_m) for d in detections if d.buoy_index is None and d.range_m < cfg.imminent_range_m
+                      and not any(math.hypot(d.x_m - t.x_m, d.y_m - t.y_m) < 1.5 for t in tracks if t.is_vessel))
+        repeated = any(math.dist(c, p) < cfg.untracked_repeat_m for c in close for p in s.untracked_close_xy)
+        s.untracked_scans = s.untracked_scans + 1 if repeated else int(bool(close))
+        s.untracked_close_xy = close
     masked = ([s.buoy_index] if s.phase == CIRCLE else []) + ([s.departing] if s.departing is not None else [])
     assessments = assess(cfg, boat, tracks, masked)
     untracked = s.untracked_scans >= 2

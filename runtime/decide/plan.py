@@ -85,6 +85,9 @@ class DecideConfig:
     """A confirmed return starts avoidance when its range closes faster than this …"""
     imminent_range_m: float = 3.0
     """… or when it lies closer than this."""
+    untracked_repeat_m: float = 1.0
+    """An untracked return inside the imminent range is one object on two scans only when the
+    second lies this close to the first (sea clutter seldom repeats at one place)."""
     closing_window_s: float = 1.0
     """The closing speed is measured over at most this much radar history."""
     avoid_trigger: str = "tracks"

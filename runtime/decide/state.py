@@ -67,7 +67,10 @@ class DecideState:
     """Tracks for which the own ship has announced that it stands on (track id), or that it
     watches a track whose encounter is in doubt ((track id, "doubt"))."""
     untracked_scans: int = 0
-    """Consecutive scans with an untracked return inside the imminent range."""
+    """Consecutive scans with an untracked return inside the imminent range, each within
+    :attr:`DecideConfig.untracked_repeat_m` of one on the scan before (the same object)."""
+    untracked_close_xy: tuple = ()
+    """Where the last scan's untracked returns inside the imminent range lay (x, y)."""
     # ---- what the unit said
     module: str | None = None
     switches: list[tuple[float, str, str, str]] = field(default_factory=list)
