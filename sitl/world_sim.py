@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="publish the vessels' true positions here each scan, JSON (default %(default)s; "
                          "'' publishes none)")
     ap.add_argument("--radar-faults", default="", metavar="SPEC",
-                    help="inject radar faults, e.g. dropout=0.2,freeze=0.01+2,nan=0.01+1,spurious=0.01+1,beams=60+720 "
+                    help="inject radar faults, e.g. dropout=0.2,freeze=0.01+2,nan=0.01+1,spurious=0.01+1,clutter=0.5,beams=60+720 "
                          "(see sitl/radar_faults.py)")
     ap.add_argument("--start-on-way", type=float, metavar="MPS",
                     help="the world waits, its vessels at their start positions, until the boat first makes MPS m/s "

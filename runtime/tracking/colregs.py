@@ -100,9 +100,10 @@ def role_in_doubt(own_course_rad: float, target: TargetTrack, head_on_tcpa_s: fl
     """Would a course within :func:`course_doubt_rad` of the track's change the own ship's role
     (give way ↔ stand on)? Or, for a track that reads as stationary (rule 8: keep clear), would
     the vessel making way that its speed uncertainty allows (``UNDER_WAY_MPS``), on any course?
-    Then the encounter is not yet known: rule 7(c), no assumption on scanty radar information. A target ahead (within ``HEAD_ON_BEARING_RAD`` of the bow) and
-    closer in time than ``head_on_tcpa_s`` is not in doubt: in doubt whether she meets it
-    head-on, with no time left to watch, a vessel assumes she does (rule 14(c))."""
+    Then the encounter is not yet known: rule 7(c), no assumption on scanty radar information.
+    A target ahead (within ``HEAD_ON_BEARING_RAD`` of the bow) and closer in time than
+    ``head_on_tcpa_s`` is not in doubt: in doubt whether she meets it head-on, with no time
+    left to watch, a vessel assumes she does (rule 14(c))."""
     if abs(relative_bearing_rad(own_course_rad, target)) <= HEAD_ON_BEARING_RAD and target.tcpa_s < head_on_tcpa_s:
         return False
     doubt = course_doubt_rad(target)
