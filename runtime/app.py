@@ -13,7 +13,8 @@ table for users is docs/runtime.md, "Safety behaviour".
 
 Exit codes: 0 mission completed; 2 bad mission file, policy files or signing key file; 3 vehicle refused
 (a failed preflight check, no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 5 mission not
-complete within --max-mission-time (overrides released, HOLD requested); 130/143 interrupted.
+complete within --max-mission-time (overrides released, HOLD requested); 6 someone else took charge of the
+vehicle and --on-takeover exit (the vehicle left as they have it); 130/143 interrupted.
 Safety behaviour in each situation: docs/runtime.md.
 """
 
@@ -51,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--status-key", default="usv/runtime/status")
     ap.add_argument("--tracks-key", default="usv/radar/tracks",
                     help="Zenoh key of the radar target tracks, JSON every tick (docs/interfaces.md)")
+    ap.add_argument("--command-key", default="usv/runtime/command",
+                    help="Zenoh key of the operator's commands: 'resume' hands the boat back to the runtime after "
+                         "a takeover, 'pause' makes it yield (docs/runtime.md, \"Who is in charge\")")
     ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
     ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
     ap.add_argument("--record", type=Path, metavar="FILE.mcap",
@@ -100,6 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--link-lost-timeout", type=float, default=60.0, help="give up after the link is lost this long")
     ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--on-takeover", choices=("wait", "exit"), default="wait",
+                    help="when someone else takes charge of the vehicle (a mode the runtime did not ask for, a "
+                         "disarm, the safety pilot's override switch): wait for the operator's 'resume' (default), "
+                         "or end with exit code 6. Either way the runtime stops overriding at once and never "
+                         "switches the vehicle back by itself")
+    ap.add_argument("--no-resume-after-failsafe", action="store_true",
+                    help="after the vehicle's GCS failsafe held it in HOLD during a link loss, wait for the "
+                         "operator's 'resume' instead of taking MANUAL again once the link is back")
     ap.add_argument("--fly-despite-failed-preflight", action="store_true",
                     help="fly even when a preflight check fails (the same checks as usv-preflight, run before "
                          "arming; docs/preflight.md): a boat without position, overrides it ignores, no radar …")

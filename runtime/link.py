@@ -79,6 +79,7 @@ class LinkConfig:
     at the servo after ArduRover's 30 µs dead zone, ≈ 2.06 m/s on ArduPilot's SITL motorboat
     (v = sqrt(0.2·(servo − 1500)))."""
     telemetry_rate_hz: float = 10.0
+    rc_channels_rate_hz: float = 5.0
     heartbeat_period_s: float = 1.0
     signing_key: bytes | None = None
 
@@ -107,6 +108,11 @@ class Telemetry:
     yaw_rate_rps: float = 0.0
     home: tuple[float, float] | None = None
     statustext: deque = field(default_factory=lambda: deque(maxlen=20))
+    statustext_total: int = 0
+    """STATUSTEXTs received so far (the newest ``statustext_total - seen`` of ``statustext`` are new)."""
+    rc_channels_pwm: tuple[int, ...] | None = None
+    """The vehicle's RC_CHANNELS chan1…chan18_raw (µs; an active GCS override is reported as its value)."""
+    rc_channels_wall_s: float = -math.inf
     params: dict = field(default_factory=dict)
     ignored_foreign: int = 0
     bad_data: int = 0
@@ -246,6 +252,10 @@ class VehicleLink:
             t.home = (msg.latitude * 1e-7, msg.longitude * 1e-7)
         elif kind == "STATUSTEXT":
             t.statustext.append(msg.text)
+            t.statustext_total += 1
+        elif kind == "RC_CHANNELS":
+            t.rc_channels_pwm = tuple(int(getattr(msg, f"chan{i}_raw")) for i in range(1, 19))
+            t.rc_channels_wall_s = now
         elif kind == "PARAM_VALUE":
             t.params[msg.param_id] = float(msg.param_value)
         return 1
@@ -288,10 +298,13 @@ class VehicleLink:
         self.conn.mav.command_long_send(self.target_system, self.target_component, command, 0, *p)
 
     def request_telemetry(self) -> None:
-        """Ask for position and attitude at the telemetry rate (and home once)."""
+        """Ask for position and attitude at the telemetry rate, RC_CHANNELS at
+        ``rc_channels_rate_hz`` (whether the overrides take effect) and home once."""
         interval_us = 1e6 / self.cfg.telemetry_rate_hz
         for msg_id in (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_ATTITUDE):
             self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+        self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_RC_CHANNELS,
+                          1e6 / self.cfg.rc_channels_rate_hz)
         rate = max(1, int(round(self.cfg.telemetry_rate_hz)))
         for stream in (MAV.MAV_DATA_STREAM_POSITION, MAV.MAV_DATA_STREAM_EXTRA1):
             self.conn.mav.request_data_stream_send(self.target_system, self.target_component, stream, rate, 1)
@@ -345,6 +358,17 @@ class VehicleLink:
         if not ok:
             raise LinkError(f"no usable position from the vehicle within {timeout_s:.0f} s "
                             f"(last GLOBAL_POSITION_INT lat/lon: {self.telemetry.lat_deg}, {self.telemetry.lon_deg})")
+
+    def request_params(self, names) -> None:
+        """PARAM_REQUEST_READ each name without waiting: the answers land in ``telemetry.params``."""
+        for name in names:
+            self.conn.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
+
+    def new_statustexts(self, seen: int) -> tuple[list[str], int]:
+        """The STATUSTEXTs received after the first ``seen`` ones, and the new count."""
+        t = self.telemetry
+        n = min(t.statustext_total - seen, len(t.statustext))
+        return (list(t.statustext)[-n:] if n > 0 else []), t.statustext_total
 
     def read_params(self, names, timeout_s: float = 3.0) -> dict[str, float]:
         """PARAM_REQUEST_READ each name; returns those the vehicle answered within the timeout."""

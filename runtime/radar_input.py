@@ -265,3 +265,61 @@ class StatusPublisher:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# --------------------------------------------------------------------------- operator commands
+OPERATOR_COMMANDS = ("resume", "pause")
+DEFAULT_COMMAND_KEY = "usv/runtime/command"
+
+
+def parse_command(payload: bytes) -> str:
+    """An operator command: the bare word (``resume``) or JSON ``{"command": "resume"}``;
+    ValueError naming what was wrong otherwise."""
+    try:
+        text = payload.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise ValueError("not UTF-8 text") from None
+    word = text
+    if text.startswith("{"):
+        try:
+            word = json.loads(text).get("command")
+        except (json.JSONDecodeError, AttributeError):
+            raise ValueError(f"not a JSON object with a 'command': {text[:60]!r}") from None
+    if not isinstance(word, str) or word.strip().lower() not in OPERATOR_COMMANDS:
+        raise ValueError(f"unknown command {str(word)[:60]!r} (known: {', '.join(OPERATOR_COMMANDS)})")
+    return word.strip().lower()
+
+
+class CommandSubscriber:
+    """The operator's commands on one Zenoh key (``resume``, ``pause``), queued for the runner's
+    loop to take; a malformed one is kept as its error text so that the runner can log it."""
+
+    def __init__(self, session: zenoh.Session, key: str = DEFAULT_COMMAND_KEY):
+        self.key = str(key)
+        self._lock = threading.Lock()
+        self._queue: list[tuple[str | None, str | None]] = []
+        self._subscriber = session.declare_subscriber(self.key, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        try:
+            item = (parse_command(sample.payload.to_bytes()), None)
+        except ValueError as e:
+            item = (None, str(e))
+        with self._lock:
+            self._queue.append(item)
+
+    def take(self) -> list[tuple[str | None, str | None]]:
+        """The commands since the last call, oldest first, as (command, None) or (None, error)."""
+        with self._lock:
+            out, self._queue = self._queue, []
+        return out
+
+    def close(self) -> None:
+        sub, self._subscriber = self._subscriber, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass

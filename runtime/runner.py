@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime import conventions as cv
+from runtime.authority import FAILSAFE_TEXT, HOLD, MANUAL, OVERRIDE_ENABLE_AUX_FUNCTION, AUX_SWITCH_HIGH_PWM, \
+    Authority, Cause, OverrideEcho, Resume, Yield, after_link_loss, mode_name
 from runtime.clock import ClockRate
 from runtime.control import Actuation, ControlConfig, ControlStep, Outcome
 from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
@@ -26,8 +28,9 @@ from runtime.mission import MissionError
 from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.policy import control_period_s, file_sha256
 from runtime.preflight.gate import preflight_gate
-from runtime.radar_input import RadarSubscriber, StatusPublisher, open_session, to_jsonable
-from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
+from runtime.radar_input import CommandSubscriber, RadarSubscriber, StatusPublisher, open_session, to_jsonable
+from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, \
+    EXIT_YIELDED, RunSettings
 from runtime.signing import refused_count
 
 LINK_LOST_S = 2.0
@@ -43,6 +46,15 @@ never in that window; such scans are aged by arrival × the measured clock rate)
 PROGRESS_EVERY_S = 10.0
 MAX_POSE_EXTRAPOLATION_S = 0.5
 """A position or attitude message older than this at a tick gives no pose (a safety stop)."""
+LINK_BACK_EVIDENCE_S = 3.0
+"""After a link loss, wall seconds to wait for the vehicle's first HEARTBEAT, and in HOLD for its
+"GCS Failsafe" STATUSTEXT, before deciding whether the runtime may go on (runtime/authority.py)."""
+RC_CHANNEL_COUNT = 16
+
+
+def p_ok(p: "_Pacing") -> bool:
+    """The link is up and no recovery is pending: what the vehicle reports is current."""
+    return p.lost_since is None and not p.recover
 
 
 @dataclass
@@ -52,6 +64,11 @@ class _Pacing:
     """When the current tick's window opened (wall clock), while waiting for a fresh scan."""
     lost_since: float | None = None
     recover: bool = False
+    recover_after: str = "link"
+    """What the recovery follows: ``link`` (a lost link back) or ``reboot`` (an autopilot restart)."""
+    loss_started_t: float | None = None
+    """Mission time of the last tick before the link was lost."""
+    back_wall: float = -math.inf
     t_start: float | None = None
 
 
@@ -87,6 +104,21 @@ class MissionRunner:
         self._last_vt: float | None = None
         self._reboots_seen = 0
         self._pacing = _Pacing()
+        self.authority = Authority(MANUAL)
+        """Whether the runtime is in charge of the vehicle (runtime/authority.py)."""
+        self.override_echo = OverrideEcho()
+        self.commands = None
+        """The operator's commands (:class:`runtime.radar_input.CommandSubscriber`), or None."""
+        self._flying = False
+        self._texts_seen = 0
+        self._heartbeat_seen_wall = -math.inf
+        self._rc_seen_wall = -math.inf
+        self._armed_seen = False
+        self._yielded_wall: float | None = None
+        self._yielded_total_s = 0.0
+        self._next_status_t = -math.inf
+        self._switch_channel: int | None = None
+        """The RC channel of the safety pilot's override-enable switch (RCx_OPTION 46), once read."""
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict, act: Actuation | None = None) -> None:
@@ -182,6 +214,11 @@ class MissionRunner:
         if st.arm:
             link.arm(st.arm_timeout_s)
             self.event(link.telemetry.boot_s, "armed")
+        self._flying = True   # from here on the runtime holds authority only while MANUAL and armed
+        self._armed_seen = link.telemetry.armed
+        self._heartbeat_seen_wall = link.telemetry.heartbeat_wall_s
+        # which RC channel, if any, is the safety pilot's override switch (answers arrive while flying)
+        link.request_params([f"RC{n}_OPTION" for n in range(1, RC_CHANNEL_COUNT + 1)])
         return origin
 
     def _place_mission(self) -> tuple[float, float]:
@@ -261,6 +298,14 @@ class MissionRunner:
                     continue
                 self.step.decide.forget_motion()
                 p.recover, p.next_tick, p.window_open_wall = False, -math.inf, None
+                self.override_echo.reset()
+            if self.authority.held:
+                self._take_commands()   # a 'pause' yields here
+            if not self.authority.held:
+                code = self._while_yielded(origin)
+                if code is not None:
+                    return code
+                continue
             vt = self._due_tick()
             if vt is None:
                 time.sleep(0.0005)
@@ -283,9 +328,14 @@ class MissionRunner:
             self.vt_offset_s = last + self.period_s - tel.boot_s
             self._poses.clear()
             p = self._pacing
-            p.next_tick, p.window_open_wall, p.recover = -math.inf, None, True
+            p.next_tick, p.window_open_wall, p.recover, p.recover_after = -math.inf, None, True, "reboot"
             self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "
                              f"clock carries on from {last:.1f} s")
+        texts, self._texts_seen = link.new_statustexts(self._texts_seen)
+        if texts:
+            self.authority.note_texts(self._now_t(), texts)
+        if self._flying and p_ok(self._pacing):
+            self._watch_authority()
         if tel.boot_s is not None and tel.boot_s != self._last_pose_boot_s:
             # a new timed message: a clock-rate sample (at its arrival) and a pose for the
             # history the radar masking looks up. Nothing while the vehicle is silent, so
@@ -296,6 +346,132 @@ class MissionRunner:
             if pose is not None:
                 self._poses.append(pose)
 
+    def _now_t(self) -> float:
+        """Mission time now for stamping what the vehicle says (the last tick's before the clock is known)."""
+        t = self.mission_time_s()
+        return t if t is not None else (self._last_vt or 0.0)
+
+    def _watch_authority(self) -> None:
+        """The vehicle's newest HEARTBEAT and RC_CHANNELS against the runtime's authority: a mode it
+        did not ask for, a disarm, or overrides that no longer take effect, and it yields at once."""
+        tel, st = self.link.telemetry, self.settings
+        if not self.authority.held:
+            return
+        if tel.heartbeat_wall_s > self._heartbeat_seen_wall:
+            self._heartbeat_seen_wall = tel.heartbeat_wall_s
+            self._armed_seen |= tel.armed
+            y = self.authority.observe(self._now_t(), tel.mode, tel.armed or not self._armed_seen)
+            if y is not None:
+                self._yield(y)
+                return
+        if tel.rc_channels_wall_s > self._rc_seen_wall and tel.rc_channels_pwm is not None:
+            self._rc_seen_wall = tel.rc_channels_wall_s
+            pwm = tel.rc_channels_pwm
+            if self.override_echo.reported(tel.rc_channels_wall_s, pwm[st.steering_channel - 1],
+                                           pwm[st.throttle_channel - 1]):
+                self._yield(self.authority.lose(Cause.OVERRIDES_IGNORED, self._now_t(), tel.mode))
+
+    def _yield(self, y: Yield) -> None:
+        """Authority lost: overrides released at once (both channels), said who took over."""
+        self.link.release_rc()
+        self._yielded_wall = self._now_wall
+        self._next_status_t = -math.inf
+        then = ("ending (--on-takeover exit)" if self.settings.on_takeover == "exit" else
+                f"waiting for the operator's hand-back ('resume' on {self.settings.command_key!r}); "
+                "the vehicle is left as it is")
+        self.event(y.t_s, f"authority lost: {y.describe()}: RC overrides released, {then}")
+
+    def _switch_high(self) -> bool:
+        """The safety pilot's override-enable switch (RCx_OPTION 46) is back high (overrides enabled)."""
+        tel = self.link.telemetry
+        if self._switch_channel is None:
+            found = [n for n in range(1, RC_CHANNEL_COUNT + 1)
+                     if tel.params.get(f"RC{n}_OPTION") == OVERRIDE_ENABLE_AUX_FUNCTION]
+            self._switch_channel = found[0] if found else None
+        if self._switch_channel is None or tel.rc_channels_pwm is None:
+            return False
+        return tel.rc_channels_pwm[self._switch_channel - 1] > AUX_SWITCH_HIGH_PWM
+
+    def _while_yielded(self, origin) -> int | None:
+        """Someone else is in charge: nothing sent but heartbeats; status published every control
+        period; the operator's hand-back awaited (or, with ``--on-takeover exit``, the run ends)."""
+        y, st = self.authority.yielded, self.settings
+        if st.on_takeover == "exit":
+            return EXIT_YIELDED
+        asked = self._take_commands()
+        switch_back = y.cause is Cause.OVERRIDES_IGNORED and self._switch_high()
+        if "resume" in asked or switch_back:
+            who = "the safety pilot's override switch is back on" if switch_back and "resume" not in asked \
+                else "the operator's 'resume' command"
+            if self._hand_back(who):
+                return None
+        t = self._now_t()
+        if t >= self._next_status_t:
+            self._next_status_t = t + self.period_s
+            boat = self._boat_state(origin)
+            self._publish_yielded(t, boat)
+            if not st.quiet and t - self._last_progress >= PROGRESS_EVERY_S:
+                self._last_progress = t
+                self.out(f"[{t:7.1f} s] yielded  {y.describe()[:70]} (mode {mode_name(self.link.telemetry.mode)}); "
+                         f"'resume' on {st.command_key!r} hands back")
+        time.sleep(0.005)
+        return None
+
+    def _take_commands(self) -> list[str]:
+        """The operator's commands since the last look; a malformed one is logged, a ``pause``
+        makes the runtime yield (it requests HOLD, as asked)."""
+        if self.commands is None:
+            return []
+        words = []
+        for word, error in self.commands.take():
+            if error is not None:
+                self.event(self._now_t(), f"operator command ignored: {error}")
+                continue
+            words.append(word)
+            if word == "pause" and self.authority.held:
+                self._yield(self.authority.lose(Cause.OPERATOR, self._now_t(), self.link.telemetry.mode))
+                try:
+                    self.link.set_mode(HOLD, timeout_s=3.0)
+                    self.event(self._now_t(), "HOLD confirmed (the operator's pause)")
+                except LinkError as e:
+                    self.event(self._now_t(), f"pause: {e}")
+            elif word == "pause":
+                self.event(self._now_t(), "operator's pause: the runtime is not steering already")
+            elif word == "resume" and self.authority.held:
+                self.event(self._now_t(), "operator's resume: the runtime is in charge already")
+        return words
+
+    def _hand_back(self, who: str) -> bool:
+        """The operator's explicit hand-back: MANUAL requested (the operator's act), armed with
+        ``--arm`` where it was disarmed; then the mission goes on where it was."""
+        link, t, st = self.link, self._now_t(), self.settings
+        try:
+            if link.telemetry.mode != MANUAL:
+                link.set_mode(MANUAL, timeout_s=5.0)
+            if not link.telemetry.armed:
+                if not st.arm:
+                    self.event(t, f"{who}, but the vehicle is disarmed: arm it (or run with --arm) and resume again")
+                    return False
+                link.arm(st.arm_timeout_s)
+        except LinkError as e:
+            self.event(t, f"{who}, but the vehicle could not be taken back: {e}")
+            return False
+        y = self.authority.resume()
+        waited = self._now_wall - self._yielded_wall if self._yielded_wall is not None else 0.0
+        self._yielded_total_s += waited * self.clock_rate.rate
+        self._yielded_wall = None
+        if self._pacing.t_start is not None:   # the time yielded does not count towards --max-mission-time
+            self._pacing.t_start += waited * self.clock_rate.rate
+        self._heartbeat_seen_wall = link.telemetry.heartbeat_wall_s
+        self._armed_seen = link.telemetry.armed
+        self.override_echo.reset()
+        self.step.decide.forget_motion()
+        p = self._pacing
+        p.next_tick, p.window_open_wall = -math.inf, None
+        self.event(t, f"authority back ({who}) after {waited:.1f} s yielded to {y.cause.value}: MANUAL confirmed, "
+                      "resuming the mission where it was")
+        return True
+
     def _watch_link(self) -> int | bool | None:
         """The link watchdog: stop commanding, keep the mission, wait for the vehicle. None when
         the link is up, True while it is lost, :data:`EXIT_LINK_LOST` once lost for good."""
@@ -303,6 +479,7 @@ class MissionRunner:
         if silent_s > LINK_LOST_MIN_WALL_S and silent_s * self.clock_rate.rate > LINK_LOST_S:
             if p.lost_since is None:
                 p.lost_since = self._now_wall - silent_s
+                p.loss_started_t = self._last_vt
                 self.event(self._last_vt, f"vehicle link lost (no message for {silent_s:.1f} s): overrides "
                                           "stopped, mission kept, waiting for the vehicle")
             if self._now_wall - p.lost_since > self.settings.link_lost_timeout_s:
@@ -311,7 +488,9 @@ class MissionRunner:
             return True
         if p.lost_since is not None:
             self.event(self._last_vt, f"vehicle link back after {self._now_wall - p.lost_since:.1f} s")
-            p.lost_since, p.recover = None, True
+            if not (p.recover and p.recover_after == "reboot"):
+                p.recover_after = "link"
+            p.lost_since, p.recover, p.back_wall = None, True, self._now_wall
         return None
 
     def _due_tick(self) -> float | None:
@@ -343,6 +522,28 @@ class MissionRunner:
         p.window_open_wall = None
         return vt
 
+    def _publish_yielded(self, t: float, boat: BoatState | None) -> None:
+        """The status of a runtime that is not steering: where the boat is and who has it."""
+        tel = self.link.telemetry
+        record = {"t": t, "x": None if boat is None else boat.x_m, "y": None if boat is None else boat.y_m,
+                  "heading": None if boat is None else boat.heading_rad, "phase": None, "module": "yielded",
+                  "outcome": "yielded", "stop_reason": None, "buoy_index": None, "theta_total": None,
+                  "rudder": None, "keep_out": None, "steering_pwm": None, "throttle_pwm": None, "obstacle": None,
+                  "min_range": None, "scan_age_ms": None, "scan_stamp": None,
+                  "progress": self.step.decide.progress_state(), "tracks": [], "avoid_track": None,
+                  "authority": self._authority_status(),
+                  "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": tel.mode, "armed": tel.armed,
+                           "radar_blind": None}}
+        self.log(record)
+        if self.status is not None:
+            self.status.publish(record)
+
+    def _authority_status(self) -> dict:
+        y = self.authority.yielded
+        return {"held": y is None, "cause": None if y is None else y.cause.value,
+                "since": None if y is None else y.t_s, "yielded_to": None if y is None else y.describe(),
+                "takeovers": len(self.authority.takeovers)}
+
     def _tick(self, vt: float, origin) -> int | None:
         """One control tick: the control step's actuation out to the vehicle, logged and
         published; an exit code when the mission ends."""
@@ -361,10 +562,13 @@ class MissionRunner:
             self.summary = {"mission_time_s": vt - p.t_start, "switches": self.step.decide.state.switches,
                             "faults": self.faults, "keep_out_turns": self.step.decide.keep_out_turns,
                             "closest_return_m": self.step.closest_return_m,
+                            "takeovers": [y.describe() for y in self.authority.takeovers],
+                            "yielded_s": self._yielded_total_s,
                             "steering": self._steering_summary()}
             return EXIT_OK
         steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
                                           act.throttle * link.cfg.cruise_throttle)
+        self.override_echo.sent(time.monotonic(), steer_pwm, thr_pwm)
         if act.decision is not None:
             self.track.append((boat.x_m, boat.y_m, vt, act.module))
         self._publish(vt, boat, act, steer_pwm, thr_pwm)
@@ -382,11 +586,19 @@ class MissionRunner:
 
     def _recover_vehicle(self) -> bool:
         """After a lost link or an autopilot restart: telemetry requested again (a rebooted
-        autopilot forgets SET_MESSAGE_INTERVAL), MANUAL confirmed, re-armed with ``arm``."""
-        link, t = self.link, self._last_vt
+        autopilot forgets SET_MESSAGE_INTERVAL). After a restart MANUAL is confirmed again
+        (re-armed with ``arm``): the vehicle forgot it, nobody took over. After a lost link the
+        vehicle's mode decides (:func:`runtime.authority.after_link_loss`): still MANUAL, go on;
+        HOLD from its own GCS failsafe, MANUAL again unless ``--no-resume-after-failsafe``;
+        anything else, someone took over and the runtime yields."""
+        link, t, p = self.link, self._last_vt, self._pacing
         link.request_telemetry()
+        if not self.authority.held:
+            return True   # yielded before: nothing to take back
         try:
-            link.set_mode(ARDUROVER_MODES["MANUAL"], timeout_s=5.0)
+            if p.recover_after == "link":
+                return self._after_link_loss()
+            link.set_mode(MANUAL, timeout_s=5.0)
             self.event(t, "MANUAL re-confirmed")
             if self.settings.arm and not link.telemetry.armed:
                 self.event(t, "vehicle disarmed (restarted?): re-arming")
@@ -397,6 +609,40 @@ class MissionRunner:
         except LinkError as e:
             self.event(t, f"could not recover the vehicle yet: {e}")
             return False
+        self._heartbeat_seen_wall = link.telemetry.heartbeat_wall_s
+        self._armed_seen = link.telemetry.armed
+        return True
+
+    def _after_link_loss(self) -> bool:
+        link, p, t = self.link, self._pacing, self._last_vt
+        tel = link.telemetry
+        if not link.wait_for(lambda: tel.heartbeat_wall_s >= p.back_wall, LINK_BACK_EVIDENCE_S):
+            self.event(t, "link back, but no HEARTBEAT yet: waiting for the vehicle's mode")
+            return False
+        since = p.loss_started_t if p.loss_started_t is not None else -math.inf
+
+        def failsafe_said() -> bool:
+            texts, self._texts_seen = link.new_statustexts(self._texts_seen)
+            self.authority.note_texts(self._now_t(), texts)
+            return self.authority.said_since(since, FAILSAFE_TEXT)
+        if tel.mode == HOLD and not failsafe_said():
+            link.wait_for(failsafe_said, LINK_BACK_EVIDENCE_S)
+        armed = tel.armed or not self._armed_seen
+        verdict = after_link_loss(tel.mode, armed, failsafe_said(), self.settings.resume_after_failsafe)
+        self._heartbeat_seen_wall = tel.heartbeat_wall_s
+        if verdict is Resume.CARRY_ON:
+            self.event(t, "vehicle still in MANUAL and armed: carrying on")
+            return True
+        if verdict is Resume.AFTER_FAILSAFE:
+            self.event(t, f"the vehicle's GCS failsafe held it in HOLD while the link was lost (autopilot said "
+                          f"{FAILSAFE_TEXT!r}): taking MANUAL again and resuming (--no-resume-after-failsafe "
+                          "to wait instead)")
+            link.set_mode(MANUAL, timeout_s=5.0)
+            self.event(t, "MANUAL confirmed")
+            self._heartbeat_seen_wall = tel.heartbeat_wall_s
+            return True
+        cause = Cause.LINK_LOSS if tel.mode != MANUAL else Cause.DISARMED
+        self._yield(self.authority.lose(cause, self._now_t(), tel.mode))
         return True
 
     def _publish(self, vt, boat: BoatState | None, act: Actuation, steer_pwm, thr_pwm) -> None:
@@ -415,6 +661,7 @@ class MissionRunner:
                   "progress": self.step.decide.progress_state(),
                   "tracks": [t.as_dict() for t in d.tracks] if d else [],
                   "avoid_track": d.avoid_track if d else None,
+                  "authority": self._authority_status(),
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}
         self.log(record, act)
@@ -425,9 +672,15 @@ class MissionRunner:
                                            "tracks": record["tracks"]})
 
     def shutdown(self) -> None:
-        """Release the overrides and ask for HOLD (best effort, bounded)."""
+        """Release the overrides and ask for HOLD (best effort, bounded); a vehicle someone else
+        has taken over is left as they have it."""
         if self.link.target_system is None:
             self.event(self.mission_time_s(), "no vehicle was found: nothing to release")
+            return
+        if not self.authority.held:
+            self.event(self.mission_time_s(), f"the vehicle is left as it is (mode "
+                                              f"{mode_name(self.link.telemetry.mode)}): the runtime had yielded "
+                                              f"({self.authority.yielded.describe()})")
             return
         try:
             self.link.release_rc()
@@ -456,8 +709,10 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
         radar.close(), session.close(), log and log.close()   # nothing was sent to the vehicle: MAVSDK only read it
         return refused
     status = StatusPublisher(session, st.status_key)
+    commands = CommandSubscriber(session, st.command_key)
     link = VehicleLink(st.link, link_cfg)
     runner = MissionRunner(st, mission, policies, link, radar, status, log)
+    runner.commands = commands
     runner.tracks_publisher, runner.recorder = StatusPublisher(session, st.tracks_key), recorder
     runner.mission_sha256 = file_sha256(st.mission_path)
     runner.resume_state = resume
@@ -488,6 +743,6 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
             "other_systems_ignored": link.telemetry.ignored_foreign, "bad_data": link.telemetry.bad_data,
             "signing_refused": refused_count(link.conn)}, "radar": {
             "received": radar.received, "malformed": radar.malformed}})
-        radar.close(), session.close(), link.close()
+        commands.close(), radar.close(), session.close(), link.close()
         log and log.close()
     return code

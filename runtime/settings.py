@@ -12,6 +12,8 @@ from runtime.link import LinkConfig
 from runtime.vehicle import VehicleProfile
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT = 0, 2, 3, 4, 5
+EXIT_YIELDED = 6
+"""``--on-takeover exit``: someone else took charge of the vehicle (runtime/authority.py)."""
 
 
 @dataclass(frozen=True)
@@ -25,6 +27,8 @@ class RunSettings:
     zenoh_config: Path | None = None
     radar_key: str = "usv/radar/scan"
     status_key: str = "usv/runtime/status"
+    command_key: str = "usv/runtime/command"
+    """Where the operator's ``resume`` and ``pause`` commands arrive (docs/runtime.md, "Who is in charge")."""
     tracks_key: str = "usv/radar/tracks"
     log: Path | None = None
     source_system: int = 255
@@ -50,6 +54,10 @@ class RunSettings:
     link_lost_timeout_s: float = 60.0
     max_mission_time_s: float = 1800.0
     quiet: bool = False
+    resume_after_failsafe: bool = True
+    """After a GCS-failsafe HOLD during a link loss the runtime saw, take MANUAL again and go on."""
+    on_takeover: str = "wait"
+    """``wait``: after a takeover, wait for the operator's hand-back; ``exit``: end with :data:`EXIT_YIELDED`."""
     preflight: bool = True
     """Run the preflight checks (:mod:`runtime.preflight.gate`) before the runtime opens its link."""
     fly_despite_failed_preflight: bool = False
@@ -74,7 +82,7 @@ class RunSettings:
             mission_path=Path(args.mission), link=args.link, arm=args.arm,
             zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
             zenoh_config=args.zenoh_config, radar_key=args.radar_key, status_key=args.status_key,
-            tracks_key=args.tracks_key, log=args.log,
+            tracks_key=args.tracks_key, command_key=args.command_key, log=args.log,
             source_system=args.source_system, target_system=args.target_system,
             steering_channel=args.steering_channel, throttle_channel=args.throttle_channel, pwm=pwm,
             cruise_throttle=pick(args.cruise_throttle, vehicle and vehicle.cruise_throttle, LinkConfig.cruise_throttle),
@@ -86,4 +94,5 @@ class RunSettings:
             connect_timeout_s=args.connect_timeout, position_timeout_s=args.position_timeout,
             arm_timeout_s=args.arm_timeout, link_lost_timeout_s=args.link_lost_timeout,
             max_mission_time_s=args.max_mission_time, quiet=args.quiet,
+            resume_after_failsafe=not args.no_resume_after_failsafe, on_takeover=args.on_takeover,
             fly_despite_failed_preflight=args.fly_despite_failed_preflight, models_dir=args.models)

@@ -91,7 +91,7 @@ def test_blind_heartbeat_loss_and_sigterm(tmp_path):
         finally:
             os.kill(mock.pid, signal.SIGCONT)
         assert wait_event(log, "vehicle link back", 10, publish)
-        assert wait_event(log, "MANUAL re-confirmed", 5, publish)
+        assert wait_event(log, "vehicle still in MANUAL and armed: carrying on", 5, publish)
         t0 = time.monotonic()
         while time.monotonic() - t0 < 2.0:
             publish()
