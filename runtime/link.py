@@ -80,6 +80,8 @@ class LinkConfig:
     (v = sqrt(0.2·(servo − 1500)))."""
     telemetry_rate_hz: float = 10.0
     rc_channels_rate_hz: float = 5.0
+    heartbeat_rate_hz: float = 5.0
+    """The vehicle's HEARTBEAT rate asked for (the one message that carries its mode)."""
     heartbeat_period_s: float = 1.0
     signing_key: bytes | None = None
 
@@ -113,6 +115,9 @@ class Telemetry:
     rc_channels_pwm: tuple[int, ...] | None = None
     """The vehicle's RC_CHANNELS chan1…chan18_raw (µs; an active GCS override is reported as its value)."""
     rc_channels_wall_s: float = -math.inf
+    fence_breaches: int | None = None
+    """FENCE_STATUS breach_count (the vehicle sends it while a fence is enabled); None: never reported."""
+    fence_breached: bool = False
     params: dict = field(default_factory=dict)
     ignored_foreign: int = 0
     bad_data: int = 0
@@ -253,6 +258,8 @@ class VehicleLink:
         elif kind == "STATUSTEXT":
             t.statustext.append(msg.text)
             t.statustext_total += 1
+        elif kind == "FENCE_STATUS":
+            t.fence_breached, t.fence_breaches = bool(msg.breach_status), int(msg.breach_count)
         elif kind == "RC_CHANNELS":
             t.rc_channels_pwm = tuple(int(getattr(msg, f"chan{i}_raw")) for i in range(1, 19))
             t.rc_channels_wall_s = now
@@ -299,12 +306,17 @@ class VehicleLink:
 
     def request_telemetry(self) -> None:
         """Ask for position and attitude at the telemetry rate, RC_CHANNELS at
-        ``rc_channels_rate_hz`` (whether the overrides take effect) and home once."""
+        ``rc_channels_rate_hz`` (whether the overrides take effect), HEARTBEAT at
+        ``heartbeat_rate_hz`` (its mode), FENCE_STATUS at 2 Hz (who took over: the fence) and home once."""
         interval_us = 1e6 / self.cfg.telemetry_rate_hz
         for msg_id in (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_ATTITUDE):
             self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
         self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_RC_CHANNELS,
                           1e6 / self.cfg.rc_channels_rate_hz)
+        self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_FENCE_STATUS, 5e5)
+        # the mode arrives in HEARTBEAT only (1 Hz by default): faster, so a takeover is seen sooner
+        self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_HEARTBEAT,
+                          1e6 / self.cfg.heartbeat_rate_hz)
         rate = max(1, int(round(self.cfg.telemetry_rate_hz)))
         for stream in (MAV.MAV_DATA_STREAM_POSITION, MAV.MAV_DATA_STREAM_EXTRA1):
             self.conn.mav.request_data_stream_send(self.target_system, self.target_component, stream, rate, 1)

@@ -117,6 +117,7 @@ class MissionRunner:
         self._yielded_wall: float | None = None
         self._yielded_total_s = 0.0
         self._next_status_t = -math.inf
+        self._fence_breached = False
         self._switch_channel: int | None = None
         """The RC channel of the safety pilot's override-enable switch (RCx_OPTION 46), once read."""
 
@@ -332,6 +333,9 @@ class MissionRunner:
             self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "
                              f"clock carries on from {last:.1f} s")
         texts, self._texts_seen = link.new_statustexts(self._texts_seen)
+        if tel.fence_breached and not self._fence_breached:   # ArduRover says nothing else of a breach
+            texts.append(f"FENCE_STATUS: fence breached (breach {tel.fence_breaches})")
+        self._fence_breached = tel.fence_breached
         if texts:
             self.authority.note_texts(self._now_t(), texts)
         if self._flying and p_ok(self._pacing):

@@ -1,0 +1,228 @@
+"""Who is in charge of the boat, on ArduRover SITL with the bare command (runtime/authority.py).
+
+A second ground station (tests/sitl_support.py's :class:`SecondGcs`, system 255 component 190 as
+QGroundControl) on SITL's SERIAL2 takes the boat over mid-orbit; ArduRover's own GCS failsafe,
+fence and battery failsafe take it; the runtime must notice within one tick, stop overriding,
+never switch the vehicle back by itself, and go on only where the rules say it may. The
+vehicle's mode timeline is the second ground station's record of ArduRover's HEARTBEATs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import time
+
+import pytest
+
+from runtime.authority import HOLD, MANUAL
+from runtime.embedded import free_port
+from runtime.radar_input import open_session
+from sitl_support import SecondGcs, assert_no_leftovers, fly_on_sitl, my_children, report, require_sitl
+from test_sitl_missions import ONE_BUOY, VehicleClockCut, _assert_completed
+
+pytestmark = pytest.mark.sitl
+STEERING = ("circle", "goal", "avoid")
+OBSERVER_RATES = {0: 10.0, 30: 10.0}
+"""The second ground station's HEARTBEAT and ATTITUDE at 10 Hz: it stamps each mode it sees with
+the vehicle clock to 0.1 s."""
+
+
+@pytest.fixture
+def children_before():
+    require_sitl()
+    return my_children()
+
+
+class LogFollower:
+    """The runtime's JSON-lines log read as it grows (complete lines only)."""
+
+    def __init__(self, path):
+        self.path, self.offset, self.records = path, 0, []
+
+    def update(self) -> list[dict]:
+        if not self.path.exists():
+            return []
+        with open(self.path) as f:
+            f.seek(self.offset)
+            lines = f.readlines()
+        if lines and not lines[-1].endswith("\n"):
+            lines.pop()
+        self.offset += sum(len(ln.encode()) for ln in lines)
+        new = [json.loads(ln) for ln in lines]
+        self.records += new
+        return new
+
+    def has_event(self, prefix: str) -> dict | None:
+        return next((r for r in self.records if r.get("event", "").startswith(prefix)), None)
+
+
+def set_mode(gcs: SecondGcs, mode: int) -> None:
+    mav = gcs.mavlink
+    gcs.conn.mav.command_long_send(*gcs.vehicle, mav.MAV_CMD_DO_SET_MODE, 0, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                   mode, 0, 0, 0, 0, 0)
+
+
+def steering_ticks(records):
+    return [r for r in records if r.get("module") in STEERING]
+
+
+@pytest.mark.timeout(420)
+def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, children_before):
+    """Another ground station selects HOLD half way round the orbit: the runtime stops steering
+    within one tick, publishes its status while it waits, leaves alone the MANUAL the operator
+    then selects to drive by hand, and finishes the mission after the operator's 'resume'."""
+    p_gcs = free_port()
+    zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    gcs = SecondGcs(p_gcs, streams={}, intervals=OBSERVER_RATES).start()
+    follower = LogFollower(tmp_path / "runtime-log.jsonl")
+    session, status = None, []
+    state = {"stage": "flying", "at": None}
+
+    def script(log_path):
+        nonlocal session
+        follower.update()
+        now = time.monotonic()
+        if session is None:   # the world's Zenoh listener is up once the runtime sees radar scans
+            if follower.has_event("radar scans arriving"):
+                session = open_session(connect=[zenoh])
+                session.declare_subscriber("usv/runtime/status",
+                                           lambda s: status.append(json.loads(s.payload.to_bytes())))
+                state["publisher"] = session.declare_publisher("usv/runtime/command")
+            return
+        ticks = follower.records
+        if state["stage"] == "flying":
+            if any(r.get("phase") == "circle" and abs(r.get("theta_total") or 0.0) >= math.pi for r in ticks[-5:]):
+                set_mode(gcs, HOLD)
+                state.update(stage="taken", at=now)
+        elif state["stage"] == "taken" and follower.has_event("authority lost") and now - state["at"] > 4.0:
+            set_mode(gcs, MANUAL)          # the operator drives by hand: not a hand-back
+            state.update(stage="by hand", at=now)
+        elif state["stage"] == "by hand" and now - state["at"] > 3.0:
+            state["ticks_before_resume"] = len(steering_ticks(follower.records))
+            state["publisher"].put(b"resume")
+            state.update(stage="resumed", at=now)
+
+    mission = tmp_path / "one.yaml"
+    mission.write_text(ONE_BUOY)
+    try:
+        run = fly_on_sitl(tmp_path, mission, link=(None, {2: f"udpclient:127.0.0.1:{p_gcs}"}), during=script,
+                          zenoh_endpoint=zenoh, wall_timeout_s=300)
+    finally:
+        gcs.close()
+        if session is not None:
+            session.close()
+    assert state["stage"] == "resumed", (state, run.diagnosis())
+    _assert_completed(run, ["B1"])
+    lost = next(r for r in run.log if r.get("event", "").startswith("authority lost"))
+    back = next(r for r in run.log if r.get("event", "").startswith("authority back"))
+    assert "HOLD" in lost["event"], lost
+    t_hold = next(t for t, m in gcs.modes if m == HOLD and t is not None)
+    between = [r for r in run.log if "module" in r and lost["t"] - 1.0 <= r["t"] <= back["t"]]
+    steered_after = [r["t"] for r in between if r["module"] in STEERING and r["t"] > t_hold]
+    # one control tick (0.2 s of the vehicle clock) may be in flight when the HOLD heartbeat lands
+    assert not [t for t in steered_after if t > t_hold + 0.2 + 0.1], (t_hold, steered_after[:5])
+    assert all(r["module"] == "yielded" for r in between if r["t"] > t_hold + 0.3)
+    # the vehicle's modes while yielded: HOLD (the GCS), MANUAL (the GCS); nothing from the runtime
+    modes_yielded = [m for t, m in gcs.modes if t is not None and t_hold <= t <= back["t"]]
+    assert modes_yielded == [HOLD, MANUAL], gcs.modes
+    yielded_status = [s for s in status if s.get("outcome") == "yielded"]
+    assert len(yielded_status) >= 20, f"{len(yielded_status)} status messages while yielded"
+    xt = report(capsys, f"operator takeover: HOLD at t {t_hold:.1f} s, last steering tick "
+                        f"{max([t for t in steered_after] or [float('nan')]):.2f} s, yielded "
+                        f"{back['t'] - lost['t']:.1f} s (vehicle)", run)
+    assert xt["rms_m"] is not None
+    assert run.contacts() == [], run.closest()
+    assert_no_leftovers(children_before, run)
+
+
+@pytest.mark.timeout(360)
+def test_gcs_failsafe_hold_during_a_link_cut_then_the_mission_completes_on_sitl(tmp_path, capsys, children_before):
+    """FS_GCS_ENABLE 1, FS_ACTION 2 (Hold): a 12 s cut (vehicle clock) of the runtime's link
+    trips ArduRover's GCS failsafe (FS_GCS_TIMEOUT 5 s). Once the link is back the runtime takes
+    MANUAL again (the one exception to never switching back) and completes the mission."""
+    p_proxy, p_runtime = free_port(), free_port()
+    proxy = VehicleClockCut(("127.0.0.1", p_proxy), ("127.0.0.1", p_runtime), cut_s=12.0).start()
+    follower = LogFollower(tmp_path / "runtime-log.jsonl")
+    cut = {}
+
+    def cut_on_the_way(log_path):
+        if cut:
+            return
+        for r in follower.update():
+            if r.get("phase") == "circle" and abs(r.get("theta_total") or 0.0) >= 1.0:
+                proxy.start_cut()
+                cut["tick"] = r
+                return
+
+    mission = tmp_path / "one.yaml"
+    mission.write_text(ONE_BUOY)
+    try:
+        run = fly_on_sitl(tmp_path, mission, sitl_params={"FS_GCS_ENABLE": 1, "FS_ACTION": 2},
+                          runtime_args=("--override-timeout", "1"), during=cut_on_the_way,
+                          link=(f"udpin:127.0.0.1:{p_runtime}", {2: f"udpclient:127.0.0.1:{p_proxy}"}))
+    finally:
+        proxy.close()
+    assert cut, "no cut\n" + run.diagnosis()
+    _assert_completed(run, ["B1"])
+    ev = run.events
+    held = next((e for e in ev if "GCS failsafe held it in HOLD" in e), None)
+    assert held is not None, run.diagnosis()
+    assert not any(e.startswith("authority lost") for e in ev), run.diagnosis()
+    report(capsys, "GCS failsafe (12 s cut): HOLD, link back, mission resumed", run)
+    assert run.contacts() == [], run.closest()
+    assert_no_leftovers(children_before, run)
+
+
+FENCE = {"FENCE_ENABLE": 1, "FENCE_TYPE": 2, "FENCE_RADIUS": 30, "FENCE_ACTION": 2}
+"""A 30 m circle round home (AC_Fence's smallest radius); breached: Hold (Rover/fence.cpp)."""
+FAR_BUOY = "buoys:\n  - id: B1\n    position: {x: 0.0, y: 40.0}\n    orbit_radius: 5.0\n"
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("what", ["fence", "battery"])
+def test_the_autopilots_own_failsafe_wins_and_the_runtime_yields_on_sitl(tmp_path, capsys, children_before, what):
+    """ArduRover's fence (a buoy beyond a 30 m circle fence) or battery failsafe (SIM_BATT_VOLTAGE
+    dropped below BATT_LOW_VOLT mid-mission) puts the boat in HOLD: the runtime yields within a
+    tick, quotes the autopilot, and with --on-takeover exit ends with code 6, leaving the vehicle
+    in HOLD."""
+    p_gcs = free_port()
+    gcs = SecondGcs(p_gcs, streams={}, intervals=OBSERVER_RATES).start()
+    follower = LogFollower(tmp_path / "runtime-log.jsonl")
+    done = {}
+
+    def drop_battery(log_path):
+        if done:
+            return
+        for r in follower.update():
+            if r.get("module") in STEERING and r.get("t", 0) > 0 and gcs.vehicle is not None:
+                mav = gcs.mavlink
+                gcs.conn.mav.param_set_send(*gcs.vehicle, b"SIM_BATT_VOLTAGE", 10.0, mav.MAV_PARAM_TYPE_REAL32)
+                done["t"] = r["t"]
+                return
+
+    if what == "fence":
+        params, mission_text, during = FENCE, FAR_BUOY, None
+    else:
+        params = {"BATT_LOW_VOLT": 11.0, "BATT_LOW_TIMER": 1, "BATT_FS_LOW_ACT": 2}
+        mission_text, during = ONE_BUOY, drop_battery
+    mission = tmp_path / "one.yaml"
+    mission.write_text(mission_text)
+    try:
+        run = fly_on_sitl(tmp_path, mission, sitl_params=params, runtime_args=("--on-takeover", "exit"),
+                          link=(None, {2: f"udpclient:127.0.0.1:{p_gcs}"}), during=during, wall_timeout_s=240)
+    finally:
+        gcs.close()
+    assert run.code == 6, run.diagnosis()
+    lost = next(r for r in run.log if r.get("event", "").startswith("authority lost"))
+    assert "HOLD" in lost["event"], lost
+    said = {"fence": "fence", "battery": "batt"}[what]
+    assert said in lost["event"].lower(), f"the autopilot's reason is not quoted: {lost['event']}\n{gcs.texts[-10:]}"
+    t_hold = next(t for t, m in gcs.modes if m == HOLD and t is not None)
+    steered_after = [r["t"] for r in run.ticks if r["module"] in STEERING and r["t"] > t_hold + 0.3]
+    assert steered_after == [], (t_hold, steered_after[:5])
+    assert gcs.modes[-1][1] == HOLD, f"the vehicle was switched out of HOLD: {gcs.modes}"
+    report(capsys, f"{what} failsafe: {lost['event'][:140]}", run)
+    assert run.contacts() == [], run.closest()
+    assert_no_leftovers(children_before, run)
