@@ -26,6 +26,7 @@ from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
 from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
 from runtime.mission import MissionError
 from runtime.interrupt import Interrupted, signals_raise_interrupted
+from runtime.logfile import EXIT_OUTPUT, LogFile
 from runtime.policy import control_period_s, file_sha256
 from runtime.preflight.gate import preflight_gate
 from runtime.radar_input import CommandSubscriber, RadarSubscriber, StatusPublisher, open_session, to_jsonable
@@ -123,12 +124,18 @@ class MissionRunner:
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict, act: Actuation | None = None) -> None:
+        if getattr(self.log_file, "error", None) is not None and "exit_code" in record:   # the log failed: say so
+            record = dict(record, exit_code=EXIT_OUTPUT, log_error=str(self.log_file.error))
         if self.recorder is not None:   # never blocks: a queue and a writer thread (runtime/recording)
             self.recorder.put(record, act, self)
         if self.log_file is not None:
             # standard JSON: a non-finite number (a TCPA with no relative motion) is null, as on Zenoh
-            self.log_file.write(json.dumps(to_jsonable(record), allow_nan=False) + "\n")
-            self.log_file.flush()
+            line = json.dumps(to_jsonable(record), allow_nan=False) + "\n"
+            if isinstance(self.log_file, LogFile):   # on the disk at every record but a tick's; LogFileError once
+                self.log_file.write(line, sync="module" not in record)
+            else:
+                self.log_file.write(line)
+                self.log_file.flush()
 
     def event(self, t: float | None, text: str) -> None:
         self.log({"t": t, "event": text})
@@ -472,8 +479,8 @@ class MissionRunner:
         self.step.decide.forget_motion()
         p = self._pacing
         p.next_tick, p.window_open_wall = -math.inf, None
-        self.event(t, f"authority back ({who}) after {waited:.1f} s yielded to {y.cause.value}: MANUAL confirmed, "
-                      "resuming the mission where it was")
+        self.event(t, f"authority back ({who}) after {waited * self.clock_rate.rate:.1f} s (vehicle clock) yielded "
+                      f"to {y.cause.value}: MANUAL confirmed, resuming the mission where it was")
         return True
 
     def _watch_link(self) -> int | bool | None:
@@ -708,7 +715,7 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
         link_cfg.steering_pwm_us = link_cfg.throttle_pwm_us = st.pwm
     session = open_session(list(st.zenoh_connect), list(st.zenoh_listen), st.zenoh_config)
     radar = RadarSubscriber(session, st.radar_key)
-    log = open(st.log, "a") if st.log else None
+    log = LogFile(st.log) if st.log else None   # LogFileError: checked by usv-runtime before this
     if st.preflight and (refused := preflight_gate(st, policies, radar, signing_key is not None, log)) is not None:
         radar.close(), session.close(), log and log.close()   # nothing was sent to the vehicle: MAVSDK only read it
         return refused

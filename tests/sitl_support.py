@@ -216,21 +216,25 @@ def anchored_scenario(scenario: Path | None, mission: Path, work: Path) -> Path:
 
 def fly_on_sitl(work: Path, mission: Path, scenario: Path | None = None, *, runtime_args=(),
                 sitl_params: dict | None = None, link=None, wall_timeout_s: float = 240.0,
-                during=None) -> MissionRun:
+                during=None, zenoh_endpoint: str | None = None, on_start=None) -> MissionRun:
     """ArduRover SITL (own instance, ``SITL_SPEEDUP``), ``usv-sim-world`` on SERIAL1 and
     ``usv-runtime`` on SERIAL0 (or ``link`` = (its connection, SITL ``--serialN`` devices)),
-    each Zenoh endpoint on its own free port; ``during(log_path)`` is called every 0.2 s while
+    each Zenoh endpoint on its own free port (the world's listener: ``zenoh_endpoint`` when given,
+    so that a test can join it); ``on_start(sitl)`` is called once SITL is up (its
+    :class:`ArduRoverSitl`, for its instance and ports); ``during(log_path)`` is called every 0.2 s while
     the runtime runs. Bounded by ``wall_timeout_s``; SITL dying mid-run raises ``SitlExited``."""
     work.mkdir(parents=True, exist_ok=True)
     mission = anchored_mission(Path(mission).resolve(), work)
     scenario = anchored_scenario(scenario, mission, work)
     log_path, record_path = work / "runtime-log.jsonl", work / "world.json"
-    zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    zenoh = zenoh_endpoint or f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     connection, serial = link if link is not None else (None, {})
     world = runtime = None
     t0 = time.monotonic()
     with ArduRoverSitl(speedup=SITL_SPEEDUP, workdir=work / "sitl", params=sitl_params, serial=serial) as sitl:
         try:
+            if on_start is not None:
+                on_start(sitl)
             world = spawn([sys.executable, "-m", "sitl.world_sim", "--scenario", scenario, "--link", sitl.serial1,
                            "--zenoh-listen", zenoh, "--record", record_path, "--quiet"], work / "world.log")
             runtime = spawn([sys.executable, "-m", "runtime.app", "--mission", mission, "--link",
@@ -296,3 +300,258 @@ def scan_publisher():
     stop.set()
     thread.join()
     session.close()
+
+
+# --------------------------------------------------------------------------- a MAVLink router and a second GCS
+MAVPROXY_ENV = "MAVPROXY"
+"""The ``mavproxy.py`` to run (else the one next to this Python, else on ``PATH``)."""
+
+
+def find_mavproxy() -> str | None:
+    """``mavproxy.py`` from ``MAVPROXY``, this interpreter's ``bin`` or ``PATH``; None if none."""
+    import shutil
+
+    env = os.environ.get(MAVPROXY_ENV)
+    if env:
+        return env if Path(env).is_file() else None
+    beside = Path(sys.executable).parent / "mavproxy.py"
+    return str(beside) if beside.is_file() else shutil.which("mavproxy.py")
+
+
+def require_mavproxy() -> str:
+    """The ``mavproxy.py`` path; skip (fail under ``ARDUROVER_SITL_REQUIRED``) without one."""
+    found = find_mavproxy()
+    if found is None:
+        reason = "no mavproxy.py: pip install -e '.[test]' (MAVProxy), or set MAVPROXY=/path/mavproxy.py"
+        if os.environ.get(REQUIRED_ENV, "") not in ("", "0"):
+            pytest.fail(f"{REQUIRED_ENV} is set but {reason}")
+        pytest.skip(reason)
+    return found
+
+
+@dataclass
+class Router:
+    """A running MAVProxy router: ``outputs`` are the UDP ports it sends to (each consumer
+    listens there with ``udpin:127.0.0.1:PORT``, and what it sends back goes to the vehicle)."""
+    proc: subprocess.Popen
+    command: list[str]
+    outputs: list[int]
+    log: Path
+
+    def check_alive(self) -> None:
+        if self.proc.poll() is not None:
+            raise RuntimeError(f"MAVProxy exited with code {self.proc.returncode}:\n{tail(self.log)}")
+
+
+def mavproxy_command(master: str, outputs, state_dir: Path, *, heartbeat_hz: float | None = None,
+                     streamrate: int | None = None, mavproxy: str | None = None) -> list[str]:
+    """The router's command line: MAVProxy headless (``--daemon --non-interactive``) on
+    ``master``, a ``--out udp:127.0.0.1:PORT`` per output; ``heartbeat_hz`` 0 silences its own
+    HEARTBEAT (default 1 Hz), ``streamrate`` -1 stops its REQUEST_DATA_STREAM (default 4 Hz, all
+    streams, re-sent every 15 s)."""
+    cmd = [mavproxy or find_mavproxy() or "mavproxy.py", f"--master={master}",
+           *(f"--out=udp:127.0.0.1:{p}" for p in outputs), "--daemon", "--non-interactive",
+           f"--state-basedir={state_dir}"]
+    if heartbeat_hz is not None:
+        cmd.append(f"--heartbeat-rate={heartbeat_hz:g}")
+    if streamrate is not None:
+        cmd.append(f"--streamrate={streamrate}")
+    return cmd
+
+
+def start_router(master: str, n_outputs: int, work: Path, **kw) -> Router:
+    """MAVProxy (:func:`mavproxy_command`) on ``master`` with ``n_outputs`` outputs on free UDP
+    ports, in a process group of its own that dies with this process; its output in
+    ``work/mavproxy.log``, its tlog under ``work/mavproxy``. Stop it with :func:`stop_router`."""
+    work.mkdir(parents=True, exist_ok=True)
+    outputs = [free_port() for _ in range(n_outputs)]
+    (work / "mavproxy").mkdir(exist_ok=True)
+    cmd = mavproxy_command(master, outputs, work / "mavproxy", **kw)
+    log = work / "mavproxy.log"
+    proc = subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            cwd=work / "mavproxy", env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                            preexec_fn=die_with_parent(new_group=True))
+    return Router(proc, cmd, outputs, log)
+
+
+def stop_router(router: Router | None, timeout_s: float = 5.0) -> None:
+    """SIGTERM MAVProxy's process group (its clean shutdown), SIGKILL what is left after ``timeout_s``."""
+    if router is None:
+        return
+    proc = router.proc
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            continue
+        if sig == signal.SIGTERM:   # the leader is gone: anything it left in its group goes too
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        break
+    if proc.stdout is not None:
+        proc.stdout.close()
+
+
+class mavproxy_router:   # noqa: N801 (a context manager used like a function)
+    """``with mavproxy_router(master, 2, work) as router:`` :func:`start_router` … :func:`stop_router`."""
+
+    def __init__(self, master: str, n_outputs: int, work: Path, **kw):
+        self.args = (master, n_outputs, work)
+        self.kw = kw
+        self.router: Router | None = None
+
+    def __enter__(self) -> Router:
+        self.router = start_router(*self.args, **self.kw)
+        return self.router
+
+    def __exit__(self, *exc):
+        stop_router(self.router)
+        return False
+
+
+class SecondGcs:
+    """A ground station on a router output, as QGroundControl is (system 255, component 190,
+    MAVLink 2), in a thread: HEARTBEAT at 1 Hz; once the vehicle is heard, PARAM_REQUEST_LIST,
+    REQUEST_DATA_STREAM for ``streams`` and SET_MESSAGE_INTERVAL for ``intervals`` (msg id -> Hz),
+    then MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION and MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES;
+    counts what it receives. ``udpin:127.0.0.1:PORT`` on the router's output ``port``."""
+
+    DEFAULT_STREAMS = {2: 2, 3: 2, 11: 4, 12: 2}
+    """MAV_DATA_STREAM id -> Hz: EXTENDED_STATUS, RC_CHANNELS, EXTRA2, EXTRA3 (not POSITION, not
+    EXTRA1: those carry the runtime's GLOBAL_POSITION_INT and ATTITUDE)."""
+    DEFAULT_INTERVALS = {147: 1.0, 242: 0.5}
+    """BATTERY_STATUS 1 Hz, HOME_POSITION 0.5 Hz."""
+
+    def __init__(self, port: int, source_system: int = 255, source_component: int = 190,
+                 streams: dict | None = None, intervals: dict | None = None, heartbeat_hz: float = 1.0):
+        import threading
+
+        from pymavlink import mavutil
+
+        self.mavlink = mavutil.mavlink
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=source_system,
+                                               source_component=source_component, dialect="ardupilotmega")
+        self.conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
+        self.streams = self.DEFAULT_STREAMS if streams is None else streams
+        self.intervals = self.DEFAULT_INTERVALS if intervals is None else intervals
+        self.heartbeat_hz = heartbeat_hz
+        self.counts: dict[str, int] = {}
+        self.params: dict[str, float] = {}
+        self.param_count: int | None = None
+        self.param_times: list[float | None] = []
+        """The vehicle clock of every PARAM_VALUE received (the flood's span)."""
+        self.acks: dict[int, int] = {}
+        """COMMAND_ACK command -> result, for the commands addressed to us."""
+        self.sent = {"HEARTBEAT": 0, "PARAM_REQUEST_LIST": 0, "REQUEST_DATA_STREAM": 0, "COMMAND_LONG": 0}
+        self.vehicle: tuple[int, int] | None = None
+        self.modes: list[tuple[float | None, int]] = []
+        """(vehicle clock s, custom_mode) each time the vehicle's mode changed."""
+        self.boot_s: float | None = None
+        """The vehicle clock (time_boot_ms / 1000) of the newest timed message."""
+        self.texts: list[str] = []
+        self.stamps: list[tuple[str, float | None]] = []
+        """(type, vehicle clock s) of every message received."""
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name="second-gcs", daemon=True)
+
+    def start(self) -> "SecondGcs":
+        self._thread.start()
+        return self
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout_s)
+        self.conn.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def wait_vehicle(self, timeout_s: float = 30.0) -> tuple[int, int]:
+        """(system, component) of the first autopilot HEARTBEAT heard; RuntimeError after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while self.vehicle is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the second GCS heard no vehicle HEARTBEAT within {timeout_s:.0f} s")
+            time.sleep(0.05)
+        return self.vehicle
+
+    def rate_hz(self, kind: str, last_s: float = 10.0) -> float:
+        """Messages of ``kind`` per vehicle second over the last ``last_s`` of the vehicle clock."""
+        with self._lock:
+            stamps = [b for k, b in self.stamps if k == kind and b is not None]
+        if not stamps:
+            return 0.0
+        return sum(1 for b in stamps if b > stamps[-1] - last_s) / last_s
+
+    def request_params(self) -> None:
+        """PARAM_REQUEST_LIST (again): the vehicle sends every parameter, to every output of the router."""
+        self.conn.mav.param_request_list_send(*self.vehicle)
+        self.sent["PARAM_REQUEST_LIST"] += 1
+
+    def _send_requests(self) -> None:
+        mav, (sysid, compid) = self.conn.mav, self.vehicle
+        self.request_params()
+        for stream, hz in self.streams.items():
+            mav.request_data_stream_send(sysid, compid, stream, int(hz), 1)
+            self.sent["REQUEST_DATA_STREAM"] += 1
+        for msg_id, hz in self.intervals.items():
+            mav.command_long_send(sysid, compid, self.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
+                                  0, 0, 0, 0, 0)
+            self.sent["COMMAND_LONG"] += 1
+        mav.command_long_send(sysid, compid, self.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                              self.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        mav.command_long_send(sysid, compid, self.mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0,
+                              1, 0, 0, 0, 0, 0, 0)
+        self.sent["COMMAND_LONG"] += 2
+
+    def _run(self) -> None:
+        last_hb, requested = -math.inf, False
+        mav = self.mavlink
+        while not self._stop.is_set():
+            now = time.monotonic()
+            # udpin learns where to send from the first packet it receives
+            if self.heartbeat_hz > 0 and now - last_hb >= 1.0 / self.heartbeat_hz and self.conn.clients:
+                self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+                self.sent["HEARTBEAT"] += 1
+                last_hb = now
+            if self.vehicle is not None and not requested:
+                self._send_requests()
+                requested = True
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            while msg is not None:
+                self._take(msg)
+                msg = self.conn.recv_match(blocking=False)
+
+    def _take(self, msg) -> None:
+        kind = msg.get_type()
+        if hasattr(msg, "time_boot_ms") and msg.get_srcSystem() == (self.vehicle or (None,))[0]:
+            self.boot_s = msg.time_boot_ms / 1000.0
+        with self._lock:
+            self.counts[kind] = self.counts.get(kind, 0) + 1
+            self.stamps.append((kind, self.boot_s))
+        if kind == "HEARTBEAT" and msg.type != self.mavlink.MAV_TYPE_GCS \
+                and msg.autopilot != self.mavlink.MAV_AUTOPILOT_INVALID:
+            if self.vehicle is None:
+                self.vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
+            if not self.modes or self.modes[-1][1] != msg.custom_mode:
+                self.modes.append((self.boot_s, msg.custom_mode))
+        elif kind == "PARAM_VALUE":
+            self.params[msg.param_id] = float(msg.param_value)
+            self.param_count = msg.param_count
+            self.param_times.append(self.boot_s)
+        elif kind == "COMMAND_ACK" and msg.target_system == self.conn.mav.srcSystem \
+                and msg.target_component == self.conn.mav.srcComponent:
+            self.acks[msg.command] = msg.result
+        elif kind == "STATUSTEXT":
+            self.texts.append(msg.text)

@@ -226,3 +226,78 @@ def test_the_autopilots_own_failsafe_wins_and_the_runtime_yields_on_sitl(tmp_pat
     report(capsys, f"{what} failsafe: {lost['event'][:140]}", run)
     assert run.contacts() == [], run.closest()
     assert_no_leftovers(children_before, run)
+
+
+class Transmitter:
+    """The safety pilot's RC transmitter as SITL's receiver input: 16 channel PWMs (µs, little
+    endian uint16) on UDP 5501 + 10·instance (ArduPilot's SITL_cmdline.cpp RCIN_PORT), 20 Hz."""
+
+    def __init__(self):
+        import threading
+        self.pwm = [1500] * 16
+        self.port: int | None = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self, sitl) -> None:
+        self.port = 5501 + 10 * sitl.instance
+        self._thread.start()
+
+    def _run(self) -> None:
+        import struct
+        while not self._stop.wait(0.05):
+            self.sock.sendto(struct.pack("<16H", *self.pwm), ("127.0.0.1", self.port))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        self.sock.close()
+
+
+SWITCH_CHANNEL = 7
+SAFETY_PILOT = {f"RC{SWITCH_CHANNEL}_OPTION": 46, **{f"MODE{n}": 0 for n in range(1, 7)}}
+"""RC7 is the override-enable switch (aux function 46); every position of the mode switch is
+MANUAL, so that the transmitter appearing does not change the mode by itself."""
+
+
+@pytest.mark.timeout(420)
+def test_the_safety_pilots_override_switch_pauses_the_runtime_on_sitl(tmp_path, capsys, children_before):
+    """The safety pilot flips the RC override-enable switch (RC7_OPTION 46) low half way round
+    the orbit: ArduRover stops taking the overrides, the runtime sees RC_CHANNELS no longer echo
+    them and pauses; the switch back high hands the boat back and the mission completes."""
+    tx = Transmitter()
+    tx.pwm[SWITCH_CHANNEL - 1] = 1900          # overrides enabled
+    follower = LogFollower(tmp_path / "runtime-log.jsonl")
+    state = {"stage": "flying", "at": None}
+
+    def script(log_path):
+        follower.update()
+        now = time.monotonic()
+        if state["stage"] == "flying":
+            if any(r.get("phase") == "circle" and abs(r.get("theta_total") or 0.0) >= math.pi
+                   for r in follower.records[-5:]):
+                tx.pwm[SWITCH_CHANNEL - 1] = 1100   # the safety pilot takes the sticks
+                state.update(stage="switched off", at=now)
+        elif state["stage"] == "switched off" and follower.has_event("authority lost") and now - state["at"] > 3.0:
+            tx.pwm[SWITCH_CHANNEL - 1] = 1900       # and hands back
+            state.update(stage="switched on", at=now)
+
+    mission = tmp_path / "one.yaml"
+    mission.write_text(ONE_BUOY)
+    try:
+        run = fly_on_sitl(tmp_path, mission, sitl_params=SAFETY_PILOT, on_start=tx.start, during=script,
+                          wall_timeout_s=300)
+    finally:
+        tx.close()
+    assert state["stage"] == "switched on", (state, run.diagnosis())
+    _assert_completed(run, ["B1"])
+    lost = next(r for r in run.log if r.get("event", "").startswith("authority lost"))
+    back = next(r for r in run.log if r.get("event", "").startswith("authority back"))
+    assert "no longer follows the runtime's RC overrides" in lost["event"], lost
+    assert "override switch is back on" in back["event"], back
+    assert all(r["module"] == "yielded" for r in run.ticks if lost["t"] < r["t"] < back["t"])
+    report(capsys, f"safety pilot's switch: paused {back['t'] - lost['t']:.1f} s (vehicle)", run)
+    assert run.contacts() == [], run.closest()
+    assert_no_leftovers(children_before, run)
