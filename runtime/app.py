@@ -21,21 +21,52 @@ Safety behaviour in each situation: docs/runtime.md.
 from __future__ import annotations
 
 import argparse
+import gc
+import grp
+import os
+import re
 import sys
+import traceback
 from pathlib import Path
 
 from runtime.decide import DecideConfig
 from runtime.embedded import run_embedded
+from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.link import LinkConfig, parse_pwm
+from runtime.logfile import LogFileError, check_log_path
 from runtime.mission import MissionError, load_mission
 from runtime.policy import PolicyFileError, default_models_dir, file_sha256, load_policies
 from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url
 from runtime.recording.recorder import RecordingError, close_recording, open_recording
 from runtime.resume import ResumeError, read_resume_state
 from runtime.runner import fly
-from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, RunSettings
+from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, EXIT_OUTPUT, EXIT_VEHICLE, RunSettings
 from runtime.signing import SigningKeyError, load_signing_key
 from runtime.vehicle import VehicleProfileError, load_profile
+
+
+def add_authority_flags(group) -> None:
+    """The flags of :mod:`runtime.takeover`: what the runtime does when someone else takes the boat."""
+    group.add_argument("--on-takeover", choices=("wait", "exit"), default="wait",
+                       help="when someone else takes charge of the vehicle (a mode the runtime did not ask for, a "
+                            "disarm, the safety pilot's override switch): wait for the operator's 'resume' "
+                            "(default), or end with exit code 6. Either way the runtime stops overriding at once "
+                            "and never switches the vehicle back by itself")
+    group.add_argument("--no-resume-after-failsafe", action="store_true",
+                       help="after the vehicle's GCS failsafe held it in HOLD during a link loss, wait for the "
+                            "operator's 'resume' instead of taking MANUAL again once the link is back")
+    group.add_argument("--command-key", default="usv/runtime/command",
+                       help="Zenoh key of the operator's commands: 'resume' hands the boat back to the runtime "
+                            "after a takeover, 'pause' makes it yield")
+
+
+def add_timeout_flags(ap) -> None:
+    ap.add_argument("--radar-timeout", type=float, default=30.0, help="seconds to wait for the first radar scan")
+    ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the vehicle")
+    ap.add_argument("--position-timeout", type=float, default=120.0, help="seconds to wait for a usable position")
+    ap.add_argument("--arm-timeout", type=float, default=90.0, help="seconds to retry arming")
+    ap.add_argument("--link-lost-timeout", type=float, default=60.0, help="give up after the link is lost this long")
+    ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,9 +83,6 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--status-key", default="usv/runtime/status")
     ap.add_argument("--tracks-key", default="usv/radar/tracks",
                     help="Zenoh key of the radar target tracks, JSON every tick (docs/interfaces.md)")
-    ap.add_argument("--command-key", default="usv/runtime/command",
-                    help="Zenoh key of the operator's commands: 'resume' hands the boat back to the runtime after "
-                         "a takeover, 'pause' makes it yield (docs/runtime.md, \"Who is in charge\")")
     ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
     ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
     ap.add_argument("--record", type=Path, metavar="FILE.mcap",
@@ -97,24 +125,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="set the vehicle's RC_OVERRIDE_TIME to S seconds at start-up (how long a link cut carries "
                          "the last rudder; ArduRover's default 3 s; the value stays stored on the vehicle). "
                          "Default: leave it, and warn above 1 s")
-    ap.add_argument("--radar-timeout", type=float, default=30.0, help="seconds to wait for the first radar scan")
-    ap.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the vehicle")
-    ap.add_argument("--position-timeout", type=float, default=120.0, help="seconds to wait for a usable position")
-    ap.add_argument("--arm-timeout", type=float, default=90.0, help="seconds to retry arming")
-    ap.add_argument("--link-lost-timeout", type=float, default=60.0, help="give up after the link is lost this long")
-    ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
+    add_timeout_flags(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
-    ap.add_argument("--on-takeover", choices=("wait", "exit"), default="wait",
-                    help="when someone else takes charge of the vehicle (a mode the runtime did not ask for, a "
-                         "disarm, the safety pilot's override switch): wait for the operator's 'resume' (default), "
-                         "or end with exit code 6. Either way the runtime stops overriding at once and never "
-                         "switches the vehicle back by itself")
-    ap.add_argument("--no-resume-after-failsafe", action="store_true",
-                    help="after the vehicle's GCS failsafe held it in HOLD during a link loss, wait for the "
-                         "operator's 'resume' instead of taking MANUAL again once the link is back")
     ap.add_argument("--fly-despite-failed-preflight", action="store_true",
                     help="fly even when a preflight check fails (the same checks as usv-preflight, run before "
                          "arming; docs/preflight.md): a boat without position, overrides it ignores, no radar …")
+    add_authority_flags(ap.add_argument_group("who is in charge (docs/runtime.md, \"Who is in charge\")"))
     sim = ap.add_argument_group("embedded simulator (no --link)")
     sim.add_argument("--scenario", type=Path, help="world scenario (default: the scenario next to the mission "
                                                    "that flies it, else the mission's buoys and no traffic)")
@@ -169,14 +185,87 @@ def checked_resume(args) -> dict | None:
                        "a new world")
     if args.log is None:
         raise BadInput("--resume needs --log FILE, the log of the interrupted run")
+    if not _mission_started(args.log):   # a first boot under systemd, or a run that never flew
+        print(f"usv-runtime: --resume: {args.log} holds no mission start: nothing to resume, starting the mission",
+              file=sys.stderr)
+        return None
     try:
         return read_resume_state(args.log, file_sha256(args.mission))
     except ResumeError as e:
         raise BadInput(str(e)) from None
 
 
+def _mission_started(log: Path) -> bool:
+    """Whether the log exists and holds a mission start record (a run that began flying)."""
+    try:
+        with open(log, "rb") as f:
+            return any(b'"mission_start"' in line for line in f)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True   # unreadable: read_resume_state names the reason
+
+
+class VehicleUnreachable(RuntimeError):
+    """The vehicle link cannot be opened (a serial device missing, not permitted, busy): exit 3."""
+
+
+def serial_device(link: str) -> str | None:
+    """The device of a serial ``--link`` (``/dev/ttyUSB0[,BAUD]``, ``COM3``), else None."""
+    text = link.strip()
+    if text.startswith("/") or re.fullmatch(r"COM\d+(,\d+)?", text, re.IGNORECASE):
+        return text if os.path.exists(text) else text.partition(",")[0]
+    return None
+
+
+def check_serial_device(link: str) -> None:
+    """Open and close a serial ``--link`` device (nothing written): :class:`VehicleUnreachable`
+    naming the fix when it is missing, not permitted, busy or not a serial device."""
+    device = serial_device(link)
+    if device is None or os.name != "posix":
+        return
+    try:
+        fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise VehicleUnreachable(f"--link {device}: no such device (is the autopilot's USB cable or telemetry "
+                                 "radio plugged in? ls /dev/serial/by-id/ lists the serial devices)") from None
+    except PermissionError:
+        try:
+            group = grp.getgrgid(os.stat(device).st_gid).gr_name
+        except (KeyError, OSError):
+            group = "its group"
+        raise VehicleUnreachable(f"--link {device}: permission denied (add the user to {group}: sudo usermod -aG "
+                                 f"{group} $USER, then log in again)") from None
+    except OSError as e:
+        raise VehicleUnreachable(f"--link {device}: cannot open it: {e.strerror or e}") from None
+    try:
+        if not os.isatty(fd):
+            raise VehicleUnreachable(f"--link {device}: not a serial device")
+    finally:
+        os.close(fd)
+
+
+def checked_log(args) -> None:
+    if args.log is not None:
+        try:
+            check_log_path(args.log)
+        except LogFileError as e:
+            raise BadInput(f"--log: {e}; nothing sent to the vehicle") from None
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    with signals_raise_interrupted():   # SIGINT and SIGTERM end every stage, the preflight's too
+        try:
+            return _main(args)
+        except Interrupted as e:
+            print(f"usv-runtime: {e}: stopped", file=sys.stderr)
+            code = 128 + e.signum
+    gc.collect()   # what the interrupted stage held (a Zenoh session) released: its threads end
+    return code
+
+
+def _main(args) -> int:
     try:
         mission = load_mission(args.mission)
     except MissionError as e:
@@ -195,6 +284,7 @@ def main(argv=None) -> int:
             raise BadInput(f"--orbit-trim: a time constant in seconds ≥ 0 (0: no trim), got {args.orbit_trim:g}")
         if args.link is not None:
             mavsdk_url(args.link)   # the preflight's MAVSDK client must take it too
+        checked_log(args)
     except (BadInput, PolicyFileError, VehicleProfileError, ConnectionStringError) as e:
         print(f"usv-runtime: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -205,14 +295,45 @@ def main(argv=None) -> int:
         print(f"usv-runtime: {args.log} shows this mission complete: nothing to resume", file=sys.stderr)
         return EXIT_OK
     try:
+        check_serial_device(args.link)
+    except VehicleUnreachable as e:
+        print(f"usv-runtime: {e}; nothing sent to the vehicle", file=sys.stderr)
+        return EXIT_VEHICLE
+    try:
         recorder = open_recording(args.record, args.foxglove)
     except RecordingError as e:
         print(f"usv-runtime: {e}; nothing sent to the vehicle", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        return fly(settings, mission, policies, resume=resume, signing_key=signing_key, recorder=recorder)
+        return flown(settings, mission, policies, resume, signing_key, recorder)
     finally:
         close_recording(recorder)
+
+
+def flown(settings, mission, policies, resume, signing_key, recorder) -> int:
+    """:func:`runtime.runner.fly`, its faults as one line and an exit code. An exception out of
+    it is dropped here, traceback and all, so the Zenoh session and vehicle link it holds are
+    released and their threads end: the process exits instead of waiting on them."""
+    box: dict = {}
+    started = "the mission ended: overrides released, HOLD requested"
+    try:
+        return fly(settings, mission, policies, runner_box=box, resume=resume, signing_key=signing_key,
+                   recorder=recorder)
+    except LogFileError as e:
+        print(f"usv-runtime: {e}; {started if box else 'nothing sent to the vehicle'}; the log is kept up to "
+              "the error", file=sys.stderr)
+        return EXIT_OUTPUT
+    except (ConnectionStringError, OSError) as e:   # MAVSDK or pymavlink refusing the link: a device gone, a port in use
+        print(f"usv-runtime: vehicle link {settings.link}: {getattr(e, 'strerror', None) or e}; "
+              f"{'the mission ended' if box else 'nothing sent to the vehicle'}", file=sys.stderr)
+        return EXIT_VEHICLE
+    except Exception:   # a fault with no rule of its own: its traceback, and the process still ends
+        print("usv-runtime: internal error, please report it:", file=sys.stderr)
+        traceback.print_exc()
+        return 1
+    finally:
+        box.clear()
+        gc.collect()
 
 
 if __name__ == "__main__":

@@ -198,6 +198,8 @@ class VehicleLink:
         self.target_component = 1
         self.telemetry = Telemetry()
         self._last_heartbeat_sent = -math.inf
+        self.on_wait = None
+        """Called on every turn of a blocking wait (:meth:`wait_for`): the runner's watchdog ping."""
 
     # ------------------------------------------------------------------ receive
     def poll(self) -> int:
@@ -350,6 +352,8 @@ class VehicleLink:
         last = -math.inf
         while self.clock() < deadline:
             self.send_heartbeat()
+            if self.on_wait is not None:
+                self.on_wait()
             if resend is not None and self.clock() - last >= resend_every_s:
                 resend()
                 last = self.clock()

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from runtime import conventions as cv
-from runtime.authority import FAILSAFE_TEXT, HOLD, MANUAL, OVERRIDE_ENABLE_AUX_FUNCTION, AUX_SWITCH_HIGH_PWM, \
-    Authority, Cause, OverrideEcho, Resume, Yield, after_link_loss, mode_name
+from runtime.authority import mode_name
 from runtime.clock import ClockRate
 from runtime.control import Actuation, ControlConfig, ControlStep, Outcome
 from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
@@ -27,30 +26,21 @@ from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
 from runtime.mission import MissionError
 from runtime.interrupt import Interrupted, signals_raise_interrupted
 from runtime.logfile import EXIT_OUTPUT, LogFile
+from runtime.sdnotify import Notifier
 from runtime.policy import control_period_s, file_sha256
 from runtime.preflight.gate import preflight_gate
 from runtime.radar_input import CommandSubscriber, RadarSubscriber, StatusPublisher, open_session, to_jsonable
-from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, \
-    EXIT_YIELDED, RunSettings
+from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
 from runtime.signing import refused_count
+from runtime.takeover import PROGRESS_EVERY_S, AuthorityShell
 
-LINK_LOST_S = 2.0
-"""Vehicle seconds without any message from the vehicle before it counts as lost."""
-LINK_LOST_MIN_WALL_S = 0.5
-"""… and never less than this many wall seconds (a simulator at --speedup 5 must not call a
-0.4 s hiccup of a loaded computer a lost link)."""
 SCAN_STAMP_WINDOW_S = 30.0
 SCAN_STAMP_AHEAD_S = 1.0
 """A scan stamped between 30 s before and 1 s after the vehicle clock's now is taken to be on
 the vehicle clock, and its age is measured from its stamp (a ROS/Unix-time stamp is ~1.7e9 s:
 never in that window; such scans are aged by arrival × the measured clock rate)."""
-PROGRESS_EVERY_S = 10.0
 MAX_POSE_EXTRAPOLATION_S = 0.5
 """A position or attitude message older than this at a tick gives no pose (a safety stop)."""
-LINK_BACK_EVIDENCE_S = 3.0
-"""After a link loss, wall seconds to wait for the vehicle's first HEARTBEAT, and in HOLD for its
-"GCS Failsafe" STATUSTEXT, before deciding whether the runtime may go on (runtime/authority.py)."""
-RC_CHANNEL_COUNT = 16
 
 
 def p_ok(p: "_Pacing") -> bool:
@@ -73,7 +63,7 @@ class _Pacing:
     t_start: float | None = None
 
 
-class MissionRunner:
+class MissionRunner(AuthorityShell):
     """Runs one mission on an opened link; the per-tick rules live in :class:`ControlStep`."""
 
     def __init__(self, settings: RunSettings, mission, policies, link: VehicleLink, radar=None, status=None,
@@ -105,22 +95,9 @@ class MissionRunner:
         self._last_vt: float | None = None
         self._reboots_seen = 0
         self._pacing = _Pacing()
-        self.authority = Authority(MANUAL)
-        """Whether the runtime is in charge of the vehicle (runtime/authority.py)."""
-        self.override_echo = OverrideEcho()
-        self.commands = None
-        """The operator's commands (:class:`runtime.radar_input.CommandSubscriber`), or None."""
-        self._flying = False
-        self._texts_seen = 0
-        self._heartbeat_seen_wall = -math.inf
-        self._rc_seen_wall = -math.inf
-        self._armed_seen = False
-        self._yielded_wall: float | None = None
-        self._yielded_total_s = 0.0
-        self._next_status_t = -math.inf
-        self._fence_breached = False
-        self._switch_channel: int | None = None
-        """The RC channel of the safety pilot's override-enable switch (RCx_OPTION 46), once read."""
+        self._init_authority()   # who is in charge (runtime/takeover.py)
+        self.notifier = Notifier()   # systemd: READY, WATCHDOG every turn of the loop, STOPPING (runtime/sdnotify.py)
+        self.link.on_wait = self.notifier.watchdog   # a bounded wait for the vehicle is not a stuck loop
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict, act: Actuation | None = None) -> None:
@@ -222,11 +199,7 @@ class MissionRunner:
         if st.arm:
             link.arm(st.arm_timeout_s)
             self.event(link.telemetry.boot_s, "armed")
-        self._flying = True   # from here on the runtime holds authority only while MANUAL and armed
-        self._armed_seen = link.telemetry.armed
-        self._heartbeat_seen_wall = link.telemetry.heartbeat_wall_s
-        # which RC channel, if any, is the safety pilot's override switch (answers arrive while flying)
-        link.request_params([f"RC{n}_OPTION" for n in range(1, RC_CHANNEL_COUNT + 1)])
+        self._begin_authority()
         return origin
 
     def _place_mission(self) -> tuple[float, float]:
@@ -292,8 +265,10 @@ class MissionRunner:
     # ------------------------------------------------------------ the loop
     def run(self) -> int:
         origin = self.start()
+        self.notifier.ready(f"flying {self.settings.mission_path}")
         p = self._pacing
         while True:
+            self.notifier.watchdog()   # every turn: waiting out a lost link or a takeover is not a stuck loop
             self._poll(origin)
             lost = self._watch_link()
             if lost is not None:
@@ -339,12 +314,7 @@ class MissionRunner:
             p.next_tick, p.window_open_wall, p.recover, p.recover_after = -math.inf, None, True, "reboot"
             self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "
                              f"clock carries on from {last:.1f} s")
-        texts, self._texts_seen = link.new_statustexts(self._texts_seen)
-        if tel.fence_breached and not self._fence_breached:   # ArduRover says nothing else of a breach
-            texts.append(f"FENCE_STATUS: fence breached (breach {tel.fence_breaches})")
-        self._fence_breached = tel.fence_breached
-        if texts:
-            self.authority.note_texts(self._now_t(), texts)
+        self._note_vehicle_texts()
         if self._flying and p_ok(self._pacing):
             self._watch_authority()
         if tel.boot_s is not None and tel.boot_s != self._last_pose_boot_s:
@@ -356,153 +326,6 @@ class MissionRunner:
             pose = self._boat_state(origin)
             if pose is not None:
                 self._poses.append(pose)
-
-    def _now_t(self) -> float:
-        """Mission time now for stamping what the vehicle says (the last tick's before the clock is known)."""
-        t = self.mission_time_s()
-        return t if t is not None else (self._last_vt or 0.0)
-
-    def _watch_authority(self) -> None:
-        """The vehicle's newest HEARTBEAT and RC_CHANNELS against the runtime's authority: a mode it
-        did not ask for, a disarm, or overrides that no longer take effect, and it yields at once."""
-        tel, st = self.link.telemetry, self.settings
-        if not self.authority.held:
-            return
-        if tel.heartbeat_wall_s > self._heartbeat_seen_wall:
-            self._heartbeat_seen_wall = tel.heartbeat_wall_s
-            self._armed_seen |= tel.armed
-            y = self.authority.observe(self._now_t(), tel.mode, tel.armed or not self._armed_seen)
-            if y is not None:
-                self._yield(y)
-                return
-        if tel.rc_channels_wall_s > self._rc_seen_wall and tel.rc_channels_pwm is not None:
-            self._rc_seen_wall = tel.rc_channels_wall_s
-            pwm = tel.rc_channels_pwm
-            if self.override_echo.reported(tel.rc_channels_wall_s, pwm[st.steering_channel - 1],
-                                           pwm[st.throttle_channel - 1]):
-                self._yield(self.authority.lose(Cause.OVERRIDES_IGNORED, self._now_t(), tel.mode))
-
-    def _yield(self, y: Yield) -> None:
-        """Authority lost: overrides released at once (both channels), said who took over."""
-        self.link.release_rc()
-        self._yielded_wall = self._now_wall
-        self._next_status_t = -math.inf
-        then = ("ending (--on-takeover exit)" if self.settings.on_takeover == "exit" else
-                f"waiting for the operator's hand-back ('resume' on {self.settings.command_key!r}); "
-                "the vehicle is left as it is")
-        self.event(y.t_s, f"authority lost: {y.describe()}: RC overrides released, {then}")
-
-    def _switch_high(self) -> bool:
-        """The safety pilot's override-enable switch (RCx_OPTION 46) is back high (overrides enabled)."""
-        tel = self.link.telemetry
-        if self._switch_channel is None:
-            found = [n for n in range(1, RC_CHANNEL_COUNT + 1)
-                     if tel.params.get(f"RC{n}_OPTION") == OVERRIDE_ENABLE_AUX_FUNCTION]
-            self._switch_channel = found[0] if found else None
-        if self._switch_channel is None or tel.rc_channels_pwm is None:
-            return False
-        return tel.rc_channels_pwm[self._switch_channel - 1] > AUX_SWITCH_HIGH_PWM
-
-    def _while_yielded(self, origin) -> int | None:
-        """Someone else is in charge: nothing sent but heartbeats; status published every control
-        period; the operator's hand-back awaited (or, with ``--on-takeover exit``, the run ends)."""
-        y, st = self.authority.yielded, self.settings
-        if st.on_takeover == "exit":
-            return EXIT_YIELDED
-        asked = self._take_commands()
-        switch_back = y.cause is Cause.OVERRIDES_IGNORED and self._switch_high()
-        if "resume" in asked or switch_back:
-            who = "the safety pilot's override switch is back on" if switch_back and "resume" not in asked \
-                else "the operator's 'resume' command"
-            if self._hand_back(who):
-                return None
-        t = self._now_t()
-        if t >= self._next_status_t:
-            self._next_status_t = t + self.period_s
-            boat = self._boat_state(origin)
-            self._publish_yielded(t, boat)
-            if not st.quiet and t - self._last_progress >= PROGRESS_EVERY_S:
-                self._last_progress = t
-                self.out(f"[{t:7.1f} s] yielded  {y.describe()[:70]} (mode {mode_name(self.link.telemetry.mode)}); "
-                         f"'resume' on {st.command_key!r} hands back")
-        time.sleep(0.005)
-        return None
-
-    def _take_commands(self) -> list[str]:
-        """The operator's commands since the last look; a malformed one is logged, a ``pause``
-        makes the runtime yield (it requests HOLD, as asked)."""
-        if self.commands is None:
-            return []
-        words = []
-        for word, error in self.commands.take():
-            if error is not None:
-                self.event(self._now_t(), f"operator command ignored: {error}")
-                continue
-            words.append(word)
-            if word == "pause" and self.authority.held:
-                self._yield(self.authority.lose(Cause.OPERATOR, self._now_t(), self.link.telemetry.mode))
-                try:
-                    self.link.set_mode(HOLD, timeout_s=3.0)
-                    self.event(self._now_t(), "HOLD confirmed (the operator's pause)")
-                except LinkError as e:
-                    self.event(self._now_t(), f"pause: {e}")
-            elif word == "pause":
-                self.event(self._now_t(), "operator's pause: the runtime is not steering already")
-            elif word == "resume" and self.authority.held:
-                self.event(self._now_t(), "operator's resume: the runtime is in charge already")
-        return words
-
-    def _hand_back(self, who: str) -> bool:
-        """The operator's explicit hand-back: MANUAL requested (the operator's act), armed with
-        ``--arm`` where it was disarmed; then the mission goes on where it was."""
-        link, t, st = self.link, self._now_t(), self.settings
-        try:
-            if link.telemetry.mode != MANUAL:
-                link.set_mode(MANUAL, timeout_s=5.0)
-            if not link.telemetry.armed:
-                if not st.arm:
-                    self.event(t, f"{who}, but the vehicle is disarmed: arm it (or run with --arm) and resume again")
-                    return False
-                link.arm(st.arm_timeout_s)
-        except LinkError as e:
-            self.event(t, f"{who}, but the vehicle could not be taken back: {e}")
-            return False
-        y = self.authority.resume()
-        waited = self._now_wall - self._yielded_wall if self._yielded_wall is not None else 0.0
-        self._yielded_total_s += waited * self.clock_rate.rate
-        self._yielded_wall = None
-        if self._pacing.t_start is not None:   # the time yielded does not count towards --max-mission-time
-            self._pacing.t_start += waited * self.clock_rate.rate
-        self._heartbeat_seen_wall = link.telemetry.heartbeat_wall_s
-        self._armed_seen = link.telemetry.armed
-        self.override_echo.reset()
-        self.step.decide.forget_motion()
-        p = self._pacing
-        p.next_tick, p.window_open_wall = -math.inf, None
-        self.event(t, f"authority back ({who}) after {waited * self.clock_rate.rate:.1f} s (vehicle clock) yielded "
-                      f"to {y.cause.value}: MANUAL confirmed, resuming the mission where it was")
-        return True
-
-    def _watch_link(self) -> int | bool | None:
-        """The link watchdog: stop commanding, keep the mission, wait for the vehicle. None when
-        the link is up, True while it is lost, :data:`EXIT_LINK_LOST` once lost for good."""
-        p, silent_s = self._pacing, self.link.link_age_s()
-        if silent_s > LINK_LOST_MIN_WALL_S and silent_s * self.clock_rate.rate > LINK_LOST_S:
-            if p.lost_since is None:
-                p.lost_since = self._now_wall - silent_s
-                p.loss_started_t = self._last_vt
-                self.event(self._last_vt, f"vehicle link lost (no message for {silent_s:.1f} s): overrides "
-                                          "stopped, mission kept, waiting for the vehicle")
-            if self._now_wall - p.lost_since > self.settings.link_lost_timeout_s:
-                self.event(self._last_vt, "vehicle link lost for good: giving up")
-                return EXIT_LINK_LOST
-            return True
-        if p.lost_since is not None:
-            self.event(self._last_vt, f"vehicle link back after {self._now_wall - p.lost_since:.1f} s")
-            if not (p.recover and p.recover_after == "reboot"):
-                p.recover_after = "link"
-            p.lost_since, p.recover, p.back_wall = None, True, self._now_wall
-        return None
 
     def _due_tick(self) -> float | None:
         """The mission time of the tick due now, or None. One tick per control period of the
@@ -532,28 +355,6 @@ class MissionRunner:
         self._last_vt = vt
         p.window_open_wall = None
         return vt
-
-    def _publish_yielded(self, t: float, boat: BoatState | None) -> None:
-        """The status of a runtime that is not steering: where the boat is and who has it."""
-        tel = self.link.telemetry
-        record = {"t": t, "x": None if boat is None else boat.x_m, "y": None if boat is None else boat.y_m,
-                  "heading": None if boat is None else boat.heading_rad, "phase": None, "module": "yielded",
-                  "outcome": "yielded", "stop_reason": None, "buoy_index": None, "theta_total": None,
-                  "rudder": None, "keep_out": None, "steering_pwm": None, "throttle_pwm": None, "obstacle": None,
-                  "min_range": None, "scan_age_ms": None, "scan_stamp": None,
-                  "progress": self.step.decide.progress_state(), "tracks": [], "avoid_track": None,
-                  "authority": self._authority_status(),
-                  "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": tel.mode, "armed": tel.armed,
-                           "radar_blind": None}}
-        self.log(record)
-        if self.status is not None:
-            self.status.publish(record)
-
-    def _authority_status(self) -> dict:
-        y = self.authority.yielded
-        return {"held": y is None, "cause": None if y is None else y.cause.value,
-                "since": None if y is None else y.t_s, "yielded_to": None if y is None else y.describe(),
-                "takeovers": len(self.authority.takeovers)}
 
     def _tick(self, vt: float, origin) -> int | None:
         """One control tick: the control step's actuation out to the vehicle, logged and
@@ -595,67 +396,6 @@ class MissionRunner:
         near = f"{d.min_range_m:4.1f} m" if math.isfinite(d.min_range_m) else "clear"
         self.out(f"[{vt:7.1f} s] {act.module:6s} {target:28s} at ({boat.x_m:6.1f}, {boat.y_m:6.1f}) m  radar {near}")
 
-    def _recover_vehicle(self) -> bool:
-        """After a lost link or an autopilot restart: telemetry requested again (a rebooted
-        autopilot forgets SET_MESSAGE_INTERVAL). After a restart MANUAL is confirmed again
-        (re-armed with ``arm``): the vehicle forgot it, nobody took over. After a lost link the
-        vehicle's mode decides (:func:`runtime.authority.after_link_loss`): still MANUAL, go on;
-        HOLD from its own GCS failsafe, MANUAL again unless ``--no-resume-after-failsafe``;
-        anything else, someone took over and the runtime yields."""
-        link, t, p = self.link, self._last_vt, self._pacing
-        link.request_telemetry()
-        if not self.authority.held:
-            return True   # yielded before: nothing to take back
-        try:
-            if p.recover_after == "link":
-                return self._after_link_loss()
-            link.set_mode(MANUAL, timeout_s=5.0)
-            self.event(t, "MANUAL re-confirmed")
-            if self.settings.arm and not link.telemetry.armed:
-                self.event(t, "vehicle disarmed (restarted?): re-arming")
-                link.arm(self.settings.arm_timeout_s)
-                self.event(t, "re-armed")
-            elif not link.telemetry.armed:
-                self.event(t, "vehicle is disarmed: arm it to go on (or run with --arm)")
-        except LinkError as e:
-            self.event(t, f"could not recover the vehicle yet: {e}")
-            return False
-        self._heartbeat_seen_wall = link.telemetry.heartbeat_wall_s
-        self._armed_seen = link.telemetry.armed
-        return True
-
-    def _after_link_loss(self) -> bool:
-        link, p, t = self.link, self._pacing, self._last_vt
-        tel = link.telemetry
-        if not link.wait_for(lambda: tel.heartbeat_wall_s >= p.back_wall, LINK_BACK_EVIDENCE_S):
-            self.event(t, "link back, but no HEARTBEAT yet: waiting for the vehicle's mode")
-            return False
-        since = p.loss_started_t if p.loss_started_t is not None else -math.inf
-
-        def failsafe_said() -> bool:
-            texts, self._texts_seen = link.new_statustexts(self._texts_seen)
-            self.authority.note_texts(self._now_t(), texts)
-            return self.authority.said_since(since, FAILSAFE_TEXT)
-        if tel.mode == HOLD and not failsafe_said():
-            link.wait_for(failsafe_said, LINK_BACK_EVIDENCE_S)
-        armed = tel.armed or not self._armed_seen
-        verdict = after_link_loss(tel.mode, armed, failsafe_said(), self.settings.resume_after_failsafe)
-        self._heartbeat_seen_wall = tel.heartbeat_wall_s
-        if verdict is Resume.CARRY_ON:
-            self.event(t, "vehicle still in MANUAL and armed: carrying on")
-            return True
-        if verdict is Resume.AFTER_FAILSAFE:
-            self.event(t, f"the vehicle's GCS failsafe held it in HOLD while the link was lost (autopilot said "
-                          f"{FAILSAFE_TEXT!r}): taking MANUAL again and resuming (--no-resume-after-failsafe "
-                          "to wait instead)")
-            link.set_mode(MANUAL, timeout_s=5.0)
-            self.event(t, "MANUAL confirmed")
-            self._heartbeat_seen_wall = tel.heartbeat_wall_s
-            return True
-        cause = Cause.LINK_LOSS if tel.mode != MANUAL else Cause.DISARMED
-        self._yield(self.authority.lose(cause, self._now_t(), tel.mode))
-        return True
-
     def _publish(self, vt, boat: BoatState | None, act: Actuation, steer_pwm, thr_pwm) -> None:
         d, blind = act.decision, act.module == "blind"
         x, y, heading = (None, None, None) if boat is None else (boat.x_m, boat.y_m, boat.heading_rad)
@@ -685,6 +425,7 @@ class MissionRunner:
     def shutdown(self) -> None:
         """Release the overrides and ask for HOLD (best effort, bounded); a vehicle someone else
         has taken over is left as they have it."""
+        self.notifier.stopping()
         if self.link.target_system is None:
             self.event(self.mission_time_s(), "no vehicle was found: nothing to release")
             return

@@ -14,6 +14,9 @@ from runtime.vehicle import VehicleProfile
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VEHICLE, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT = 0, 2, 3, 4, 5
 EXIT_YIELDED = 6
 """``--on-takeover exit``: someone else took charge of the vehicle (runtime/authority.py)."""
+EXIT_OUTPUT = 7
+"""The log (``--log``) could not be written mid-run (a full disk, a pulled card): overrides released,
+HOLD requested; what was written before stays on the disk (runtime/logfile.py)."""
 
 
 @dataclass(frozen=True)

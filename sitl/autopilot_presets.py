@@ -43,6 +43,22 @@ def param_specs(hull: str) -> list[ParamSpec]:
                                          ("DZ", H.RC_DEAD_ZONE_US))),
         *(ParamSpec(f"SERVO{ch}_{k}", v, M.MAV_PARAM_TYPE_INT16)
           for ch in (1, 3) for k, v in (("MIN", H.SERVO_MIN_US), ("TRIM", H.SERVO_TRIM_US), ("MAX", H.SERVO_MAX_US))),
+        # stored only (no behaviour): ArduRover 4.7 SITL's values with rover.parm + motorboat.parm, which are
+        # the firmware's defaults except BATT_MONITOR (rover.parm sets 4; the firmware's default is 0)
+        *(ParamSpec(f"RC{ch}_OPTION", 0, M.MAV_PARAM_TYPE_INT16) for ch in range(1, 17)),
+        ParamSpec("RC_OPTIONS", 32, M.MAV_PARAM_TYPE_INT32),
+        ParamSpec("FENCE_ENABLE", 0, M.MAV_PARAM_TYPE_INT8, minimum=0, maximum=1),
+        ParamSpec("FENCE_TYPE", 6, M.MAV_PARAM_TYPE_INT8),
+        ParamSpec("FENCE_ACTION", 1, M.MAV_PARAM_TYPE_INT8),
+        ParamSpec("FENCE_RADIUS", 300.0),
+        ParamSpec("FENCE_MARGIN", 2.0),
+        ParamSpec("FS_EKF_ACTION", 1, M.MAV_PARAM_TYPE_INT8),
+        ParamSpec("FS_EKF_THRESH", 0.8),
+        ParamSpec("BATT_MONITOR", 4, M.MAV_PARAM_TYPE_INT8),
+        *(ParamSpec(name, 0.0) for name in ("BATT_LOW_VOLT", "BATT_CRT_VOLT")),
+        *(ParamSpec(name, 0, M.MAV_PARAM_TYPE_INT32) for name in ("BATT_LOW_MAH", "BATT_CRT_MAH")),
+        ParamSpec("BATT_LOW_TIMER", 10, M.MAV_PARAM_TYPE_INT32),
+        *(ParamSpec(name, 0, M.MAV_PARAM_TYPE_INT8) for name in ("BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT")),
     ]
 
 

@@ -188,7 +188,8 @@ class WorldSim:
         t_next = self.next_k / self.rate_hz
         if vt < t_next - 1.0 - self.period_s:  # the vehicle clock went back: rebooted
             self.warn(vt, f"vehicle clock went back from {t_next - self.period_s:.1f} s to {vt:.1f} s (reboot?); "
-                          f"the world's time keeps running forward")
+                          f"the world's time keeps running forward; telemetry requested again")
+            link.request_telemetry()   # a restarted autopilot has forgotten the message rates asked for
             self.clock_offset_s = world.t_s - vt if world.t_s is not None else self.clock_offset_s
             self.next_k = math.ceil(vt * self.rate_hz - 1e-9)
             t_next = self.next_k / self.rate_hz

@@ -21,16 +21,27 @@ import pytest
 
 from runtime.embedded import free_port
 from runtime.preflight import checks as K
-from runtime.preflight.facts import FAIL, PASS, WARN, Expectations, PolicyFacts, RadarFacts, VehicleFacts
+from runtime.preflight.facts import FAIL, PASS, UNKNOWN, WARN, Check, Expectations, PolicyFacts, RadarFacts, VehicleFacts
 from runtime.preflight.mavsdk_client import ConnectionStringError, gather_vehicle, mavsdk_url
 from runtime.preflight.onboard import load_policy_facts, sample_radar
+from runtime.preflight.report import summary, table
 from runtime.vehicle import VehicleProfile
 from sitl_support import ROOT, leftovers, my_children, scan_publisher, spawn, stop_process
 
 # what MAVSDK read from ArduRover SITL 4.7.0-dev, motorboat frame (rover.parm + motorboat.parm)
 SITL_PARAMS = {"FRAME_CLASS": 2, "MAV_GCS_SYSID": 255, "RC_OVERRIDE_TIME": 3.0, "FS_GCS_ENABLE": 0, "FS_ACTION": 2,
                "FS_TIMEOUT": 1.5, "FS_GCS_TIMEOUT": 5.0, "MOT_THR_MAX": 100, "RC1_MIN": 1000, "RC1_TRIM": 1500,
-               "RC1_MAX": 2000, "RC1_DZ": 30, "RC3_MIN": 1000, "RC3_TRIM": 1500, "RC3_MAX": 2000, "RC3_DZ": 30}
+               "RC1_MAX": 2000, "RC1_DZ": 30, "RC3_MIN": 1000, "RC3_TRIM": 1500, "RC3_MAX": 2000, "RC3_DZ": 30,
+               "ARMING_CHECK": 1, "RC_OPTIONS": 32, **{f"RC{ch}_OPTION": 0 for ch in range(1, 17)},
+               "FENCE_ENABLE": 0, "FENCE_TYPE": 6, "FENCE_ACTION": 1, "FENCE_RADIUS": 300.0, "FENCE_MARGIN": 2.0,
+               "FS_EKF_ACTION": 1, "FS_EKF_THRESH": 0.8, "BATT_MONITOR": 4, "BATT_LOW_VOLT": 0.0, "BATT_CRT_VOLT": 0.0,
+               "BATT_LOW_MAH": 0, "BATT_CRT_MAH": 0, "BATT_LOW_TIMER": 10, "BATT_FS_LOW_ACT": 0, "BATT_FS_CRT_ACT": 0}
+DEFAULT_WARNINGS = {"runtime.override_timeout", "runtime.gcs_failsafe", "runtime.safety_pilot", "failsafe.fence",
+                    "failsafe.battery"}
+"""What ArduRover's defaults earn: RC_OVERRIDE_TIME 3 s, FS_GCS_ENABLE 0, no RCn_OPTION 46, FENCE_ENABLE 0,
+BATT_MONITOR 4 with every BATT_*_VOLT / _MAH level 0."""
+SAFE_BOAT = {"RC7_OPTION": 46, "FENCE_ENABLE": 1, "FENCE_ACTION": 2, "BATT_LOW_VOLT": 10.5, "BATT_FS_LOW_ACT": 2}
+"""A safety pilot's switch on channel 7, the fence on (HOLD on a breach), HOLD below 10.5 V."""
 ARDUROVER_MODES = (0, 1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15, 16)
 
 
@@ -38,7 +49,8 @@ def boat(**over) -> VehicleFacts:
     params = {k: v for k, v in {**SITL_PARAMS, **over.pop("params", {})}.items() if v is not None}   # None: not reported
     facts = VehicleFacts(found=True, connection="tcpout://127.0.0.1:5770", waited_s=6.0, system_id=1,
                          autopilot="ardupilot", mav_type=11, version=(4, 7, 0), version_type="dev", gps_fix_type=6,
-                         satellites=10, global_position_ok=True, home_ok=True, armable=True, params=params,
+                         satellites=10, global_position_ok=True, home_ok=True, armable=True, prearm_check_enabled=True,
+                         params=params,
                          modes=ARDUROVER_MODES)
     return replace(facts, **over)
 
@@ -48,9 +60,10 @@ def by_id(checks) -> dict:
 
 
 # ============================================================ pure checks
-def test_a_sitl_boat_passes_everything_but_the_two_defaults_arduRover_ships():
+def test_a_sitl_boat_passes_everything_but_the_defaults_arduRover_ships():
     checks = by_id(K.run_checks(boat(), Expectations()))
-    assert {i for i, c in checks.items() if c.level != PASS} == {"runtime.override_timeout", "runtime.gcs_failsafe"}
+    assert {i for i, c in checks.items() if c.level != PASS} == DEFAULT_WARNINGS
+    assert all(checks[i].level == WARN for i in DEFAULT_WARNINGS)
     assert checks["runtime.override_timeout"].level == WARN and "3 s" in checks["runtime.override_timeout"].reason
     assert checks["vehicle.firmware"].reason == "ArduRover 4.7.0-dev"
     # 0.1 → 1550 µs; past the 30 µs dead zone 20 of 470 µs: 4 % of the motor's range
@@ -77,7 +90,10 @@ def test_a_sitl_boat_passes_everything_but_the_two_defaults_arduRover_ships():
     (boat(params={"MAV_GCS_SYSID": 254}), "runtime.gcs_sysid", FAIL, "MAV_GCS_SYSID is 254: ArduRover ignores"),
     (boat(params={"RC_OVERRIDE_TIME": 0.0}), "runtime.override_timeout", FAIL, "ignores RC overrides"),
     (boat(params={"RC_OVERRIDE_TIME": -1.0}), "runtime.override_timeout", WARN, "never times out"),
-    (boat(params={"FS_GCS_ENABLE": 1, "FS_ACTION": 1}), "runtime.gcs_failsafe", WARN, "does RTL (FS_ACTION 1)"),
+    (boat(params={"FS_GCS_ENABLE": 1, "FS_ACTION": 1}), "runtime.gcs_failsafe", WARN,
+     "does RTL (else HOLD) (FS_ACTION 1)"),
+    (boat(params={"FS_GCS_ENABLE": 1, "FS_ACTION": 3}), "runtime.gcs_failsafe", WARN,
+     "does SmartRTL (else RTL, else HOLD) (FS_ACTION 3)"),
     (boat(params={"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 10.0}), "runtime.gcs_failsafe", WARN, "11.5 s"),
     (boat(params={"RC1_TRIM": 900}), "runtime.rc_ranges", FAIL, "RC1 min/trim/max 1000/900/2000"),
     (boat(params={"RC3_DZ": 500}), "runtime.rc_ranges", FAIL, "RC3 dead zone 500 µs covers"),
@@ -104,6 +120,145 @@ def test_pass_paths_the_defaults_do_not_show():
     assert K.check_gcs_sysid(boat(params={"MAV_GCS_SYSID": None, "SYSID_MYGCS": 255}), Expectations()).reason \
         .startswith("SYSID_MYGCS 255")                                       # the name before ArduPilot 4.7
     assert K.check_system_id(boat(system_id=2), Expectations(target_system=1)).level == FAIL
+
+
+# ArduPilot's SYS_STATUS with ARMING_CHECK 0 (read from SITL): the pre-arm bit present, not enabled, not
+# healthy, so MAVSDK's armable is False (libraries/GCS_MAVLink/GCS.cpp); the vehicle then arms at once.
+ARMING_OFF = dict(armable=False, prearm_check_enabled=False)
+
+
+@pytest.mark.parametrize("facts, level, says", [
+    (boat(**ARMING_OFF, params={"ARMING_CHECK": 0}), UNKNOWN,
+     "arming checks are off (ARMING_CHECK 0; SYS_STATUS reports the pre-arm check not enabled)"),
+    # ArduPilot 4.7 releases: ARMING_SKIPCHK instead (-1 skips every check)
+    (boat(**ARMING_OFF, params={"ARMING_CHECK": None, "ARMING_SKIPCHK": -1}), UNKNOWN, "(ARMING_SKIPCHK -1;"),
+    (boat(armable=False, prearm_check_enabled=True), FAIL, "pre-arm checks fail after 6 s"),
+    (boat(armable=False, prearm_check_enabled=None), FAIL, "pre-arm checks fail"),   # no SYS_STATUS read
+    (boat(**ARMING_OFF, armed=True), PASS, "armed"),
+])
+def test_arming_checks_switched_off_are_unknown_not_a_failure(facts, level, says):
+    got = K.check_armable(facts)
+    assert got.level == level and says in got.reason, got
+    if level == UNKNOWN:
+        assert "arming itself is the test" in got.reason and got.fix
+
+
+def test_an_unknown_is_a_warning_ready_unless_strict():
+    checks = K.run_checks(boat(**ARMING_OFF, params={"ARMING_CHECK": 0, **SAFE_BOAT, "RC_OVERRIDE_TIME": 1.0,
+                                                       "FS_GCS_ENABLE": 1}), Expectations())
+    assert [c.id for c in checks if c.level != PASS] == ["position.armable"]
+    assert K.verdict(checks) == (True, [])
+    assert [c.id for c in K.verdict(checks, strict=True)[1]] == ["position.armable"]
+    assert summary(checks, True) == f"ready for usv-runtime: {len(checks) - 1} passed, 0 warnings, 1 unknown, 0 failed"
+    row = next(line for line in table(checks, width=200).splitlines() if line.startswith("position.armable "))
+    assert row.split()[1:5] == ["UNKNOWN", "arming", "checks", "are"]
+    assert "fix: turn the arming checks back on (ARMING_CHECK 1)" in table(checks, width=200)
+    assert summary([Check("a", WARN, "")], False, strict=True) == \
+        "NOT ready: 0 passed, 1 warning, 0 failed (--strict: warnings count): a"
+
+
+OFF = None   # a parameter not reported
+
+
+@pytest.mark.parametrize("params, level, says", [
+    # RCn_OPTION 46: libraries/RC_Channel/RC_Channel.cpp do_aux_function_rc_override_enable
+    ({"RC7_OPTION": 46}, PASS, "RC7_OPTION 46: the switch on channel 7 cuts the runtime's overrides when low (under "
+                               "1200 µs) and allows them when high (over 1800 µs)"),
+    ({"RC7_OPTION": 46, "RC8_OPTION": 46}, PASS, "RC7_OPTION 46, RC8_OPTION 46: the switch on channel 7"),
+    ({"RC9_OPTION": 41}, WARN, "no RC override-enable switch (no RCn_OPTION is 46)"),          # 41: ArmDisarm, not 46
+    ({"RC3_OPTION": 46}, WARN, "RC3_OPTION 46 is on a channel the runtime steers with"),
+    ({f"RC{ch}_OPTION": OFF for ch in range(1, 17)}, UNKNOWN, "RCn_OPTION not reported"),
+])
+def test_safety_pilot_switch(params, level, says):
+    got = K.check_safety_pilot(boat(params=params), Expectations())
+    assert got.level == level and says in got.reason, got
+    if level == WARN and "no RC" in got.reason:
+        assert "RC7_OPTION 46" in got.fix
+
+
+@pytest.mark.parametrize("options, level, says, fix", [
+    (32, PASS, "RC_OPTIONS 32: MAVLink RC overrides are not ignored", ""),      # bit 5 only: ArduRover's default
+    (2, FAIL, "RC_OPTIONS 2 has bit 1 (Ignore MAVLink Overrides)", "set RC_OPTIONS 0"),
+    (34, FAIL, "ignores every override", "set RC_OPTIONS 32"),                  # 32 + 2
+    (OFF, UNKNOWN, "RC_OPTIONS not reported", ""),
+])
+def test_rc_options_that_ignore_overrides_fail(options, level, says, fix):
+    got = K.check_rc_options(boat(params={"RC_OPTIONS": options}))
+    assert got.level == level and says in got.reason and got.fix.endswith(fix), got
+
+
+@pytest.mark.parametrize("params, level, says", [
+    # libraries/AC_Fence/AC_Fence.cpp (TYPE bits 2 circle, 4 polygons; ACTION) and Rover/fence.cpp (the breach)
+    ({}, WARN, "no geofence (FENCE_ENABLE 0)"),
+    ({"FENCE_ENABLE": 1}, PASS, "fence: a 300 m circle round home and the uploaded polygons and circles; on a breach "
+                                "ArduRover does RTL (else HOLD) (FENCE_ACTION 1; HOLD beyond 100 m outside)"),
+    ({"FENCE_ENABLE": 1, "FENCE_TYPE": 2, "FENCE_ACTION": 2, "FENCE_RADIUS": 80.0}, PASS,
+     "fence: a 80 m circle round home; on a breach ArduRover does HOLD (FENCE_ACTION 2;"),
+    ({"FENCE_ENABLE": 1, "FENCE_TYPE": 4, "FENCE_ACTION": 6}, PASS,
+     "the uploaded polygons and circles (polygons only count once uploaded: the preflight cannot see them); on a "
+     "breach ArduRover does LOITER (else HOLD) (FENCE_ACTION 6"),
+    ({"FENCE_ENABLE": 1, "FENCE_ACTION": 5}, PASS, "does disarm (FENCE_ACTION 5"),
+    ({"FENCE_ENABLE": 1, "FENCE_ACTION": 0}, WARN, "FENCE_ACTION 0 only reports a breach"),
+    ({"FENCE_ENABLE": 1, "FENCE_TYPE": 1}, WARN, "FENCE_TYPE 1 has neither a circle (2) nor polygons (4)"),  # max alt
+    ({"FENCE_ENABLE": 1, "FENCE_TYPE": 2, "FENCE_RADIUS": 1.0}, WARN, "FENCE_RADIUS 1 m is less than FENCE_MARGIN 2 m"),
+    ({"FENCE_ENABLE": OFF}, UNKNOWN, "not reported"),
+])
+def test_fence(params, level, says):
+    got = K.check_fence(boat(params=params))
+    assert got.level == level and says in got.reason, got
+
+
+@pytest.mark.parametrize("params, level, says", [
+    # Rover/ekf_check.cpp and Rover/defines.h (0 disabled, 1 HOLD, 2 report only)
+    ({}, PASS, "HOLD on a bad EKF (variances over 0.8) in the modes that need a position; in MANUAL, where the "
+               "runtime steers, it only reports"),
+    ({"FS_EKF_ACTION": 2}, WARN, "does a report only (FS_EKF_ACTION 2)"),
+    ({"FS_EKF_ACTION": 0}, WARN, "does nothing (disabled) (FS_EKF_ACTION 0)"),
+    ({"FS_EKF_THRESH": 0.0}, WARN, "the EKF check is off (FS_EKF_THRESH 0)"),
+    ({"FS_EKF_THRESH": 1.0}, PASS, "variances over 1"),                                        # "relaxed": still listed
+    ({"FS_EKF_THRESH": 1.5}, WARN, "FS_EKF_THRESH 1.5 is looser"),
+    ({"FS_EKF_ACTION": OFF}, UNKNOWN, "not reported"),
+])
+def test_ekf_failsafe(params, level, says):
+    got = K.check_ekf_failsafe(boat(params=params))
+    assert got.level == level and says in got.reason, got
+
+
+@pytest.mark.parametrize("params, level, says", [
+    # libraries/AP_BattMonitor/AP_BattMonitor_Params.cpp (0 disables a level; Rover actions 0-5), Rover/failsafe.cpp
+    ({}, WARN, "monitored (BATT_MONITOR 4) but no failsafe level is set: a flat battery"),
+    ({"BATT_MONITOR": 0}, WARN, "no battery monitor (BATT_MONITOR 0)"),
+    ({"BATT_LOW_VOLT": 10.5, "BATT_FS_LOW_ACT": 2}, PASS, "low (below 10.5 V): HOLD (BATT_FS_LOW_ACT 2)"),
+    ({"BATT_LOW_VOLT": 10.5}, WARN, "a low battery is only reported: low below 10.5 V: BATT_FS_LOW_ACT 0"),
+    ({"BATT_LOW_VOLT": 10.5, "BATT_FS_LOW_ACT": 2, "BATT_LOW_TIMER": 0}, WARN,                 # 0 s: voltages off
+     "no failsafe level is set (a voltage level is set, but its timer is 0: off)"),
+    ({"BATT_CRT_VOLT": 9.9, "BATT_FS_CRT_ACT": 2, "BATT_LOW_TIMER": 0}, WARN, "no failsafe level is set"),
+    ({"BATT_CRT_VOLT": 9.9, "BATT_FS_CRT_ACT": 2, "BATT_CRT_TIMER": 0}, WARN, "no failsafe level is set"),  # newer: ms
+    ({"BATT_CRT_VOLT": 9.9, "BATT_FS_CRT_ACT": 2, "BATT_CRT_TIMER": 2000}, PASS, "critical (below 9.9 V): HOLD"),
+    ({"BATT_LOW_MAH": 800, "BATT_FS_LOW_ACT": 1, "BATT_CRT_MAH": 300, "BATT_FS_CRT_ACT": 5}, PASS,
+     "low (under 800 mAh left): RTL (else HOLD) (BATT_FS_LOW_ACT 1); critical (under 300 mAh left): disarm "
+     "(BATT_FS_CRT_ACT 5)"),
+    ({"BATT_CRT_VOLT": 9.9, "BATT_FS_CRT_ACT": 3}, PASS, "critical (below 9.9 V): SmartRTL (else RTL, else HOLD)"),
+    ({"BATT_MONITOR": OFF}, UNKNOWN, "BATT_MONITOR not reported"),
+])
+def test_battery_failsafe(params, level, says):
+    got = K.check_battery_failsafe(boat(params=params))
+    assert got.level == level and says in got.reason, got
+
+
+def test_gcs_failsafe_values_read_as_rover_does():
+    """Rover/Rover.cpp gcs_failsafe_check and Rover/failsafe.cpp failsafe_trigger: FS_GCS_ENABLE 2 only
+    differs in AUTO; the reaction is FS_GCS_TIMEOUT (5 s) then FS_TIMEOUT (1.5 s)."""
+    assert K.check_gcs_failsafe(boat(params={"FS_GCS_ENABLE": 2})).reason == \
+        "on a link cut: HOLD after 6.5 s (FS_GCS_TIMEOUT + FS_TIMEOUT)"
+    got = K.check_gcs_failsafe(boat(params={"FS_GCS_ENABLE": 1, "FS_ACTION": 6}))
+    assert got.level == PASS and got.reason.startswith("on a link cut: LOITER (else HOLD) after 6.5 s")
+    assert K.check_gcs_failsafe(boat(params={"FS_GCS_ENABLE": 1, "FS_ACTION": 0})).level == WARN
+
+
+def test_a_boat_set_up_for_a_safety_pilot_passes_every_vehicle_check():
+    checks = K.run_checks(boat(params={**SAFE_BOAT, "RC_OVERRIDE_TIME": 1.0, "FS_GCS_ENABLE": 1}), Expectations())
+    assert {c.level for c in checks} == {PASS}, [c for c in checks if c.level != PASS]
 
 
 def test_another_firmware_gets_no_parameter_checks():
@@ -257,11 +412,11 @@ def levels(data) -> dict:
     return {c["id"]: c["level"] for c in data["checks"]}
 
 
-def test_mock_boat_is_ready_with_the_two_warnings_and_nothing_is_written(mock, radar_endpoint):
+def test_mock_boat_is_ready_with_the_defaults_warnings_and_nothing_is_written(mock, radar_endpoint):
     link = mock()
     code, data, _err, left = preflight(link, "--json", radar=radar_endpoint)
     assert code == 0 and not left, (data, left)
-    assert {i for i, lv in levels(data).items() if lv != PASS} == {"runtime.override_timeout", "runtime.gcs_failsafe"}
+    assert {i for i, lv in levels(data).items() if lv != PASS} == DEFAULT_WARNINGS
     assert [c["name"] for c in data["recommended"]] == ["RC_OVERRIDE_TIME", "FS_GCS_ENABLE"] and data["fixed"] is None
     radar = next(c for c in data["checks"] if c["id"] == "radar")
     # the world publishes at 10 Hz; a loaded machine delivers a little less within the window
@@ -271,7 +426,9 @@ def test_mock_boat_is_ready_with_the_two_warnings_and_nothing_is_written(mock, r
 
 
 def test_fix_writes_the_recommended_parameters_and_reads_them_back(mock, radar_endpoint):
-    link = mock()
+    """On a boat whose owner set up a safety pilot's switch, a fence and a battery failsafe
+    (what --fix cannot choose), --fix leaves nothing to warn about."""
+    link = mock(*(a for name, value in SAFE_BOAT.items() for a in ("--param", f"{name}={value}")))
     code, data, err, left = preflight(link, "--json", "--fix", "--strict", radar=radar_endpoint)
     assert code == 0 and not left, (err, data)
     assert data["fixed"] == {"RC_OVERRIDE_TIME": {"written": 1.0, "read_back": 1.0, "error": None},
@@ -347,6 +504,7 @@ def test_mavsdk_lets_go_of_the_connection_and_leaves_no_process(tmp_path):
     try:
         facts = gather_vehicle(f"udpin://127.0.0.1:{port}", 10.0, 5.0)
         assert facts.found and facts.params["FRAME_CLASS"] == 2
+        assert facts.prearm_check_enabled is True and facts.armable                # SYS_STATUS read directly
         assert my_children() == before | {mock.pid}
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", port))

@@ -142,7 +142,7 @@ def test_a_damaged_recording_gives_usv_replay_a_clear_error(tmp_path, damage):
     data = synthetic_recording(tmp_path / "r.mcap").read_bytes()
     bad = tmp_path / "bad.mcap"
     if damage == "truncated":
-        bad.write_bytes(data[: len(data) * 2 // 3])
+        bad.write_bytes(data[:40])   # inside its header: nothing to recover (longer cuts: test_recording_recovery.py)
     elif damage == "corrupt":
         bad.write_bytes(data[:200] + bytes(b ^ 0x5A for b in data[200:-200]) + data[-200:])
     elif damage == "not mcap":

@@ -58,6 +58,29 @@ class LogFollower:
         return next((r for r in self.records if r.get("event", "").startswith(prefix)), None)
 
 
+class OperatorConsole:
+    """The operator's side of the runtime's Zenoh keys: its status read, 'resume' sent. Joins the
+    world simulator's listener once the runtime reports radar scans (the listener is up then)."""
+
+    def __init__(self, endpoint: str):
+        self.endpoint, self.session, self.status, self._commands = endpoint, None, [], None
+
+    def join_when_ready(self, follower: LogFollower) -> bool:
+        if self.session is None and follower.has_event("radar scans arriving"):
+            self.session = open_session(connect=[self.endpoint])
+            self.session.declare_subscriber("usv/runtime/status",
+                                            lambda s: self.status.append(json.loads(s.payload.to_bytes())))
+            self._commands = self.session.declare_publisher("usv/runtime/command")
+        return self.session is not None
+
+    def resume(self) -> None:
+        self._commands.put(b"resume")
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+
+
 def set_mode(gcs: SecondGcs, mode: int) -> None:
     mav = gcs.mavlink
     gcs.conn.mav.command_long_send(*gcs.vehicle, mav.MAV_CMD_DO_SET_MODE, 0, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -77,19 +100,13 @@ def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, 
     zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     gcs = SecondGcs(p_gcs, streams={}, intervals=OBSERVER_RATES).start()
     follower = LogFollower(tmp_path / "runtime-log.jsonl")
-    session, status = None, []
+    console = OperatorConsole(zenoh)
     state = {"stage": "flying", "at": None}
 
     def script(log_path):
-        nonlocal session
         follower.update()
         now = time.monotonic()
-        if session is None:   # the world's Zenoh listener is up once the runtime sees radar scans
-            if follower.has_event("radar scans arriving"):
-                session = open_session(connect=[zenoh])
-                session.declare_subscriber("usv/runtime/status",
-                                           lambda s: status.append(json.loads(s.payload.to_bytes())))
-                state["publisher"] = session.declare_publisher("usv/runtime/command")
+        if not console.join_when_ready(follower):
             return
         ticks = follower.records
         if state["stage"] == "flying":
@@ -100,8 +117,7 @@ def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, 
             set_mode(gcs, MANUAL)          # the operator drives by hand: not a hand-back
             state.update(stage="by hand", at=now)
         elif state["stage"] == "by hand" and now - state["at"] > 3.0:
-            state["ticks_before_resume"] = len(steering_ticks(follower.records))
-            state["publisher"].put(b"resume")
+            console.resume()
             state.update(stage="resumed", at=now)
 
     mission = tmp_path / "one.yaml"
@@ -111,8 +127,8 @@ def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, 
                           zenoh_endpoint=zenoh, wall_timeout_s=300)
     finally:
         gcs.close()
-        if session is not None:
-            session.close()
+        console.close()
+    status = console.status
     assert state["stage"] == "resumed", (state, run.diagnosis())
     _assert_completed(run, ["B1"])
     lost = next(r for r in run.log if r.get("event", "").startswith("authority lost"))
@@ -129,8 +145,8 @@ def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, 
     assert modes_yielded == [HOLD, MANUAL], gcs.modes
     yielded_status = [s for s in status if s.get("outcome") == "yielded"]
     assert len(yielded_status) >= 20, f"{len(yielded_status)} status messages while yielded"
-    xt = report(capsys, f"operator takeover: HOLD at t {t_hold:.1f} s, last steering tick "
-                        f"{max([t for t in steered_after] or [float('nan')]):.2f} s, yielded "
+    last = f"{max(steered_after):.2f} s" if steered_after else "none after it"
+    xt = report(capsys, f"operator takeover: HOLD at t {t_hold:.1f} s, last steering tick {last}, yielded "
                         f"{back['t'] - lost['t']:.1f} s (vehicle)", run)
     assert xt["rms_m"] is not None
     assert run.contacts() == [], run.closest()
@@ -299,5 +315,72 @@ def test_the_safety_pilots_override_switch_pauses_the_runtime_on_sitl(tmp_path, 
     assert "override switch is back on" in back["event"], back
     assert all(r["module"] == "yielded" for r in run.ticks if lost["t"] < r["t"] < back["t"])
     report(capsys, f"safety pilot's switch: paused {back['t'] - lost['t']:.1f} s (vehicle)", run)
+    assert run.contacts() == [], run.closest()
+    assert_no_leftovers(children_before, run)
+
+
+@pytest.mark.timeout(480)
+def test_autopilot_reboot_mid_orbit_then_the_mission_completes_on_sitl(tmp_path, capsys, children_before):
+    """An autopilot restart mid-orbit, as an operator does it: ArduRover refuses
+    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN while armed (GCS_Common.cpp: "refuse reboot when armed"),
+    so the operator disarms (the runtime yields), reboots (the vehicle's clock goes back; it
+    comes up disarmed in MANUAL and needs its GPS and EKF again) and sends 'resume': the runtime
+    carries its mission clock on, arms (--arm) once ArduRover allows it and completes the orbit
+    it had started, keeping the angle already flown."""
+    p_gcs = free_port()
+    zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    gcs = SecondGcs(p_gcs, streams={}, intervals=OBSERVER_RATES).start()
+    follower = LogFollower(tmp_path / "runtime-log.jsonl")
+    console = OperatorConsole(zenoh)
+    state = {"stage": "flying", "at": None}
+
+    def command(cmd, *params):
+        mav = gcs.mavlink
+        p = list(params) + [0.0] * (7 - len(params))
+        gcs.conn.mav.command_long_send(*gcs.vehicle, cmd, 0, *p)
+
+    def operator(log_path):
+        follower.update()
+        if not console.join_when_ready(follower) or gcs.vehicle is None:
+            return
+        mav, now = gcs.mavlink, time.monotonic()
+        if state["stage"] == "flying":
+            tick = next((r for r in follower.records[-5:] if r.get("phase") == "circle"
+                         and abs(r.get("theta_total") or 0.0) >= math.pi), None)
+            if tick is not None:
+                command(mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)      # refused: armed
+                state.update(stage="refused?", at=now, tick=tick)
+        elif state["stage"] == "refused?" and now - state["at"] > 1.0:
+            state["refused"] = gcs.acks.get(mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN)
+            command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            state.update(stage="disarmed", at=now)
+        elif state["stage"] == "disarmed" and follower.has_event("authority lost"):
+            gcs.acks.pop(mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, None)
+            command(mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
+            state.update(stage="rebooting", at=now)
+        elif state["stage"] == "rebooting" and follower.has_event("autopilot restarted"):
+            console.resume()
+            state.update(stage="resumed", at=now)
+
+    mission = tmp_path / "one.yaml"
+    mission.write_text(ONE_BUOY)
+    try:
+        run = fly_on_sitl(tmp_path, mission, link=(None, {2: f"udpclient:127.0.0.1:{p_gcs}"}), during=operator,
+                          zenoh_endpoint=zenoh, wall_timeout_s=360)
+    finally:
+        gcs.close()
+        console.close()
+    assert state["stage"] == "resumed", (state, gcs.acks, run.diagnosis())
+    assert state["refused"] == 4, f"ArduRover answered {state['refused']} to a reboot while armed (4: FAILED)"
+    ev = run.events
+    assert any(e.startswith("authority back") for e in ev) and "armed (--arm)" in ev, run.diagnosis()
+    stale = [e for e in ev if e.startswith("radar stale")]
+    assert not stale, f"the radar went stale after the restart: {len(stale)} times"
+    _assert_completed(run, ["B1"])
+    ticks = [r for r in run.ticks if r.get("phase") == "circle"]
+    assert all(b["t"] > a["t"] for a, b in zip(ticks, ticks[1:])), "the mission clock went back"
+    restart = next(r for r in run.log if r.get("event", "").startswith("autopilot restarted"))
+    report(capsys, f"autopilot reboot at θ_total {state['tick']['theta_total']:+.2f} rad: "
+                   f"{restart['event'][:90]}", run)
     assert run.contacts() == [], run.closest()
     assert_no_leftovers(children_before, run)

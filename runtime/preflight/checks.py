@@ -1,8 +1,10 @@
 """The preflight checks: pure functions from gathered facts to :class:`Check` lines.
 
 A fail makes the mission unsafe or impossible (no position, not a boat, overrides the vehicle
-will ignore); a warn is a risk the user may accept. :func:`run_checks` gives the whole table;
-:func:`recommended_changes` the parameters ``--fix`` writes. Nothing here does I/O.
+will ignore); a warn is a risk the user may accept; an unknown is what could not be judged (a
+warning too). Each check cites the ArduPilot source that gives its parameters their meaning.
+:func:`run_checks` gives the whole table; :func:`recommended_changes` the parameters ``--fix``
+writes. Nothing here does I/O.
 """
 
 from __future__ import annotations
@@ -11,20 +13,15 @@ from runtime import constants as C
 from runtime.control import RADAR_STALE_S
 from runtime.conventions import normalised_to_pwm
 from runtime.link import ARDUROVER_MODES, OVERRIDE_TIMEOUT_ADVISED_S, OVERRIDE_TIMEOUT_PARAM, override_timeout_verdict
-from runtime.preflight.facts import FAIL, PASS, WARN, Check, Expectations, ParamChange, PolicyFacts, RadarFacts, \
-    VehicleFacts
+from runtime.preflight.facts import CAUTIONS, FAIL, PASS, UNKNOWN, WARN, Check, Expectations, ParamChange, \
+    PolicyFacts, RadarFacts, VehicleFacts
+from runtime.preflight.safety import FS_ACTION_ADVISED, FS_ACTIONS_THAT_STOP, check_battery_failsafe, \
+    check_ekf_failsafe, check_fence, check_gcs_failsafe, check_rc_options, check_safety_pilot
 
 BOAT_FRAME_CLASS = 2
 FRAME_CLASSES = {0: "undefined", 1: "rover", 2: "boat", 3: "balance bot"}
 MAV_TYPE_GROUND_ROVER, MAV_TYPE_SURFACE_BOAT = 10, 11
 OLDEST_TESTED_VERSION = (4, 0, 0)
-FS_ACTIONS = {0: "nothing", 1: "RTL", 2: "HOLD", 3: "SmartRTL or RTL", 4: "SmartRTL or HOLD", 5: "disarm",
-              6: "LOITER or HOLD"}
-FS_ACTIONS_THAT_STOP = (2, 5, 6)
-"""Failsafe actions that stop the boat where it is (the others drive it home on their own)."""
-FS_ACTION_ADVISED = 2
-FS_REACTION_MAX_S = 10.0
-"""The longest FS_GCS_TIMEOUT + FS_TIMEOUT passed without a warning: 20 m at 2 m/s."""
 GCS_SYSID_NAMES = ("MAV_GCS_SYSID", "SYSID_MYGCS")
 """ArduPilot 4.7's name first, then the name before it."""
 
@@ -47,6 +44,7 @@ def check_found(v: VehicleFacts) -> Check:
 
 
 def check_boat(v: VehicleFacts) -> Check:
+    """FRAME_CLASS 0 undefined, 1 rover, 2 boat, 3 balance bot (Rover/defines.h ``frame_class``)."""
     frame = v.params.get("FRAME_CLASS")
     if frame is None:
         return Check("vehicle.boat", FAIL, "FRAME_CLASS not reported: not ArduRover firmware?",
@@ -59,6 +57,7 @@ def check_boat(v: VehicleFacts) -> Check:
 
 
 def check_firmware(v: VehicleFacts) -> Check:
+    """ArduRover's HEARTBEAT type is MAV_TYPE_GROUND_ROVER, or MAV_TYPE_SURFACE_BOAT for FRAME_CLASS 2."""
     if v.autopilot != "ardupilot":
         return Check("vehicle.firmware", FAIL, f"autopilot {v.autopilot or 'unknown'}, not ArduPilot: the runtime "
                      "speaks ArduRover's modes and parameters", "fly ArduRover firmware")
@@ -107,11 +106,30 @@ def check_home(v: VehicleFacts) -> Check:
                  "first position, and an RTL failsafe has nowhere to go", "wait for a position fix (ArduRover sets home)")
 
 
+def arming_check_param(params: dict) -> str:
+    """ARMING_CHECK, or ARMING_SKIPCHK where the firmware has it instead (ArduPilot 4.7 renamed it)."""
+    return "ARMING_SKIPCHK" if "ARMING_SKIPCHK" in params and "ARMING_CHECK" not in params else "ARMING_CHECK"
+
+
 def check_armable(v: VehicleFacts) -> Check:
+    """MAVSDK's "armable" is SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK health bit. ArduPilot
+    enables that bit only while some arming check is enabled, and sets it healthy when armed or
+    the checks pass (libraries/GCS_MAVLink/GCS.cpp, ``update_sensor_status_flags``;
+    libraries/AP_Arming/AP_Arming.cpp, ``get_enabled_checks``): with ARMING_CHECK 0 it is
+    present, not enabled and never healthy, and the vehicle arms without checks. Not enabled is
+    therefore unknown, not a failure."""
     if v.armed:
         return Check("position.armable", PASS, "armed")
     if v.armable:
         return Check("position.armable", PASS, "pre-arm checks pass")
+    if v.prearm_check_enabled is False:
+        name = arming_check_param(v.params)
+        value = v.params.get(name)
+        setting = f"{name} {value:g}" if value is not None else "no arming check enabled"
+        on = "ARMING_CHECK 1" if name == "ARMING_CHECK" else "ARMING_SKIPCHK 0"
+        return Check("position.armable", UNKNOWN, f"arming checks are off ({setting}; SYS_STATUS reports the pre-arm "
+                     "check not enabled): the autopilot checks nothing before it arms, so arming itself is the test",
+                     f"turn the arming checks back on ({on}) unless this boat is meant to arm without them")
     said = f": the autopilot says {v.prearm_texts[-1]!r}" if v.prearm_texts else ""
     return Check("position.armable", FAIL, f"pre-arm checks fail after {v.waited_s:.0f} s{said}; the throttle "
                  "runs only while armed", "clear the pre-arm failure the autopilot names")
@@ -119,6 +137,8 @@ def check_armable(v: VehicleFacts) -> Check:
 
 # --------------------------------------------------------------------------- what the runtime relies on
 def check_gcs_sysid(v: VehicleFacts, e: Expectations) -> Check:
+    """ArduPilot drops RC_CHANNELS_OVERRIDE from any system but MAV_GCS_SYSID (SYSID_MYGCS before
+    4.7), silently (``GCS_MAVLINK::handle_rc_channels_override``, libraries/GCS_MAVLink/GCS_Common.cpp)."""
     name = gcs_sysid_param(v.params)
     value = v.params.get(name)
     if value is None:
@@ -131,35 +151,14 @@ def check_gcs_sysid(v: VehicleFacts, e: Expectations) -> Check:
 
 
 def check_override_timeout(v: VehicleFacts, e: Expectations) -> Check:
+    """RC_OVERRIDE_TIME: an override lasts this long after the last one; 0 ignores overrides,
+    negative never lets them lapse (``RC_Channel::has_override``, libraries/RC_Channel/RC_Channel.cpp)."""
     if e.override_timeout_s is not None:   # the runtime sets it before it steers
         level, text = override_timeout_verdict(e.override_timeout_s)
         return Check("runtime.override_timeout", level, f"the runtime sets it (--override-timeout): {text}")
     level, text = override_timeout_verdict(v.params.get(OVERRIDE_TIMEOUT_PARAM))
     fix = "" if level == PASS else f"set {OVERRIDE_TIMEOUT_PARAM} {OVERRIDE_TIMEOUT_ADVISED_S:g} (--fix)"
     return Check("runtime.override_timeout", level, text, fix)
-
-
-def check_gcs_failsafe(v: VehicleFacts) -> Check:
-    p = v.params
-    enable, action = p.get("FS_GCS_ENABLE"), p.get("FS_ACTION")
-    fix = f"set FS_GCS_ENABLE 1 and FS_ACTION {FS_ACTION_ADVISED} (HOLD) (--fix)"
-    if enable is None or action is None:
-        return Check("runtime.gcs_failsafe", WARN, "FS_GCS_ENABLE / FS_ACTION not reported", fix)
-    if int(enable) == 0:
-        return Check("runtime.gcs_failsafe", WARN, "the GCS failsafe is off (FS_GCS_ENABLE 0): after a link cut the "
-                     "overrides lapse and the boat stays in MANUAL on the RC receiver; nothing stops it", fix)
-    name = FS_ACTIONS.get(int(action), f"unknown ({int(action)})")
-    if int(action) not in FS_ACTIONS_THAT_STOP:
-        return Check("runtime.gcs_failsafe", WARN, f"on a link cut ArduRover does {name} (FS_ACTION {int(action)}): "
-                     "it does not stop the boat where it is; RTL drives home straight across the buoys",
-                     f"set FS_ACTION {FS_ACTION_ADVISED} (HOLD) (--fix)")
-    reaction = p.get("FS_GCS_TIMEOUT", 0.0) + p.get("FS_TIMEOUT", 0.0)
-    if reaction > FS_REACTION_MAX_S:
-        return Check("runtime.gcs_failsafe", WARN, f"{name} only {reaction:g} s after the last message "
-                     f"(FS_GCS_TIMEOUT + FS_TIMEOUT): at 2 m/s the boat runs {2 * reaction:.0f} m meanwhile",
-                     f"FS_GCS_TIMEOUT + FS_TIMEOUT ≤ {FS_REACTION_MAX_S:g} s")
-    return Check("runtime.gcs_failsafe", PASS, f"on a link cut: {name} after {reaction:g} s "
-                 "(FS_GCS_TIMEOUT + FS_TIMEOUT)")
 
 
 def rc_channel(params: dict, ch: int) -> tuple[float, float, float, float] | None:
@@ -171,6 +170,9 @@ def rc_channel(params: dict, ch: int) -> tuple[float, float, float, float] | Non
 
 
 def check_rc_ranges(v: VehicleFacts, e: Expectations) -> Check:
+    """RCn_MIN / _TRIM / _MAX / _DZ as ArduPilot scales an input (``pwm_to_angle_dz_trim``,
+    libraries/RC_Channel/RC_Channel.cpp); the runtime maps its commands through the same range,
+    so it asks min < trim < max where ArduPilot's own pre-arm check asks only min ≤ trim ≤ max."""
     if e.pwm is not None:
         return Check("runtime.rc_ranges", PASS, f"--pwm {','.join(map(str, e.pwm))}: the vehicle's ranges are not read")
     said, missing = [], []
@@ -207,6 +209,8 @@ def check_modes(v: VehicleFacts) -> Check:
 
 
 def check_cruise_throttle(v: VehicleFacts, e: Expectations) -> Check:
+    """The throttle the cruise PWM asks, as ``pwm_to_angle_dz_trim`` reads it past the dead zone
+    (libraries/RC_Channel/RC_Channel.cpp), against MOT_THR_MAX in % (AP_MotorsUGV)."""
     rc = e.pwm + (0.0,) if e.pwm is not None else rc_channel(v.params, e.throttle_channel)
     what = f"cruise throttle {e.cruise_throttle:g} ({e.cruise_throttle_source})"
     if rc is None or not rc[0] < rc[1] < rc[2]:
@@ -286,7 +290,8 @@ def vehicle_checks(v: VehicleFacts, e: Expectations) -> list[Check]:
     if v.autopilot != "ardupilot":
         return [found, firmware, check_system_id(v, e), *position]
     return [found, check_boat(v), firmware, check_system_id(v, e), *position, check_gcs_sysid(v, e),
-            check_override_timeout(v, e), check_gcs_failsafe(v), check_rc_ranges(v, e), check_modes(v),
+            check_override_timeout(v, e), check_rc_options(v), check_safety_pilot(v, e), check_gcs_failsafe(v),
+            check_fence(v), check_ekf_failsafe(v), check_battery_failsafe(v), check_rc_ranges(v, e), check_modes(v),
             check_cruise_throttle(v, e)]
 
 
@@ -327,6 +332,6 @@ def recommended_changes(v: VehicleFacts, e: Expectations) -> list[ParamChange]:
 
 
 def verdict(checks: list[Check], strict: bool = False) -> tuple[bool, list[Check]]:
-    """(ready, the checks that stand in the way): fails, and warnings too with ``strict``."""
-    blocking = [c for c in checks if c.level == FAIL or (strict and c.level == WARN)]
+    """(ready, the checks that stand in the way): fails, and warnings (unknowns too) with ``strict``."""
+    blocking = [c for c in checks if c.level == FAIL or (strict and c.level in CAUTIONS)]
     return not blocking, blocking

@@ -2,9 +2,9 @@
 
 Checks the vehicle through MAVSDK — an independent second MAVLink client — on the same
 connection strings as ``usv-runtime --link``, the radar on Zenoh and the policy files, and
-prints a table: each check pass, warn or fail, with its reason and its fix (docs/preflight.md).
-Nothing is written to the vehicle without ``--fix``, which shows the parameter changes it
-recommends, writes them with MAVSDK's Param plugin and reads them back.
+prints a table: each check pass, warn, unknown (a warning) or fail, with its reason and its fix
+(docs/preflight.md). Nothing is written to the vehicle without ``--fix``, which shows the
+parameter changes it recommends, writes them with MAVSDK's Param plugin and reads them back.
 
 Exit codes: 0 ready (warnings listed); 1 a check failed (with --strict: or warned; with --fix:
 or a parameter did not take); 2 bad input (flags, a connection string MAVSDK cannot take, a

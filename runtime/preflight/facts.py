@@ -8,8 +8,11 @@ from dataclasses import dataclass, field
 
 from runtime.vehicle import VehicleProfile
 
-PASS, WARN, FAIL = "pass", "warn", "fail"
-LEVELS = (PASS, WARN, FAIL)
+PASS, WARN, UNKNOWN, FAIL = "pass", "warn", "unknown", "fail"
+LEVELS = (PASS, WARN, UNKNOWN, FAIL)
+CAUTIONS = (WARN, UNKNOWN)
+"""Levels that are warnings: an unknown is a risk nobody could check, so it counts as a warn
+(``--strict`` refuses it; ``usv-runtime`` prints it and goes on)."""
 
 
 @dataclass(frozen=True)
@@ -19,7 +22,7 @@ class Check:
     id: str
     """Stable name, e.g. ``vehicle.boat`` (for ``--json`` and for tests)."""
     level: str
-    """:data:`PASS`, :data:`WARN` or :data:`FAIL`."""
+    """:data:`PASS`, :data:`WARN`, :data:`UNKNOWN` (could not be judged; counts as a warn) or :data:`FAIL`."""
     reason: str
     fix: str = ""
 
@@ -58,6 +61,10 @@ class VehicleFacts:
     home_ok: bool = False
     armable: bool = False
     armed: bool = False
+    prearm_check_enabled: bool | None = None
+    """SYS_STATUS ``onboard_control_sensors_enabled`` has MAV_SYS_STATUS_PREARM_CHECK: the
+    autopilot runs arming checks, so its health bit (MAVSDK's "armable") is a verdict. ArduPilot
+    clears it when no check is enabled (ARMING_CHECK 0); None when no SYS_STATUS was read."""
     prearm_texts: tuple[str, ...] = ()
     """What the autopilot said about its pre-arm checks (STATUSTEXT "PreArm: …" / "Arm: …")."""
     params: dict[str, float] = field(default_factory=dict)

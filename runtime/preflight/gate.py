@@ -1,7 +1,7 @@
 """The preflight before ``usv-runtime`` takes the helm: the same checks as ``usv-preflight``, run
-before the runtime opens its own link (MAVSDK then lets go of the connection). Warnings are
-printed; a failed check refuses the start, naming it, unless the run was told
-``--fly-despite-failed-preflight``."""
+before the runtime opens its own link (MAVSDK then lets go of the connection). Warnings (and
+unknowns, as warnings) are printed; a failed check refuses the start, naming it, unless the run
+was told ``--fly-despite-failed-preflight``."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import time
 
 from runtime.link import LinkConfig
 from runtime.policy import default_models_dir
-from runtime.preflight.facts import FAIL, WARN, Expectations
+from runtime.preflight.facts import CAUTIONS, FAIL, UNKNOWN, Expectations
 from runtime.preflight.mavsdk_client import mavsdk_url
 from runtime.preflight.onboard import policy_facts
 from runtime.preflight.report import summary
@@ -48,8 +48,9 @@ def preflight_gate(settings, policies, radar, signed: bool = False, log_file=Non
     wall_s = time.monotonic() - t0
     failed = [c for c in pre.checks if c.level == FAIL]
     for c in pre.checks:
-        if c.level in (WARN, FAIL):
-            out(f"preflight {'warning' if c.level == WARN else 'FAILED'}: {c.id}: {c.reason}"
+        if c.level in (*CAUTIONS, FAIL):
+            said = {UNKNOWN: "warning (unknown)", FAIL: "FAILED"}.get(c.level, "warning")
+            out(f"preflight {said}: {c.id}: {c.reason}"
                 + (f" (fix: {c.fix})" if c.fix else ""))
     out(f"preflight: {summary(pre.checks, not failed)} ({wall_s:.1f} s)")
     if log_file is not None:

@@ -8,8 +8,8 @@ runtime can open the same connection after it. MAVSDK's own log lines are kept o
 
 What is asked of the vehicle: discovery (HEARTBEAT), AUTOPILOT_VERSION (Info plugin), health
 and GPS (Telemetry: SYS_STATUS, EKF_STATUS_REPORT, GPS_RAW_INT, HOME_POSITION), every
-parameter (Param: PARAM_REQUEST_LIST), the HEARTBEAT itself and AVAILABLE_MODES (MAVLink
-direct: MAV_CMD_REQUEST_MESSAGE 435). Nothing is written except by :func:`write_params`.
+parameter (Param: PARAM_REQUEST_LIST), the HEARTBEAT itself, SYS_STATUS's enabled sensors and
+AVAILABLE_MODES (MAVLink direct: MAV_CMD_REQUEST_MESSAGE 435). Nothing is written except by :func:`write_params`.
 """
 
 from __future__ import annotations
@@ -27,6 +27,10 @@ SYSID_MYGCS, so the preflight's client never stands in for the runtime."""
 SERIAL_BAUD_DEFAULT = 115200
 """pymavlink's default baud rate for a serial device given without one."""
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+"""SYS_STATUS sensor bit of the pre-arm checks: ArduPilot sets it present always, enabled only
+while some arming check is enabled, healthy when armed or the checks pass
+(libraries/GCS_MAVLink/GCS.cpp, ``GCS::update_sensor_status_flags``)."""
 MAV_CMD_REQUEST_MESSAGE, AVAILABLE_MODES_ID = 512, 435
 ARMING_TEXT = re.compile(r"^(PreArm|Arm): ")
 
@@ -151,13 +155,22 @@ async def _modes(direct, system_id: int, timeout_s: float = 1.5, requests: int =
     return tuple(sorted(set(got.values()))) if got and complete else None
 
 
-async def _wait_ready(telemetry, armed: bool, deadline: float) -> tuple:
-    """Health and GPS, polled until position, home and the pre-arm checks are good or ``deadline``."""
+async def _collect_prearm_enabled(direct, into: list) -> None:
+    """Keeps ``into[0]``: whether the last SYS_STATUS has the pre-arm check enabled."""
+    async for msg in direct.subscribe_message("SYS_STATUS"):
+        fields = json.loads(msg.fields_json)
+        into[0] = bool(int(fields["onboard_control_sensors_enabled"]) & MAV_SYS_STATUS_PREARM_CHECK)
+
+
+async def _wait_ready(telemetry, armed: bool, deadline: float, prearm_enabled: list | None = None) -> tuple:
+    """Health and GPS, polled until position, home and the pre-arm checks are good (or not
+    enabled: nothing to wait for) or ``deadline``."""
+    prearm_enabled = prearm_enabled if prearm_enabled is not None else [None]
     while True:
         health = await _first(telemetry.subscribe_health(), 2.0)
         gps = await _first(telemetry.subscribe_gps_info(), 2.0)
         ready = (health is not None and gps is not None and gps.fix_type.value >= 3 and health.is_global_position_ok
-                 and health.is_home_position_ok and (health.is_armable or armed))
+                 and health.is_home_position_ok and (health.is_armable or armed or prearm_enabled[0] is False))
         if ready or time.monotonic() >= deadline:
             return health, gps
         await asyncio.sleep(0.5)
@@ -187,14 +200,17 @@ async def _gather(url: str, connect_timeout_s: float, wait_s: float) -> VehicleF
         hb = json.loads(heartbeat.fields_json) if heartbeat is not None else {}
         armed = bool(hb.get("base_mode", 0) & MAV_MODE_FLAG_SAFETY_ARMED)
         texts: list[str] = []
-        listener = asyncio.create_task(_collect_arming_texts(telemetry, texts))
+        prearm_enabled: list = [None]
+        listeners = [asyncio.create_task(_collect_arming_texts(telemetry, texts)),
+                     asyncio.create_task(_collect_prearm_enabled(direct, prearm_enabled))]
         try:
             version, version_type = await _version(system)
-            health, gps = await _wait_ready(telemetry, armed, time.monotonic() + wait_s)
+            health, gps = await _wait_ready(telemetry, armed, time.monotonic() + wait_s, prearm_enabled)
             params, int_names = await _params(system)
             modes = await _modes(direct, system_id)
         finally:
-            listener.cancel()
+            for task in listeners:
+                task.cancel()
         return VehicleFacts(
             found=True, connection=url, waited_s=time.monotonic() - t0, system_id=system_id,
             autopilot=(await system.autopilot_type()).name.lower(), mav_type=hb.get("type"), version=version,
@@ -202,7 +218,8 @@ async def _gather(url: str, connect_timeout_s: float, wait_s: float) -> VehicleF
             satellites=gps.num_satellites if gps else 0,
             global_position_ok=bool(health and health.is_global_position_ok),
             home_ok=bool(health and health.is_home_position_ok), armable=bool(health and health.is_armable),
-            armed=armed, prearm_texts=tuple(texts), params=params, int_params=int_names, modes=modes)
+            armed=armed, prearm_check_enabled=prearm_enabled[0], prearm_texts=tuple(texts), params=params,
+            int_params=int_names, modes=modes)
 
 
 def gather_vehicle(url: str, connect_timeout_s: float = 10.0, wait_s: float = 30.0) -> VehicleFacts:

@@ -6,9 +6,10 @@ import dataclasses
 import shutil
 import textwrap
 
-from runtime.preflight.facts import FAIL, PASS, WARN, Check, ParamChange
+from runtime.preflight.facts import CAUTIONS, FAIL, PASS, UNKNOWN, WARN, Check, ParamChange
 
-SHOWN = {PASS: "pass", WARN: "WARN", FAIL: "FAIL"}
+SHOWN = {PASS: "pass", WARN: "WARN", UNKNOWN: "UNKNOWN", FAIL: "FAIL"}
+LEVEL_W = 9
 
 
 def _wrap(text: str, indent: int, width: int) -> list[str]:
@@ -16,14 +17,15 @@ def _wrap(text: str, indent: int, width: int) -> list[str]:
 
 
 def table(checks: list[Check], width: int | None = None) -> str:
-    """One row per check: its name, pass / WARN / FAIL, the reason and (for a warn or fail) the fix."""
+    """One row per check: its name, pass / WARN / UNKNOWN / FAIL, the reason and (unless it
+    passed) the fix."""
     width = width or min(shutil.get_terminal_size((110, 24)).columns, 130)
     name_w = max(len(c.id) for c in checks) + 2
-    indent = name_w + 6
-    lines = [f"{'check':{name_w}}{'':6}reason"]
+    indent = name_w + LEVEL_W
+    lines = [f"{'check':{name_w}}{'':{LEVEL_W}}reason"]
     for c in checks:
         reason = _wrap(c.reason, indent, width)
-        lines.append(f"{c.id:{name_w}}{SHOWN[c.level]:6}{reason[0]}")
+        lines.append(f"{c.id:{name_w}}{SHOWN[c.level]:{LEVEL_W}}{reason[0]}")
         lines += [" " * indent + r for r in reason[1:]]
         if c.fix and c.level != PASS:
             lines += [" " * indent + r for r in _wrap(f"fix: {c.fix}", indent, width)]
@@ -31,12 +33,14 @@ def table(checks: list[Check], width: int | None = None) -> str:
 
 
 def summary(checks: list[Check], ready: bool, strict: bool = False) -> str:
-    n = {level: sum(c.level == level for c in checks) for level in (PASS, WARN, FAIL)}
-    counts = f"{n[PASS]} passed, {n[WARN]} warning{'s' * (n[WARN] != 1)}, {n[FAIL]} failed"
+    n = {level: sum(c.level == level for c in checks) for level in (PASS, WARN, UNKNOWN, FAIL)}
+    counts = (f"{n[PASS]} passed, {n[WARN]} warning{'s' * (n[WARN] != 1)}"
+              + (f", {n[UNKNOWN]} unknown" if n[UNKNOWN] else "") + f", {n[FAIL]} failed")
     if ready:
         return f"ready for usv-runtime: {counts}"
-    blocking = [c.id for c in checks if c.level == FAIL or (strict and c.level == WARN)]
-    return f"NOT ready: {counts}{' (--strict: warnings count)' if strict and n[WARN] else ''}: {', '.join(blocking)}"
+    blocking = [c.id for c in checks if c.level == FAIL or (strict and c.level in CAUTIONS)]
+    cautions = n[WARN] + n[UNKNOWN]
+    return f"NOT ready: {counts}{' (--strict: warnings count)' if strict and cautions else ''}: {', '.join(blocking)}"
 
 
 def _number(value: float | None) -> str:

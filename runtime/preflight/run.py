@@ -3,6 +3,8 @@ run, and ``--fix``'s writes read back. Shared by ``usv-preflight`` and ``usv-run
 
 from __future__ import annotations
 
+import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -42,10 +44,18 @@ class Preflight:
 
 
 def gather(url: str | None, subscriber, waits: Waits) -> tuple[VehicleFacts | None, RadarFacts | None]:
-    """Vehicle facts (none without ``url``) while the radar is sampled on another thread."""
+    """Vehicle facts (none without ``url``) while the radar is sampled on another thread. An
+    exception (a signal, a link MAVSDK cannot open) ends the radar's sampling at once too."""
+    stop = threading.Event()
+    clock = lambda: time.monotonic() + (1e9 if stop.is_set() else 0.0)   # noqa: E731  (a stop ends its waits)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        radar = pool.submit(sample_radar, subscriber, waits.radar_s, waits.radar_window_s) if subscriber else None
-        vehicle = gather_vehicle(url, waits.connect_s, waits.ready_s) if url else None
+        radar = pool.submit(sample_radar, subscriber, waits.radar_s, waits.radar_window_s, clock,
+                            stop.wait) if subscriber else None
+        try:
+            vehicle = gather_vehicle(url, waits.connect_s, waits.ready_s) if url else None
+        except BaseException:
+            stop.set()
+            raise
         return vehicle, radar.result() if radar else None
 
 
