@@ -62,6 +62,7 @@ class Cause(enum.Enum):
     OVERRIDES_IGNORED = "overrides ignored"
     OPERATOR = "operator's pause"
     LINK_LOSS = "changed during a link loss"
+    POSITION = "position jump"
 
 
 def mode_name(mode: int | None) -> str:
@@ -96,6 +97,9 @@ class Yield:
         if self.cause is Cause.OVERRIDES_IGNORED:
             return ("the vehicle no longer follows the runtime's RC overrides (the safety pilot's override "
                     f"switch, RCx_OPTION 46?){said}")
+        if self.cause is Cause.POSITION:
+            return ("the runtime asked for HOLD: the vehicle's position jumped where the boat could not have gone, "
+                    f"and stays there{said}; check the GNSS and 'resume' to trust the position it reports now")
         if self.cause is Cause.LINK_LOSS:
             return f"the vehicle was put in {mode_name(self.mode)} while the link was lost{said}"
         return "paused by the operator's command"

@@ -7,6 +7,9 @@ none of its rules.
 rule                               what the step does
 =================================  =========================================================
 no valid position                  safety stop: rudder amidships, throttle neutral
+a position jump                    a reported position the boat could not have reached (a GPS
+                                   glitch, an EKF reset): a safety stop, coasting; HOLD asked
+                                   for once it persists (:mod:`runtime.position_check`)
 radar stale > ``radar_stale_s``    *blind*, a safety stop: throttle neutral, rudder amidships
                                    unless the keep-out turns the boat off a known buoy
 decide-and-encode                  the module that steers and its inputs
@@ -37,6 +40,7 @@ from runtime import constants as C
 from runtime.actuation import RudderFilter
 from runtime.decide import HOLD, BoatState, DecideAndEncode, DecideConfig, Decision, MissionPlan, RadarScan
 from runtime.identify import NomotoFit, SteeringIdentifier
+from runtime.position_check import PositionCheck
 from runtime.vehicle import INTERIM_RUDDER_FILTER_S
 
 RADAR_STALE_S = 1.0
@@ -92,6 +96,8 @@ class Actuation:
     stop_reason: str | None = None
     fault: str | None = None
     """A fault of this tick (a policy's non-finite output), or None."""
+    request_hold: bool = False
+    """The shell should put the vehicle in HOLD and wait for the operator (a position jump that persists)."""
 
 
 class ControlStep:
@@ -116,11 +122,20 @@ class ControlStep:
         self.identifier = SteeringIdentifier(self.cfg.period_s) if self.cfg.identify_steering else None
         """The steering identification while it runs (its ``dead_zone`` is the shell's to set)."""
         self.identified: NomotoFit | None = None
+        self.position_check = PositionCheck()
+        """Whether each reported position is one the boat could have reached (:mod:`runtime.position_check`)."""
 
     def __call__(self, t_s: float, boat: BoatState | None, scan: RadarScan | None) -> Actuation:
         if boat is None:
             return Actuation(Outcome.SAFETY_STOP, "no position", self._amidships(), 0.0, stop_reason="no valid position")
+        checked = self.position_check.update(t_s, boat.x_m, boat.y_m, boat.vx_mps, boat.vy_mps)
+        said = (checked.event,) if checked.event else ()
+        if not checked.trusted:
+            return Actuation(Outcome.SAFETY_STOP, "position jump", self._amidships(), 0.0, said,
+                             stop_reason="position jump", request_hold=checked.hold)
         act = self._act(t_s, boat, scan)
+        if said:
+            act = replace(act, events=said + act.events)
         if self.identifier is not None:
             identified = self._identify(t_s, boat, act)
             if identified is not None:

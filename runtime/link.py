@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pymavlink import mavutil
 
 from runtime import conventions as cv
-from runtime.signing import enable_signing
+from runtime.signing import enable_signing, note_vehicle_time
 
 MAV = mavutil.mavlink
 ARDUROVER_MODES = {"MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
@@ -125,6 +125,10 @@ class Telemetry:
     """Position/attitude messages older than (or as old as) the last of their kind: ignored."""
     reboots: int = 0
     """Autopilot restarts seen: the vehicle clock (time_boot_ms) went back by more than 1 s."""
+    time_unix_usec: int = 0
+    """SYSTEM_TIME: the vehicle's Unix time (µs; 0 while it has none, e.g. no GPS time yet)…"""
+    system_time_boot_ms: int | None = None
+    """…and its time_boot_ms at the same instant (runtime/stamps.py relates radar stamps by them)."""
 
     @property
     def has_fix(self) -> bool:
@@ -267,6 +271,9 @@ class VehicleLink:
             t.rc_channels_wall_s = now
         elif kind == "PARAM_VALUE":
             t.params[msg.param_id] = float(msg.param_value)
+        elif kind == "SYSTEM_TIME":
+            t.time_unix_usec, t.system_time_boot_ms = int(msg.time_unix_usec), int(msg.time_boot_ms)
+            note_vehicle_time(self.conn, t.time_unix_usec)   # signing timestamps never behind the vehicle's UTC
         return 1
 
     def _clock_tick(self, boot_s: float, wall: float) -> None:
@@ -309,13 +316,15 @@ class VehicleLink:
     def request_telemetry(self) -> None:
         """Ask for position and attitude at the telemetry rate, RC_CHANNELS at
         ``rc_channels_rate_hz`` (whether the overrides take effect), HEARTBEAT at
-        ``heartbeat_rate_hz`` (its mode), FENCE_STATUS at 2 Hz (who took over: the fence) and home once."""
+        ``heartbeat_rate_hz`` (its mode), FENCE_STATUS at 2 Hz (who took over: the fence), SYSTEM_TIME at
+        1 Hz (its Unix time) and home once."""
         interval_us = 1e6 / self.cfg.telemetry_rate_hz
         for msg_id in (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_ATTITUDE):
             self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
         self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_RC_CHANNELS,
                           1e6 / self.cfg.rc_channels_rate_hz)
         self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_FENCE_STATUS, 5e5)
+        self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_SYSTEM_TIME, 1e6)   # radar stamps, signing
         # the mode arrives in HEARTBEAT only (1 Hz by default): faster, so a takeover is seen sooner
         self.command_long(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_HEARTBEAT,
                           1e6 / self.cfg.heartbeat_rate_hz)

@@ -33,6 +33,7 @@ from runtime.radar_input import CommandSubscriber, RadarSubscriber, StatusPublis
 from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
 from runtime.signing import refused_count
 from runtime.takeover import PROGRESS_EVERY_S, AuthorityShell
+from runtime.vehicle import steering_note, steering_summary
 
 SCAN_STAMP_WINDOW_S = 30.0
 SCAN_STAMP_AHEAD_S = 1.0
@@ -220,7 +221,7 @@ class MissionRunner(AuthorityShell):
                                               steering_lag_s=st.steering_lag_s, radar_required=self.radar is not None,
                                               identify_steering=st.identify_steering))
         self.plan = plan
-        self.event(tel.boot_s, self._steering_note())
+        self.event(tel.boot_s, steering_note(self.step.cfg, st.vehicle, st.identify_steering))
         self.event(tel.boot_s, f"mission {resolved.source}: {len(plan.buoy_ids)} buoys, home at "
                                f"({plan.home_xy[0]:.1f}, {plan.home_xy[1]:.1f}) m, origin {origin[0]:.6f}, {origin[1]:.6f}")
         if resume is not None:
@@ -230,22 +231,6 @@ class MissionRunner(AuthorityShell):
             "home_xy": [float(v) for v in plan.home_xy], "buoy_ids": list(plan.buoy_ids),
             "buoy_xy": np.asarray(plan.buoy_xy, float).tolist(), "resumed": resume is not None}})
         return origin
-
-    def _steering_note(self) -> str:
-        st, cfg = self.settings, self.step.cfg
-        shaping = f"rudder filter {cfg.rudder_filter_s:g} s, steering lag {cfg.steering_lag_s:g} s"
-        if st.vehicle is not None:
-            return f"vehicle profile {st.vehicle.name or ''} ({st.vehicle.describe()}): {shaping}"
-        if st.identify_steering:
-            return f"no vehicle profile: identifying the steering response in flight ({shaping} until then)"
-        return f"steering set by hand: {shaping}"
-
-    def _steering_summary(self) -> dict:
-        cfg, fit = self.step.cfg, self.step.identified
-        return {"rudder_filter_s": cfg.rudder_filter_s, "steering_lag_s": cfg.steering_lag_s,
-                "identified": None if fit is None else {"rudder_gain_per_m": fit.rudder_gain_per_m,
-                                                         "yaw_time_constant_s": fit.yaw_time_constant_s,
-                                                         "r_squared": fit.r_squared}}
 
     def _restore(self, resume: dict) -> None:
         t, plan, decide = self.link.telemetry.boot_s, self.plan, self.step.decide
@@ -368,6 +353,8 @@ class MissionRunner(AuthorityShell):
         act = self.step(vt, boat, self._scan(vt) if boat is not None else None)
         for e in act.events:
             self.event(vt, e)
+        if act.request_hold:
+            return self._hold_for_position(vt)
         if act.fault is not None:
             self.faults.append(f"{vt:.1f} s: {act.fault}")
         if act.outcome is Outcome.COMPLETE:
@@ -376,7 +363,7 @@ class MissionRunner(AuthorityShell):
                             "closest_return_m": self.step.closest_return_m,
                             "takeovers": [y.describe() for y in self.authority.takeovers],
                             "yielded_s": self._yielded_total_s,
-                            "steering": self._steering_summary()}
+                            "steering": steering_summary(self.step.cfg, self.step.identified)}
             return EXIT_OK
         steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
                                           act.throttle * link.cfg.cruise_throttle)

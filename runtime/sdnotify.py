@@ -2,9 +2,11 @@
 unit with ``WatchdogSec=`` (examples/usv-runtime.service, docs/supervision.md).
 
 A datagram to ``$NOTIFY_SOCKET`` (a path, or an abstract socket when it starts with ``@``):
-``READY=1`` once the runtime has the vehicle in MANUAL, ``WATCHDOG=1`` from the control tick
-(at most one per half ``$WATCHDOG_USEC``, as systemd advises), ``STOPPING=1`` at shutdown.
-Without ``$NOTIFY_SOCKET`` nothing is sent. Never raises: supervision must not stop a mission.
+``READY=1`` once the runtime has the vehicle in MANUAL, then ``WATCHDOG=1`` from the control
+loop, at most one per half ``$WATCHDOG_USEC`` as systemd advises (none before ``READY=1``,
+when systemd's watchdog is not running yet, nor without ``$WATCHDOG_USEC``), ``STOPPING=1`` at
+shutdown. Without ``$NOTIFY_SOCKET`` nothing is sent. Never raises, never blocks: supervision
+must not stop a mission.
 """
 
 from __future__ import annotations
@@ -29,10 +31,12 @@ class Notifier:
         """Messages sent, by their first line (``READY=1`` …)."""
         self.errors = 0
         self._last_watchdog = -math.inf
+        self._ready = False
         self._sock = None
         if self.address is not None:
             try:
                 self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+                self._sock.setblocking(False)   # a manager that does not read must never stall the tick
             except OSError:
                 self.errors += 1
 
@@ -46,7 +50,7 @@ class Notifier:
             return False
         try:
             self._sock.sendto(message.encode(), self.address)
-        except OSError:   # systemd gone or busy: the mission goes on
+        except OSError:   # systemd gone, or its queue full: the mission goes on
             self.errors += 1
             return False
         first = message.split("\n", 1)[0]
@@ -54,11 +58,13 @@ class Notifier:
         return True
 
     def ready(self, status: str = "") -> bool:
+        self._ready = True
         return self.notify("READY=1" + (f"\nSTATUS={status}" if status else ""))
 
     def watchdog(self) -> bool:
-        """``WATCHDOG=1``, unless the last one is younger than half the watchdog timeout."""
-        if self._sock is None:
+        """``WATCHDOG=1`` after :meth:`ready` under a watchdog, unless the last one is younger
+        than half its timeout; call it as often as the loop turns."""
+        if self._sock is None or not self._ready or self.watchdog_s is None:
             return False
         now = self._clock()
         if now - self._last_watchdog < self.min_interval_s:

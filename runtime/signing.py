@@ -34,6 +34,18 @@ and a far-future timestamp makes every later genuine packet of that stream look 
 library does (``mavlink_signature_check``). It also switches the connection to MAVLink 2
 first (:func:`force_mavlink2`): otherwise pymavlink silently drops the key when the first
 MAVLink 2 packet arrives.
+
+Outgoing timestamps (10 µs units since 2015-01-01 UTC) must keep increasing. ArduPilot
+(``mavlink_signature_check`` in the MAVLink C library, ``GCS_Signing.cpp``) refuses a packet
+whose timestamp is not newer than the last one accepted from the same (link id, system,
+component), and a stream it has not seen yet whose timestamp is more than 60 s behind its own;
+its own timestamp is at least the newest it accepted, the stored one + 60 s after a reboot,
+and its UTC (``GCS_MAVLINK::update_signing_timestamp``, called from ``AP_RTC::set_utc_usec``:
+GPS time, or a SYSTEM_TIME it is allowed to take). A companion computer that booted
+without a real-time clock or NTP signs with a clock that is behind, and everything it sends
+is refused. So the runtime's timestamp (:func:`enable_signing` with ``stay_ahead``) starts at
+no less than the newest of: its own clock (:func:`unix_time_s`), every validly signed
+timestamp received + 1, and the vehicle's SYSTEM_TIME Unix time (:func:`note_vehicle_time`).
 """
 
 from __future__ import annotations
@@ -43,6 +55,7 @@ import hmac
 import os
 import stat
 import string
+import time
 import types
 from pathlib import Path
 
@@ -54,6 +67,12 @@ MSG_ID_RADIO_STATUS = 109
 MSG_ID_RADIO = 166
 ACCEPT_UNSIGNED = frozenset({MSG_ID_RADIO_STATUS, MSG_ID_RADIO})
 """Message ids accepted without a (valid) signature, as ArduPilot and MAVProxy do."""
+SIGNING_EPOCH_UNIX_S = 1420070400
+"""2015-01-01T00:00:00Z, the zero of MAVLink 2 signing timestamps."""
+TICKS_PER_S = 100_000
+"""Signing timestamp units (10 µs) per second."""
+NEW_STREAM_WINDOW = 60 * TICKS_PER_S
+"""How far (60 s) a new stream's first timestamp may lag the receiver's (``mavlink_signature_check``)."""
 _HEX = frozenset(string.hexdigits)
 _PASSPHRASE_CHARS = frozenset(string.ascii_letters + string.digits + string.punctuation)
 
@@ -121,24 +140,80 @@ def load_signing_key(path: str | os.PathLike, warn=None) -> bytes:
     return key
 
 
+def unix_time_s() -> float:
+    """The host's Unix time, the start of the outgoing signing timestamp (tests replace it)."""
+    return time.time()
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """A Unix time as a signing timestamp (10 µs since 2015-01-01; 0 before), as pymavlink's
+    ``setup_signing`` computes it."""
+    return max(0, int((unix_s - SIGNING_EPOCH_UNIX_S) * TICKS_PER_S))
+
+
+def rtc_signing_timestamp(time_unix_usec: int) -> int:
+    """ArduPilot's ``GCS_MAVLINK::update_signing_timestamp``: whole Unix seconds, less the 2015
+    epoch when later than it, in 10 µs units."""
+    s = int(time_unix_usec) // 1_000_000
+    if s > SIGNING_EPOCH_UNIX_S:
+        s -= SIGNING_EPOCH_UNIX_S
+    return s * TICKS_PER_S
+
+
+def packet_timestamp(msgbuf) -> int:
+    """The 48-bit timestamp of a signed MAVLink 2 packet (the signature's bytes 1-6, little-endian)."""
+    return int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+
+
+def raise_timestamp(mav, timestamp: int) -> bool:
+    """Make the next outgoing timestamp at least ``timestamp`` (never lower it); True if raised."""
+    signing = getattr(mav, "signing", None)
+    if signing is None or signing.secret_key is None or timestamp <= signing.timestamp:
+        return False
+    signing.timestamp = int(timestamp)
+    return True
+
+
+def note_vehicle_time(conn, time_unix_usec: int, clock=None) -> bool:
+    """The vehicle's SYSTEM_TIME: keep the outgoing timestamp at or above its Unix time (and the
+    host clock); ``time_unix_usec`` 0 (no GPS time on the vehicle) is ignored. True if raised."""
+    mav = getattr(conn, "mav", conn)
+    floor = signing_timestamp((clock or unix_time_s)())
+    if time_unix_usec:
+        floor = max(floor, signing_timestamp(int(time_unix_usec) / 1e6))
+    return raise_timestamp(mav, floor)
+
+
 def allow_unsigned(mav, msg_id: int) -> bool:
     """pymavlink ``allow_unsigned_callback``: RADIO_STATUS and RADIO only."""
     return msg_id in ACCEPT_UNSIGNED
 
 
 def _check_signature_first(mav, msgbuf, src_system: int, src_component: int) -> bool:
-    """Verify the signature before pymavlink's timestamp bookkeeping (module docstring)."""
+    """Verify the signature before pymavlink's timestamp bookkeeping (module docstring); then,
+    with ``stay_ahead``, keep the outgoing timestamp above the one accepted."""
     key = mav.signing.secret_key
     if key is None or len(msgbuf) < 13:
         return False
     expected = hashlib.sha256(bytes(key) + bytes(msgbuf[:-6])).digest()[:6]
     if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
         return False
-    return type(mav).check_signature(mav, msgbuf, src_system, src_component)
+    if not type(mav).check_signature(mav, msgbuf, src_system, src_component):
+        return False
+    if getattr(mav, "_usv_stay_ahead", False):
+        # pymavlink (like the C library) only raises its timestamp *to* the one received: a
+        # vehicle that has just accepted our last timestamp T may sign its next packet with T,
+        # and a restarted runtime answering with T again would be refused as a replay
+        raise_timestamp(mav, packet_timestamp(msgbuf) + 1)
+    return True
 
 
-def harden(mav) -> None:
-    """Make one pymavlink ``MAVLink`` object verify signatures before recording timestamps."""
+def harden(mav, stay_ahead: bool | None = None) -> None:
+    """Make one pymavlink ``MAVLink`` object verify signatures before recording timestamps;
+    ``stay_ahead``: sign after every validly signed timestamp received (+1); None keeps the
+    object's setting (off at first)."""
+    if stay_ahead is not None or not hasattr(mav, "_usv_stay_ahead"):
+        mav._usv_stay_ahead = bool(stay_ahead)
     mav.check_signature = types.MethodType(_check_signature_first, mav)
 
 
@@ -160,14 +235,18 @@ def force_mavlink2(conn) -> None:
         raise RuntimeError(f"pymavlink connection still uses {mod.__name__}: MAVLink 2 is needed for signing")
 
 
-def enable_signing(conn, key: bytes, link_id: int | None = None) -> None:
+def enable_signing(conn, key: bytes, link_id: int | None = None, clock=None, stay_ahead: bool = True) -> None:
     """Sign everything ``conn`` (a ``mavutil`` connection) sends and refuse every incoming packet
-    not signed with ``key`` (RADIO_STATUS/RADIO excepted). MAVLink 2 framing is forced."""
+    not signed with ``key`` (RADIO_STATUS/RADIO excepted). MAVLink 2 framing is forced. The first
+    timestamp is ``clock()`` (Unix seconds; default :func:`unix_time_s`); ``stay_ahead`` (the
+    runtime) keeps it above every timestamp received, ``False`` is the MAVLink C library's own
+    rule (the mock autopilot, as ArduPilot)."""
     if len(key) != KEY_LEN:
         raise ValueError(f"a MAVLink signing key is {KEY_LEN} bytes, got {len(key)}")
     force_mavlink2(conn)
-    conn.setup_signing(bytes(key), sign_outgoing=True, allow_unsigned_callback=allow_unsigned, link_id=link_id)
-    harden(conn.mav)
+    conn.setup_signing(bytes(key), sign_outgoing=True, allow_unsigned_callback=allow_unsigned,
+                       initial_timestamp=signing_timestamp((clock or unix_time_s)()), link_id=link_id)
+    harden(conn.mav, stay_ahead)
 
 
 def refused_count(conn) -> int:

@@ -162,6 +162,15 @@ class AuthorityShell:
                 "the vehicle is left as it is")
         self.event(y.t_s, f"authority lost: {y.describe()}: RC overrides released, {then}")
 
+    def _hold_for_position(self, t: float) -> None:
+        """A position jump that persists: overrides released, HOLD asked for, the operator awaited."""
+        self._yield(self.authority.lose(Cause.POSITION, t, self.link.telemetry.mode))
+        try:
+            self.link.set_mode(HOLD, timeout_s=3.0)
+            self.event(self._now_t(), "HOLD confirmed (position jump)")
+        except LinkError as e:
+            self.event(self._now_t(), f"HOLD for the position jump: {e}")
+
     def _switch_high(self) -> bool:
         """The safety pilot's override-enable switch (RCx_OPTION 46) is back high (overrides enabled)."""
         tel = self.link.telemetry
@@ -248,6 +257,7 @@ class AuthorityShell:
         self._armed_seen = link.telemetry.armed
         self.override_echo.reset()
         self.step.decide.forget_motion()
+        self.step.position_check.reset()   # the operator has checked the position it reports now
         p = self._pacing
         p.next_tick, p.window_open_wall = -math.inf, None
         self.event(t, f"authority back ({who}) after {waited * self.clock_rate.rate:.1f} s (vehicle clock) yielded "

@@ -115,3 +115,23 @@ def load_profile(path) -> VehicleProfile:
 def save_profile(profile: VehicleProfile, path) -> None:
     data = {k: v for k, v in asdict(profile).items() if v not in (None, "")}
     Path(path).write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
+
+
+def steering_note(cfg, vehicle: "VehicleProfile | None", identifying: bool) -> str:
+    """The log's line on how the steering is shaped (``cfg``: the control step's
+    :class:`runtime.control.ControlConfig`) and where that came from."""
+    shaping = f"rudder filter {cfg.rudder_filter_s:g} s, steering lag {cfg.steering_lag_s:g} s"
+    if vehicle is not None:
+        return f"vehicle profile {vehicle.name or ''} ({vehicle.describe()}): {shaping}"
+    if identifying:
+        return f"no vehicle profile: identifying the steering response in flight ({shaping} until then)"
+    return f"steering set by hand: {shaping}"
+
+
+def steering_summary(cfg, fit) -> dict:
+    """The mission summary's steering: the shaping flown and the identified response (``fit``,
+    a :class:`runtime.identify.NomotoFit`, or None)."""
+    return {"rudder_filter_s": cfg.rudder_filter_s, "steering_lag_s": cfg.steering_lag_s,
+            "identified": None if fit is None else {"rudder_gain_per_m": fit.rudder_gain_per_m,
+                                                     "yaw_time_constant_s": fit.yaw_time_constant_s,
+                                                     "r_squared": fit.r_squared}}

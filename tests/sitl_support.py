@@ -419,8 +419,9 @@ class SecondGcs:
     """A ground station on a router output, as QGroundControl is (system 255, component 190,
     MAVLink 2), in a thread: HEARTBEAT at 1 Hz; once the vehicle is heard, PARAM_REQUEST_LIST,
     REQUEST_DATA_STREAM for ``streams`` and SET_MESSAGE_INTERVAL for ``intervals`` (msg id -> Hz),
-    then MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION and MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES;
-    counts what it receives. ``udpin:127.0.0.1:PORT`` on the router's output ``port``."""
+    then MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION and MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+    (every 2 s until AUTOPILOT_VERSION comes); counts what it receives. COMMAND_ACKs addressed to
+    255/190 are in ``acks`` whoever sent the command: a runtime with the same ids gets them too. ``udpin:127.0.0.1:PORT`` on the router's output ``port``."""
 
     DEFAULT_STREAMS = {2: 2, 3: 2, 11: 4, 12: 2}
     """MAV_DATA_STREAM id -> Hz: EXTENDED_STATUS, RC_CHANNELS, EXTRA2, EXTRA3 (not POSITION, not
@@ -442,6 +443,8 @@ class SecondGcs:
         self.intervals = self.DEFAULT_INTERVALS if intervals is None else intervals
         self.heartbeat_hz = heartbeat_hz
         self.counts: dict[str, int] = {}
+        self.sources: dict[tuple[int, int], int] = {}
+        """(system, component) -> messages received from it."""
         self.params: dict[str, float] = {}
         self.param_count: int | None = None
         self.param_times: list[float | None] = []
@@ -509,6 +512,10 @@ class SecondGcs:
             mav.command_long_send(sysid, compid, self.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
                                   0, 0, 0, 0, 0)
             self.sent["COMMAND_LONG"] += 1
+        self._request_version()
+
+    def _request_version(self) -> None:
+        mav, (sysid, compid) = self.conn.mav, self.vehicle
         mav.command_long_send(sysid, compid, self.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                               self.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
         mav.command_long_send(sysid, compid, self.mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0,
@@ -516,7 +523,7 @@ class SecondGcs:
         self.sent["COMMAND_LONG"] += 2
 
     def _run(self) -> None:
-        last_hb, requested = -math.inf, False
+        last_hb, last_version, requested = -math.inf, -math.inf, False
         mav = self.mavlink
         while not self._stop.is_set():
             now = time.monotonic()
@@ -527,7 +534,11 @@ class SecondGcs:
                 last_hb = now
             if self.vehicle is not None and not requested:
                 self._send_requests()
-                requested = True
+                requested, last_version = True, now
+            elif requested and not self.counts.get("AUTOPILOT_VERSION") and now - last_version >= 2.0 \
+                    and self.sent["COMMAND_LONG"] < 20:   # as a GCS retries a command (UDP loses some)
+                self._request_version()
+                last_version = now
             msg = self.conn.recv_match(blocking=True, timeout=0.05)
             while msg is not None:
                 self._take(msg)
@@ -537,8 +548,10 @@ class SecondGcs:
         kind = msg.get_type()
         if hasattr(msg, "time_boot_ms") and msg.get_srcSystem() == (self.vehicle or (None,))[0]:
             self.boot_s = msg.time_boot_ms / 1000.0
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
         with self._lock:
             self.counts[kind] = self.counts.get(kind, 0) + 1
+            self.sources[src] = self.sources.get(src, 0) + 1
             self.stamps.append((kind, self.boot_s))
         if kind == "HEARTBEAT" and msg.type != self.mavlink.MAV_TYPE_GCS \
                 and msg.autopilot != self.mavlink.MAV_AUTOPILOT_INVALID:

@@ -145,15 +145,17 @@ def test_home_reached_is_mission_complete_but_not_while_the_radar_is_stale():
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.sampled_from(["fresh", "stale", "none", "no position"]),
-                          st.floats(-30.0, 30.0), st.floats(-30.0, 30.0)), min_size=1, max_size=25))
+                          st.floats(-0.2, 0.2), st.floats(-0.2, 0.2)), min_size=1, max_size=25))
 def test_a_safety_stop_never_reads_as_mission_complete(ticks):
     """Whatever the radar and position do, an outcome is COMPLETE only with home reached
-    (within E_g = 0.5 m of it, here 100 m away from every pose drawn) — never on a stop."""
+    (within E_g = 0.5 m of it, here 100 m away from every pose drawn) — never on a stop. The
+    boat wanders by up to 0.2 m a tick each way (a track it could fly: no position jump)."""
     step = ControlStep(MissionPlan.of(np.zeros((0, 2)), (100.0, 100.0)), policies())
-    for k, (kind, x, y) in enumerate(ticks):
-        t = 0.2 * k
+    x, y = 0.0, 0.0
+    for k, (kind, dx, dy) in enumerate(ticks):
+        t, x, y = 0.2 * k, x + dx, y + dy
         scan = {"fresh": clear_scan(t), "stale": clear_scan(t - 5.0), "none": None, "no position": clear_scan(t)}[kind]
-        act = step(t, None if kind == "no position" else north(t, x, y), scan)
+        act = step(t, None if kind == "no position" else north(t, x, y, speed=0.0), scan)
         assert act.outcome is not Outcome.COMPLETE
         assert (act.outcome is Outcome.SAFETY_STOP) == (kind != "fresh")
         if act.outcome is Outcome.SAFETY_STOP:

@@ -14,6 +14,7 @@ import math
 import socket
 import time
 
+import numpy as np
 import pytest
 
 from runtime.authority import HOLD, MANUAL
@@ -383,4 +384,94 @@ def test_autopilot_reboot_mid_orbit_then_the_mission_completes_on_sitl(tmp_path,
     report(capsys, f"autopilot reboot at θ_total {state['tick']['theta_total']:+.2f} rad: "
                    f"{restart['event'][:90]}", run)
     assert run.contacts() == [], run.closest()
+    assert_no_leftovers(children_before, run)
+
+
+GLITCH_DEG = 0.0005
+"""SIM_GPS1_GLTCH_X: the simulated GPS reports its latitude this many degrees off (55.6 m north)."""
+
+
+class TruthGcs(SecondGcs):
+    """The second ground station also keeps SITL's true position (SIMSTATE, which the GPS glitch
+    does not touch; the world simulator's record follows the vehicle's reported position)."""
+
+    def __init__(self, port):
+        super().__init__(port, streams={}, intervals={**OBSERVER_RATES, 164: 10.0})
+        self.truth: list[tuple[float, float, float]] = []
+
+    def _take(self, msg) -> None:
+        super()._take(msg)
+        if msg.get_type() == "SIMSTATE":
+            self.truth.append((self.boot_s, msg.lat * 1e-7, msg.lng * 1e-7))
+
+    def closest_m(self, origin, xy) -> float:
+        from runtime.conventions import geodetic_to_enu
+        return min(math.hypot(*(np.subtract(geodetic_to_enu(lat, lon, *origin), xy))) for _, lat, lon in self.truth)
+
+
+@pytest.mark.timeout(480)
+def test_a_gps_glitch_is_not_steered_on_on_sitl(tmp_path, capsys, children_before):
+    """SITL's GPS jumps 55 m north mid-orbit (SIM_GPS1_GLTCH_X) until the runtime has asked
+    for HOLD: the runtime never steers on a position the boat could not have reached — it
+    coasts, asks for HOLD when the jump persists (5 s), and says so. The glitch then clears,
+    the operator checks the boat and sends 'resume', and the mission completes. Contact is
+    judged on SITL's true position (SIMSTATE): the world simulator's record follows the
+    vehicle's reported, glitched, position."""
+    p_gcs = free_port()
+    zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    gcs = TruthGcs(p_gcs).start()
+    follower = LogFollower(tmp_path / "runtime-log.jsonl")
+    console = OperatorConsole(zenoh)
+    state = {"stage": "flying", "at": None}
+
+    def glitch(value):
+        gcs.conn.mav.param_set_send(*gcs.vehicle, b"SIM_GPS1_GLTCH_X", value, gcs.mavlink.MAV_PARAM_TYPE_REAL32)
+
+    def script(log_path):
+        follower.update()
+        if not console.join_when_ready(follower) or gcs.vehicle is None:
+            return
+        now = time.monotonic()
+        if state["stage"] == "flying":
+            if any(r.get("phase") == "circle" and abs(r.get("theta_total") or 0.0) >= math.pi
+                   for r in follower.records[-5:]):
+                glitch(GLITCH_DEG)
+                state.update(stage="glitch", at=now)
+        elif state["stage"] == "glitch" and (follower.has_event("authority lost") or now - state["at"] > 20.0):
+            glitch(0.0)
+            state.update(stage="cleared", at=now)
+        elif state["stage"] == "cleared" and now - state["at"] > 8.0:
+            console.resume()
+            state.update(stage="resumed", at=now,
+                         losses=sum(r.get("event", "").startswith("authority lost") for r in follower.records))
+        elif state["stage"] == "resumed" and now - state["at"] > 8.0 and \
+                sum(r.get("event", "").startswith("authority lost") for r in follower.records) > state["losses"]:
+            console.resume()   # the EKF's way back to the true position is a jump too
+            state.update(at=now, losses=state["losses"] + 1)
+
+    mission = tmp_path / "one.yaml"
+    mission.write_text(ONE_BUOY)
+    try:
+        run = fly_on_sitl(tmp_path, mission, link=(None, {2: f"udpclient:127.0.0.1:{p_gcs}"}), during=script,
+                          zenoh_endpoint=zenoh, wall_timeout_s=360)
+    finally:
+        gcs.close()
+        console.close()
+    ev = [(r["t"], r["event"]) for r in run.log if "event" in r]
+    assert state["stage"] == "resumed", (state, run.diagnosis())
+    jump = next((r for r in run.log if r.get("event", "").startswith("position jump:")), None)
+    hold = next((r for r in run.log if r.get("event", "").startswith("authority lost")), None)
+    back = next((r for r in run.log if r.get("event", "").startswith("authority back")), None)
+    assert jump is not None and hold is not None and back is not None, run.diagnosis()
+    assert "asked for HOLD" in hold["event"] and HOLD in [m for _, m in gcs.modes], (hold, gcs.modes)
+    # between the jump and the hand-back nothing steered: coasting, then yielded
+    between = {r["module"] for r in run.ticks if jump["t"] <= r["t"] < back["t"]}
+    assert between <= {"position jump", "yielded"}, between
+    assert hold["t"] - jump["t"] == pytest.approx(5.0, abs=0.5)
+    _assert_completed(run, ["B1"])
+    start = next(r["mission_start"] for r in run.log if "mission_start" in r)
+    true_closest = gcs.closest_m(start["origin"], start["buoy_xy"][0]) - 0.8   # the buoy's radius
+    assert len(gcs.truth) > 100 and true_closest > 1.0, f"true closest approach to B1's surface {true_closest:.2f} m"
+    report(capsys, f"GPS glitch {GLITCH_DEG}° lat: jump seen at t {jump['t']:.1f} s, HOLD at {hold['t']:.1f} s; "
+                   f"true closest B1 surface {true_closest:.2f} m (SIMSTATE)", run)
     assert_no_leftovers(children_before, run)
