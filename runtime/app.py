@@ -11,10 +11,13 @@ Safety behaviour: the runtime's per-tick rules are :mod:`runtime.control`'s; the
 watchdog, autopilot restarts, signals and resuming are :mod:`runtime.runner`'s; the whole
 table for users is docs/runtime.md, "Safety behaviour".
 
-Exit codes: 0 mission completed; 2 bad mission file, policy files or signing key file; 3 vehicle refused
-(a failed preflight check, no heartbeat, no position, mode or arming refused); 4 vehicle link lost; 5 mission not
-complete within --max-mission-time (overrides released, HOLD requested); 6 someone else took charge of the
-vehicle and --on-takeover exit (the vehicle left as they have it); 130/143 interrupted.
+Exit codes: 0 mission completed; 2 bad mission file, policy files, signing key file, or a log or recording
+that cannot be written (folder missing or read-only, disk full); 3 vehicle refused or unreachable (a serial
+device missing or not permitted, a failed preflight check, no heartbeat, no position, mode or arming refused);
+4 vehicle link lost; 5 mission not complete within --max-mission-time (overrides released, HOLD requested);
+6 someone else took charge of the vehicle and --on-takeover exit (the vehicle left as they have it); 7 the log
+could not be written mid-run, e.g. a full disk (overrides released, HOLD requested); 130/143 interrupted.
+Under systemd (Type=notify): READY=1, WATCHDOG=1, STOPPING=1 to $NOTIFY_SOCKET (docs/supervision.md).
 Safety behaviour in each situation: docs/runtime.md.
 """
 

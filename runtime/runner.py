@@ -99,6 +99,7 @@ class MissionRunner(AuthorityShell):
         self._init_authority()   # who is in charge (runtime/takeover.py)
         self.notifier = Notifier()   # systemd: READY, WATCHDOG every turn of the loop, STOPPING (runtime/sdnotify.py)
         self.link.on_wait = self.notifier.watchdog   # a bounded wait for the vehicle is not a stuck loop
+        self.radar_clock = None   # runtime.stamps.RadarClock, made by _scan: radar stamps on the mission clock
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict, act: Actuation | None = None) -> None:
@@ -135,7 +136,10 @@ class MissionRunner(AuthorityShell):
         return BoatState(tel.boot_s + self.vt_offset_s, *pose, tel.vx_mps, tel.vy_mps, tel.yaw_rate_rps)
 
     def _scan(self, now_vehicle_s: float) -> RadarScan | None:
-        """The newest scan, stamped on the mission clock (the control step judges its age)."""
+        """The newest scan, placed on the mission clock by :class:`runtime.stamps.RadarClock`
+        (vehicle clock, SYSTEM_TIME or an offset estimated from arrivals; the control step
+        judges its age). A change of relation is logged as an event."""
+        from runtime.stamps import RadarClock, unix_at_boot_s   # runtime/stamps.py: pure
         if self.radar is None:
             return None
         latest = self.radar.latest()
@@ -143,18 +147,19 @@ class MissionRunner(AuthorityShell):
             return None
         scan, received_wall = latest
         self._last_scan_wall = received_wall
-        age_s = (time.monotonic() - received_wall) * self.clock_rate.rate
-        stamp = now_vehicle_s - age_s
-        # A radar stamped on the vehicle clock (the world simulator; a driver fed SYSTEM_TIME)
-        # is timed by its stamp: arrival time is late by the telemetry's own link delay, and
-        # the pose looked up for masking would lag the scan. Any other clock (ROS/Unix time):
-        # timed by arrival.
-        on_vehicle_clock = scan.stamp_s + self.vt_offset_s
-        if -SCAN_STAMP_AHEAD_S < now_vehicle_s - on_vehicle_clock < SCAN_STAMP_WINDOW_S:
-            stamp = on_vehicle_clock
+        wall_age_s = time.monotonic() - received_wall
+        arrival = now_vehicle_s - wall_age_s * self.clock_rate.rate
+        if self.radar_clock is None:
+            self.radar_clock = RadarClock()
+        tel = self.link.telemetry
+        placed = self.radar_clock.place(scan.stamp_s, arrival, now_vehicle_s, self.vt_offset_s,
+                                        unix_at_boot_s(tel.time_unix_usec, tel.system_time_boot_ms, tel.boot_s))
+        if placed.changed:
+            self.event(now_vehicle_s, f"radar stamps: {placed.relation} (stamp {scan.stamp_s:.3f} s placed at "
+                                      f"{placed.t_s:.3f} s, {now_vehicle_s - placed.t_s:.3f} s before the tick)")
         self.scan_stamp_s, self.scan_used = scan.stamp_s, scan
-        self.scan_age_wall_ms = (time.monotonic() - received_wall) * 1e3
-        return RadarScan(stamp, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(stamp))
+        self.scan_age_wall_ms = wall_age_s * 1e3
+        return RadarScan(placed.t_s, scan.ranges_m, scan.angles_rad, scan.range_max_m, self._pose_at(placed.t_s))
 
     def _pose_at(self, t_s: float):
         """The boat's (x, y, heading) at vehicle time ``t_s``: the nearest recent pose, moved on

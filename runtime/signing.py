@@ -180,7 +180,7 @@ def note_vehicle_time(conn, time_unix_usec: int, clock=None) -> bool:
     mav = getattr(conn, "mav", conn)
     floor = signing_timestamp((clock or unix_time_s)())
     if time_unix_usec:
-        floor = max(floor, signing_timestamp(int(time_unix_usec) / 1e6))
+        floor = max(floor, (int(time_unix_usec) - SIGNING_EPOCH_UNIX_S * 1_000_000) // 10)
     return raise_timestamp(mav, floor)
 
 

@@ -41,8 +41,11 @@ MAX_LAG_S = 1.0
 """A SYSTEM_TIME-mapped stamp more than this before its arrival disagrees (a radar Unix clock
 that is off, or a transport that late): the estimate is used instead."""
 
-WINDOW_S = 20.0
+WINDOW_S = 60.0
 """Arrival seconds of scans the offset estimate keeps."""
+MIN_SPACING_S = 0.1
+"""Scans closer than this (stamp seconds) share one sample, the one with the smaller offset
+(at most 600 samples in the window, whatever the scan rate)."""
 MIN_SKEW_SPAN_S = 4.0
 """Stamp seconds the window must span before a drift rate is estimated (0 until then)."""
 MAX_SKEW = 0.02
@@ -71,11 +74,15 @@ class StampOffset:
     fastest transport plus the clock offset; a drifting clock tilts that envelope,
     and ``b`` is the slope of the envelope (:meth:`_fit_skew`, once the window spans
     :data:`MIN_SKEW_SPAN_S`); the estimate for a stamp ``s`` is ``min_i(o_i + b (s − s_i))``. A scan's own ``o`` is in
-    the window, so ``stamp + offset`` is never after that scan's arrival.
+    the window (or a smaller one within :data:`MIN_SPACING_S`), so ``stamp + offset`` is
+    never after that scan's arrival by more than ``MAX_SKEW·MIN_SPACING_S`` (2 ms;
+    :class:`RadarClock` clamps it to the arrival).
 
-    Error bound: with transport delays ≥ d_min, ``stamp + offset − capture − d_min`` lies in
-    ``[−|b̂ − b| W, d_w − d_min]`` where d_w is the fastest delay in the window and W
-    :data:`WINDOW_S`; ``tests/test_clocks.py`` measures it on a 5 ms/s drift over 10 min.
+    Error: with d_w the fastest transport delay in the window, ``stamp + offset`` is the
+    capture time + d_w to within ``|b̂ − b|·W`` (W = :data:`WINDOW_S`, b̂ − b the error of the
+    fitted drift rate). Measured (``tests/test_clocks.py``): a radar clock drifting 5 ms/s for
+    10 min, scans at 10 Hz, delays 20–70 ms: within 5 ms of capture + 20 ms once the window
+    has filled (the first 60 s), within the delay spread + 25 ms before.
 
     A stamp that goes back, or an offset more than :data:`JUMP_S` from the estimate (a radar
     clock reset or stepped), restarts the window (``resets``).
@@ -85,6 +92,7 @@ class StampOffset:
         self.window_s, self.jump_s = float(window_s), float(jump_s)
         self.samples: deque[tuple[float, float]] = deque()   # (stamp, arrival − stamp)
         self._newest_arrival = -math.inf
+        self._last_stamp: float | None = None
         self._skew = 0.0
         self.resets = 0
 
@@ -95,13 +103,17 @@ class StampOffset:
             return
         o = arrival_s - stamp_s
         if self.samples:
-            last = self.samples[-1][0]
-            if stamp_s == last:
+            if stamp_s == self._last_stamp:
                 return
-            if stamp_s < last or abs(o - self.offset(stamp_s)) > self.jump_s:
+            if stamp_s < self._last_stamp or abs(o - self.offset(stamp_s)) > self.jump_s:
                 self.samples.clear()
                 self.resets += 1
-        self.samples.append((stamp_s, o))
+        self._last_stamp = stamp_s
+        if self.samples and stamp_s - self.samples[-1][0] < MIN_SPACING_S:
+            if o < self.samples[-1][1]:
+                self.samples[-1] = (stamp_s, o)
+        else:
+            self.samples.append((stamp_s, o))
         self._newest_arrival = max(self._newest_arrival, arrival_s)
         while len(self.samples) > 1 and self.samples[0][0] + self.samples[0][1] < self._newest_arrival - self.window_s:
             self.samples.popleft()
@@ -177,6 +189,6 @@ class RadarClock:
                     t, rel = min(mapped, now_s), SYSTEM_TIME
             if t is None:
                 est = self.offset.place(stamp_s)
-                t = min(arrival_s if est is None else est, now_s)
+                t = min(arrival_s if est is None else est, arrival_s, now_s)
         changed, self.relation = rel != self.relation, rel
         return Placed(t, rel, changed)

@@ -5,7 +5,11 @@ endpoint; system 1, component 1, MAVLink 2, ardupilotmega), receives from all of
 blocking, steps the :class:`~sitl.autopilot_vehicle.Vehicle` at a fixed physics rate (50 Hz of
 simulation time by default) with the simulation clock running ``SIM_SPEEDUP`` × wall time,
 and sends what the core returns. With a signing key it signs everything it sends and refuses
-incoming packets without a valid MAVLink 2 signature (:mod:`runtime.signing`).
+incoming packets without a valid MAVLink 2 signature (:mod:`runtime.signing`), with ArduPilot's
+timestamp rules: a stream's timestamps must increase, a new stream may lag the vehicle's own
+timestamp by at most 60 s (``mavlink_signature_check``), and the vehicle's own timestamp is
+raised to its UTC, the simulated GPS time its SYSTEM_TIME reports
+(``GCS_MAVLINK::update_signing_timestamp``, called from ``AP_RTC::set_utc_usec``).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import struct
 import time
 from typing import Any
 
-from runtime.signing import SIGNATURE_INVALID, enable_signing
+from runtime.signing import SIGNATURE_INVALID, enable_signing, raise_timestamp, rtc_signing_timestamp
 from sitl.autopilot_telemetry import Out
 from sitl.autopilot_vehicle import Vehicle
 
@@ -73,7 +77,7 @@ class MockAutopilot:
                                               autoreconnect=True)
             conn.mav.robust_parsing = True
             if self.signing_key is not None:   # as ArduPilot once a key is set: RADIO_STATUS/RADIO pass unsigned
-                enable_signing(conn, self.signing_key)
+                enable_signing(conn, self.signing_key, clock=self._utc_s, stay_ahead=False)
             self.conns.append(conn)
             self.vehicle.link(len(self.conns) - 1)   # stream to every endpoint from the start
         if self.log_path:
@@ -128,8 +132,21 @@ class MockAutopilot:
                 conn.port = None
                 conn.fd = conn.listen.fileno()
 
+    def _utc_s(self) -> float:
+        """The vehicle's UTC: its simulated GPS time, as its SYSTEM_TIME reports it."""
+        return self.vehicle.unix_start_s + self.vehicle.time_s
+
+    def _follow_rtc(self) -> None:
+        """ArduPilot's ``update_signing_timestamp``: the signing timestamp is never behind the RTC
+        (whole seconds), as each GPS time update sets it (``AP_RTC::set_utc_usec``)."""
+        if self.signing_key is not None:
+            ts = rtc_signing_timestamp(int(self._utc_s() * 1e6))
+            for conn in self.conns:
+                raise_timestamp(conn.mav, ts)
+
     def receive(self) -> int:
         n = 0
+        self._follow_rtc()
         for link, conn in enumerate(self.conns):
             for _ in range(200):
                 try:

@@ -6,6 +6,7 @@ no traceback, no process left behind. Real processes, real files, real sockets."
 import json
 import math
 import os
+import re
 import resource
 import shutil
 import signal
@@ -213,3 +214,61 @@ def test_a_disk_that_fills_mid_mission_ends_it_safely_with_exit_7(tmp_path):
 class NS:
     def __init__(self, **kw):
         self.__dict__.update(kw)
+
+
+# ------------------------------------------------------------ the shipped systemd unit
+UNIT = ROOT / "examples" / "usv-runtime.service"
+
+
+def unit_settings() -> dict:
+    """The unit's keys (the last of each, continuation lines joined); systemd's $$ and %% unescaped."""
+    out, text = {}, UNIT.read_text().replace("\\\n", " ")
+    for line in text.splitlines():
+        if "=" in line and not line.lstrip().startswith(("#", "[")):
+            key, _, value = line.partition("=")
+            out[key.strip()] = value.strip().replace("$$", "$").replace("%%", "%")
+    return out
+
+
+def test_the_shipped_unit_runs_the_runtime_as_the_docs_say():
+    import shlex
+
+    from runtime.app import build_parser
+    from runtime.settings import EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_YIELDED
+
+    u = unit_settings()
+    assert u["Type"] == "notify" and u["Restart"] == "on-failure" and u["WatchdogSignal"] == "SIGTERM"
+    assert 0 < float(u["WatchdogSec"]) <= 30 and float(u["TimeoutStartSec"]) >= 30 + 120 + 30   # the waits
+    never = {int(v) for v in u["RestartPreventExitStatus"].split()}
+    assert never == {EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_YIELDED, EXIT_OUTPUT}
+    shell, dash_c, script = shlex.split(u["ExecStart"])
+    assert (shell, dash_c) == ("/bin/sh", "-c") and script.startswith("exec ")   # the runtime is the main process
+    record = re.search(r"--record (\S+\$\(date [^)]*\)\.mcap)", script).group(1)   # a file of its own per start
+    stamp = subprocess.run(["/bin/sh", "-c", "echo " + record], capture_output=True, text=True).stdout.strip()
+    assert re.fullmatch(r"/var/lib/usv/mission-20\d{6}-\d{6}\.mcap", stamp), stamp
+    argv = shlex.split(script.replace("$(date +%Y%m%d-%H%M%S)", "20260101-000000"))[2:]
+    args = build_parser().parse_args(argv)   # the command line is one the runtime takes
+    assert args.resume and args.log is not None and args.link.startswith("/dev/serial/by-id/")
+    if shutil.which("systemd-analyze"):
+        check = Path(os.environ.get("TMPDIR", "/tmp")) / f"usv-unit-{os.getpid()}" / "usv-runtime.service"
+        check.parent.mkdir(exist_ok=True)
+        check.write_text(UNIT.read_text().replace("/opt/usv-autonomy/.venv/bin/usv-runtime", "/bin/true"))
+        verify = subprocess.run(["systemd-analyze", "verify", str(check)], capture_output=True, text=True, timeout=60)
+        shutil.rmtree(check.parent)
+        assert verify.returncode == 0 and "usv-runtime.service" not in verify.stderr, verify.stderr
+
+
+# ------------------------------------------------------------ --resume at boot
+def test_resume_with_no_log_or_no_mission_start_starts_the_mission(tmp_path, capsys):
+    from runtime.app import BadInput, build_parser, checked_resume
+
+    log = tmp_path / "run.jsonl"
+    args = build_parser().parse_args([*MISSION, "--link", NO_VEHICLE, "--log", str(log), "--resume"])
+    assert checked_resume(args) is None and not log.exists()               # a first boot
+    log.write_text('{"t": null, "preflight": {"checks": []}}\n{"summary": {}, "exit_code": 3}\n')
+    assert checked_resume(args) is None                                    # a run that never flew
+    assert capsys.readouterr().err.count("nothing to resume, starting the mission") == 2
+    log.write_text('{"t": 0.0, "mission_start": {"mission_sha256": "' + "0" * 64 + '", "origin": [0, 0], '
+                   '"home_xy": [0, 0]}}\n')
+    with pytest.raises(BadInput, match="another mission file"):             # another mission's log: refused
+        checked_resume(args)

@@ -10,6 +10,8 @@ leave the mode alone). Skipped, with the reason, without ArduRover SITL or MAVPr
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from runtime.embedded import free_port
@@ -102,3 +104,71 @@ def test_mission_through_mavproxy_with_a_second_gcs(tmp_path, capsys, children_b
               f"{figures['other_systems_ignored']}, bad_data {figures['bad_data']}", flush=True)
     assert not leftovers(pids=(router.proc.pid,)), "MAVProxy left running"
     assert_no_leftovers(children_before, run)
+
+
+def _cut_after_arming(tmp_path, params: dict, own_system: int, router_heartbeat_hz: float | None,
+                      after_cut_s: float = 15.0) -> tuple[float, SecondGcs]:
+    """SITL (``params``) behind MAVProxy; a runtime stand-in (pymavlink, system ``own_system``)
+    on one output sends HEARTBEAT and neutral RC overrides, MANUAL and arming, then falls
+    silent (its link cut) for ``after_cut_s`` of the vehicle clock; a second GCS (255) on the
+    other watches. Returns (vehicle clock at the cut, the second GCS)."""
+    from pymavlink import mavutil
+
+    from sitl.ardurover import ArduRoverSitl
+
+    mav = mavutil.mavlink
+    with ArduRoverSitl(speedup=5.0, workdir=tmp_path / "sitl", params=params) as sitl:
+        router = start_router(sitl.serial0, 2, tmp_path, heartbeat_hz=router_heartbeat_hz, streamrate=-1)
+        own = mavutil.mavlink_connection(f"udpin:127.0.0.1:{router.outputs[0]}", source_system=own_system,
+                                         source_component=190)
+        gcs = SecondGcs(router.outputs[1]).start()
+        try:
+            gcs.wait_vehicle(30.0)
+            cut_at, last_rc, last_hb, deadline = None, 0.0, 0.0, time.monotonic() + 90.0
+            while time.monotonic() < deadline:
+                router.check_alive()
+                now = time.monotonic()
+                if cut_at is None and own.clients and now - last_rc >= 0.1:
+                    own.mav.rc_channels_override_send(1, 1, 1500, 65535, 1500, *[65535] * 5)
+                    last_rc = now
+                    if now - last_hb >= 1.0:
+                        own.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+                        own.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, MANUAL, 0, 0, 0, 0, 0)
+                        own.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                        last_hb = now
+                msg = own.recv_match(type="HEARTBEAT", blocking=True, timeout=0.02)
+                if cut_at is None and msg is not None and msg.get_srcSystem() == 1 and msg.custom_mode == MANUAL \
+                        and msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and gcs.boot_s is not None:
+                    cut_at = gcs.boot_s      # from here on the stand-in sends nothing
+                if cut_at is not None and gcs.boot_s - cut_at >= after_cut_s:
+                    break
+            assert cut_at is not None, f"never armed in MANUAL; vehicle said {gcs.texts[-5:]}"
+        finally:
+            gcs.close()
+            own.close()
+            stop_router(router)
+    return cut_at, gcs
+
+
+@pytest.mark.timeout(240)
+def test_gcs_failsafe_through_a_router_counts_every_heartbeat_from_mygcs(tmp_path, capsys, children_before):
+    """ArduPilot's GCS failsafe (FS_GCS_ENABLE 1, FS_ACTION 2: HOLD) watches HEARTBEAT and RC
+    overrides from any system MAV_GCS_SYSID names, on any link: with the runtime, MAVProxy and
+    the second GCS all system 255, cutting the runtime's output never trips it; with the
+    runtime on a system id of its own (254) and MAV_GCS_SYSID 254, the same cut puts the vehicle
+    in HOLD after FS_GCS_TIMEOUT + FS_TIMEOUT (5 + 1.5 s); ~40 s wall."""
+    fs = {"FS_GCS_ENABLE": 1, "FS_ACTION": 2, "RC_OVERRIDE_TIME": 1}
+    shared_at, shared = _cut_after_arming(tmp_path / "shared-255", {**fs, "MAV_GCS_SYSID": 255}, 255, None)
+    assert [m for _b, m in shared.modes if m != INITIALISING] == [MANUAL], (shared.modes, shared.texts[-5:])
+
+    own_at, own = _cut_after_arming(tmp_path / "own-254", {**fs, "MAV_GCS_SYSID": 254}, 254, None)
+    hold = [b for b, m in own.modes if m == HOLD]
+    assert hold, f"no HOLD within 15 s of the cut: {own.modes}; vehicle said {own.texts[-5:]}"
+    timeout_s = own.params["FS_GCS_TIMEOUT"] + own.params["FS_TIMEOUT"]
+    assert timeout_s - 0.5 <= hold[0] - own_at <= timeout_s + 1.5, (hold[0] - own_at, timeout_s)
+    with capsys.disabled():
+        print(f"\n[sitl] GCS failsafe through MAVProxy: runtime 255 (= MAVProxy, second GCS): no failsafe in "
+              f"{shared.boot_s - shared_at:.1f} s of cut; runtime 254 = MAV_GCS_SYSID: HOLD {hold[0] - own_at:.1f} s "
+              f"after the cut (FS_GCS_TIMEOUT + FS_TIMEOUT {timeout_s:g} s), vehicle said "
+              f"{[t for t in own.texts if 'ailsafe' in t]}", flush=True)
+    assert_no_leftovers(children_before)
