@@ -236,9 +236,10 @@ def check_serial_device(link: str) -> None:
         try:
             group = grp.getgrgid(os.stat(device).st_gid).gr_name
         except (KeyError, OSError):
-            group = "its group"
-        raise VehicleUnreachable(f"--link {device}: permission denied (add the user to {group}: sudo usermod -aG "
-                                 f"{group} $USER, then log in again)") from None
+            group = None
+        fix = (f"add the user to {group}: sudo usermod -aG {group} $USER, then log in again" if group not in (None, "root")
+               else 'give the device a group with a udev rule, e.g. GROUP="dialout", MODE="0660"')
+        raise VehicleUnreachable(f"--link {device}: permission denied ({fix})") from None
     except OSError as e:
         raise VehicleUnreachable(f"--link {device}: cannot open it: {e.strerror or e}") from None
     try:
@@ -282,12 +283,12 @@ def _main(args) -> int:
         if args.link is not None and (args.link_faults or args.radar_faults):
             raise BadInput("--link-faults and --radar-faults belong to the embedded simulator (no --link); on a "
                            "vehicle link put usv-fault-proxy between the autopilot and the runtime")
+        checked_log(args)
         resume = checked_resume(args)
         if args.orbit_trim is not None and not 0.0 <= args.orbit_trim < float("inf"):
             raise BadInput(f"--orbit-trim: a time constant in seconds ≥ 0 (0: no trim), got {args.orbit_trim:g}")
         if args.link is not None:
             mavsdk_url(args.link)   # the preflight's MAVSDK client must take it too
-        checked_log(args)
     except (BadInput, PolicyFileError, VehicleProfileError, ConnectionStringError) as e:
         print(f"usv-runtime: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -300,6 +300,7 @@ class MissionRunner(AuthorityShell):
             last = self._last_vt if self._last_vt is not None else 0.0
             self.vt_offset_s = last + self.period_s - tel.boot_s
             self._poses.clear()
+            self.step.position_check.reset()   # a restarted EKF's first positions are its own, not a jump
             p = self._pacing
             p.next_tick, p.window_open_wall, p.recover, p.recover_after = -math.inf, None, True, "reboot"
             self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "

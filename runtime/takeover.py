@@ -289,9 +289,13 @@ class AuthorityShell:
     def _after_link_loss(self) -> bool:
         link, p, t = self.link, self._pacing, self._last_vt
         tel = link.telemetry
-        if not link.wait_for(lambda: tel.heartbeat_wall_s >= p.back_wall, LINK_BACK_EVIDENCE_S):
-            self.event(t, "link back, but no HEARTBEAT yet: waiting for the vehicle's mode")
+        # its mode (HEARTBEAT) and its clock (a timed message: did it restart meanwhile?)
+        if not link.wait_for(lambda: tel.heartbeat_wall_s >= p.back_wall and tel.boot_wall_s >= p.back_wall,
+                             LINK_BACK_EVIDENCE_S):
+            self.event(t, "link back, but no HEARTBEAT and position yet: waiting for the vehicle's mode and clock")
             return False
+        if tel.reboots != self._reboots_seen:
+            return False   # it restarted: the next poll says so, and the restart's recovery follows
         since = p.loss_started_t if p.loss_started_t is not None else -math.inf
 
         def failsafe_said() -> bool:

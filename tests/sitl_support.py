@@ -4,7 +4,10 @@
 * :func:`processes` / :func:`leftovers`: what a test left running (read from /proc);
 * :func:`spawn` / :func:`stop_process`: child processes that die with the test process;
 * :func:`fly_on_sitl`: ArduRover SITL + ``usv-sim-world`` + ``usv-runtime``, each on its own
-  free ports, returning the runtime's log and the world simulator's truth (:class:`MissionRun`).
+  free ports, returning the runtime's log and the world simulator's truth (:class:`MissionRun`);
+* :func:`start_router` / :func:`stop_router` (or ``with mavproxy_router(...)``): MAVProxy as a
+  MAVLink router on free UDP outputs; :class:`SecondGcs`: a ground station on one of them
+  (docs/companion-computer.md).
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 
 from runtime.laserscan import Scan
 from runtime.runner import MissionRunner
-from runtime.stamps import (AHEAD_S, ESTIMATED, MAX_LAG_S, MAX_SKEW, MIN_SPACING_S, SYSTEM_TIME, VEHICLE, WINDOW_S,
-                            RadarClock, StampOffset, unix_at_boot_s)
+from runtime.stamps import (ESTIMATED, MAX_SKEW, MIN_SPACING_S, SYSTEM_TIME, VEHICLE, WINDOW_S, RadarClock,
+                            StampOffset, unix_at_boot_s)
 
 UNIX_2023 = 1_700_000_000.0      # 2023-11-14T22:13:20Z
 
@@ -55,9 +55,10 @@ def test_a_drifting_clock_is_followed_by_its_rate():
         capture = 0.1 * k
         est.add(500.0 + 1.005 * capture, capture + 0.03)
     assert est.skew == pytest.approx(-0.005 / 1.005, rel=1e-6)
-    assert est.place(500.0 + 1.005 * 12.0) == pytest.approx(12.0 + 0.03, abs=1e-6)
-    assert est.place(500.0 + 1.005 * 12.0) - (500.0 + 1.005 * 12.0 + (10.0 + 0.03 - (500.0 + 1.005 * 10.0))) \
-        == pytest.approx(-0.010, abs=1e-6)                         # what the newest offset alone would give
+    later = 500.0 + 1.005 * 12.0
+    assert est.place(later) == pytest.approx(12.0 + 0.03, abs=1e-6)
+    newest_offset_alone = later + (10.0 + 0.03 - (500.0 + 1.005 * 10.0))
+    assert newest_offset_alone == pytest.approx(12.04, abs=1e-9)   # 10 ms late
 
 
 def test_too_short_a_span_has_no_drift_rate():
@@ -172,7 +173,7 @@ def test_property_a_restarted_radar_clock_is_followed_again(back_s, hz, seed):
     est = StampOffset()
     first = list(_drifting_radar(seed, 0.003, hz, 0.02, 0.03, 20.0, 5000.0 + back_s))
     _errors(est, first)
-    restart = [(c + 20.0, s - 20.0 * 0 - back_s + 20.0, a + 20.0, d)
+    restart = [(c + 20.0, s, a + 20.0, d)                           # stamps from 5000 s again
                for c, s, a, d in _drifting_radar(seed + 1, 0.003, hz, 0.02, 0.03, 20.0, 5000.0)]
     errs = _errors(est, restart)
     assert est.resets == 1
@@ -208,7 +209,6 @@ def test_system_time_that_disagrees_gives_way_to_the_estimate(radar_clock_error_
                      unix_at_boot=UNIX_2023)
         assert p.relation == ESTIMATED, why
         assert p.t_s == pytest.approx(capture + 0.04, abs=1e-5)   # every delay 40 ms: the envelope is the arrival
-    assert MAX_LAG_S < abs(radar_clock_error_s) and AHEAD_S < abs(radar_clock_error_s) + 0.1
 
 
 def test_without_gps_time_a_unix_stamp_is_placed_by_the_estimate():
@@ -251,7 +251,8 @@ def _runner_like(time_unix_usec=0, boot_ms=None, boot_s=None):
 
 
 def _scan(stamp):
-    return Scan(stamp_s=stamp, ranges_m=np.full(4, 50.0), angles_rad=np.arange(4) * np.pi / 2, range_max_m=50.0)
+    return Scan(stamp_s=stamp, angles_rad=np.arange(4) * np.pi / 2, ranges_m=np.full(4, 50.0), range_max_m=50.0,
+                frame_id="radar")
 
 
 def test_runner_scan_uses_system_time_from_the_telemetry_and_logs_the_relation(monkeypatch):
@@ -272,7 +273,7 @@ def test_runner_scan_uses_system_time_from_the_telemetry_and_logs_the_relation(m
     ns.radar.item = (_scan(UNIX_2023 + 300.2), 999.99)
     out = MissionRunner._scan(ns, 300.25)
     assert events[-1][1].startswith("radar stamps: estimated offset")
-    assert out.stamp_s <= 300.25 - 0.01 + 1e-9                     # never after its arrival
+    assert out.stamp_s == pytest.approx(300.25 - 0.01, abs=1e-6)   # its arrival: the fastest so far
 
 
 def test_runner_scan_places_a_world_simulator_scan_by_its_stamp(monkeypatch):

@@ -60,7 +60,7 @@ def unreadable_tty():
     """A real serial terminal (a pty) that only another user may open."""
     master, slave = os.openpty()
     dev = os.ttyname(slave)
-    os.chown(dev, 65534, -1)
+    os.chown(dev, 65534, 20 if os.geteuid() == 0 else -1)   # group 20: dialout on Debian
     os.chmod(dev, 0o600)
     yield dev
     os.close(slave), os.close(master)
@@ -83,7 +83,8 @@ def test_a_file_that_is_not_a_serial_device_is_refused_with_exit_3():
 def test_a_serial_device_without_permission_names_its_group(unreadable_tty):
     proc, wall = runtime(["--link", unreadable_tty], prefix=without_dac_override())
     assert proc.returncode == EXIT_VEHICLE
-    one_clear_line(proc, unreadable_tty, "permission denied", "usermod -aG")
+    group = __import__("grp").getgrgid(os.stat(unreadable_tty).st_gid).gr_name
+    one_clear_line(proc, unreadable_tty, "permission denied", f"usermod -aG {group} $USER" if group != "root" else "udev")
     assert wall < 10
 
 
@@ -272,3 +273,25 @@ def test_resume_with_no_log_or_no_mission_start_starts_the_mission(tmp_path, cap
                    '"home_xy": [0, 0]}}\n')
     with pytest.raises(BadInput, match="another mission file"):             # another mission's log: refused
         checked_resume(args)
+
+
+# ------------------------------------------------------------ an exception out of the runner
+@pytest.mark.parametrize("fault, code, words", [
+    ("ConnectionStringError('MAVSDK cannot open serial:///dev/ttyUSB9:115200: Connection failed')", EXIT_VEHICLE,
+     ["vehicle link", "MAVSDK cannot open", "nothing sent to the vehicle"]),
+    ("RuntimeError('a fault with no rule of its own')", 1, ["internal error"]),
+])
+def test_an_exception_out_of_the_runner_still_ends_the_process(fault, code, words):
+    """The preflight raising with the runner's Zenoh session open (its callback thread would keep
+    the interpreter alive at exit): one line, the exit code, and the process ends."""
+    script = ("import sys\nimport runtime.runner as runner\nimport runtime.app as app\n"
+              "from runtime.preflight.mavsdk_client import ConnectionStringError\n"
+              f"def refuse(*a, **k):\n    raise {fault}\n"
+              "runner.preflight_gate = refuse\n"
+              f"sys.exit(app.main(['--mission', 'examples/buoys.yaml', '--link', 'udpin:127.0.0.1:{free_port()}']))\n")
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == code and time.monotonic() - t0 < 10, proc.stderr
+    first = proc.stderr.splitlines()[0]
+    assert first.startswith("usv-runtime: ") and all(w in proc.stderr for w in words), proc.stderr
+    assert ("Traceback" in proc.stderr) == (code == 1)   # a bug shows where it is; a known fault is one line

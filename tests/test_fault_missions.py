@@ -107,7 +107,9 @@ def test_link_cut_stops_commanding_and_the_mission_goes_on_from_where_it_was(tmp
         assert abs(d) > C.ORBIT_TOLERANCE_M
     else:
         assert abs(after["theta_total"] - before["theta_total"]) < 1.0
-    assert any("MANUAL re-confirmed" in e for _, e in ev)
+    # nobody changed the mode meanwhile: the runtime goes on without switching it
+    assert any("vehicle still in MANUAL and armed: carrying on" in e for _, e in ev), ev
+    assert not any(e.startswith("authority lost") for _, e in ev), ev
 
 
 # ----------------------------------------------------------------------------- autopilot restart

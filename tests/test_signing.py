@@ -23,8 +23,10 @@ from pymavlink.dialects.v20 import ardupilotmega as V2
 
 from runtime.embedded import free_port as _free_port
 from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
+import runtime.signing as signing
 from runtime.signing import (ACCEPT_UNSIGNED, SigningKeyError, enable_signing, harden, load_signing_key,
-                             parse_key_text, passphrase_to_key, refused_count)
+                             note_vehicle_time, packet_timestamp, parse_key_text, passphrase_to_key, refused_count,
+                             rtc_signing_timestamp, signing_timestamp)
 
 pytestmark = pytest.mark.faults
 
@@ -106,8 +108,8 @@ class _FakeConn:
     first_byte = False
     setup_signing = mavutil.mavfile.setup_signing
 
-    def __init__(self):
-        self.mav = V2.MAVLink(_Sink(), srcSystem=1, srcComponent=1)
+    def __init__(self, src=1, comp=1):
+        self.mav = V2.MAVLink(_Sink(), srcSystem=src, srcComponent=comp)
         self.mav.robust_parsing = True
 
 
@@ -135,6 +137,107 @@ def test_refusals_are_bad_data_and_a_forged_timestamp_cannot_lock_out_the_gcs():
     assert radio[0].get_type() == "RADIO_STATUS"                    # let through unsigned, as ArduPilot does
     assert refused_count(rx) == 3
     harden(rx.mav)                                                  # idempotent
+
+
+# ====================================================================== timestamps: a companion clock behind
+HOUR_S = 3600.0
+T_VEHICLE = 1_700_000_000.0                                         # 2023-11-14T22:13:20Z, the vehicle's UTC
+V0 = (1_700_000_000 - 1_420_070_400) * 100_000                      # its signing timestamp: 10 µs since 2015
+WINDOW = 60 * 100_000                                                # mavlink_signature_check: a new stream may lag 60 s
+
+
+def _vehicle(key, unix_s=T_VEHICLE):
+    """ArduPilot's rule (the MAVLink C library's mavlink_signature_check, as the mock runs it):
+    a stream's timestamps must increase; a new stream may lag the vehicle's timestamp by 60 s;
+    the vehicle's timestamp is raised *to* each one it accepts."""
+    v = _FakeConn()
+    enable_signing(v, key, link_id=0, clock=lambda: unix_s, stay_ahead=False)
+    return v
+
+
+def _companion(key, unix_s, stay_ahead=True):
+    r = _FakeConn(255, 190)
+    enable_signing(r, key, link_id=0, clock=lambda: unix_s, stay_ahead=stay_ahead)
+    return r
+
+
+def _heartbeat(conn):
+    return conn.mav.heartbeat_encode(V2.MAV_TYPE_GCS, V2.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(conn.mav)
+
+
+def _arm(conn):
+    return conn.mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(conn.mav)
+
+
+def test_signing_timestamps_by_hand():
+    assert signing_timestamp(T_VEHICLE) == V0 == 27_992_960_000_000
+    assert signing_timestamp(1_420_070_399.0) == 0                  # before 2015
+    # GCS_MAVLINK::update_signing_timestamp takes whole seconds of the RTC
+    assert rtc_signing_timestamp(1_700_000_000_999_999) == V0
+    assert packet_timestamp(_signed_bytes(b"k" * 32, 0x0000_1234_5678_9ABC)) == 0x1234_5678_9ABC
+
+
+def test_a_companion_an_hour_behind_signs_after_the_vehicle():
+    """Its first packet is refused (a new stream 3600 s behind the vehicle's timestamp); the
+    vehicle's first signed packet puts it one tick past the vehicle, and its commands then pass."""
+    key = passphrase_to_key(PASSPHRASE)
+    v, r = _vehicle(key), _companion(key, T_VEHICLE - HOUR_S)
+    assert r.mav.signing.timestamp == V0 - 360_000_000
+    assert [m.get_type() for m in _parse(v.mav, _heartbeat(r))] == ["BAD_DATA"]
+    assert refused_count(v) == 1
+    assert [m.get_type() for m in _parse(r.mav, _heartbeat(v))] == ["HEARTBEAT"]     # signed with V0
+    assert r.mav.signing.timestamp == V0 + 1
+    assert [m.get_type() for m in _parse(v.mav, _arm(r))] == ["COMMAND_LONG"]
+    assert refused_count(v) == 1
+
+
+def test_a_restarted_companion_is_not_taken_for_a_replay():
+    """The runtime signed up to timestamp L (its clock then was right), the vehicle accepted it
+    and, its own timestamp being lower, took L as its own: its next packet carries L. The runtime
+    restarts with its clock an hour behind and the same (link id, system, component), a stream
+    the vehicle knows: it must sign after L. pymavlink's own rule (raise *to* the received
+    timestamp) signs with L and is refused as a replay; +1 passes."""
+    key = passphrase_to_key(PASSPHRASE)
+    v = _vehicle(key, T_VEHICLE - 10.0)
+    first = _companion(key, T_VEHICLE)
+    for _ in range(3):                                              # V0, V0 + 1, V0 + 2
+        assert [m.get_type() for m in _parse(v.mav, _heartbeat(first))] == ["HEARTBEAT"]
+    assert v.mav.signing.timestamp == V0 + 2
+    from_vehicle = _heartbeat(v)
+    assert packet_timestamp(from_vehicle) == V0 + 2                 # L itself
+    plain = _companion(key, T_VEHICLE - HOUR_S, stay_ahead=False)   # pymavlink's rule alone
+    restarted = _companion(key, T_VEHICLE - HOUR_S)
+    assert [m.get_type() for m in _parse(v.mav, _heartbeat(restarted))] == ["BAD_DATA"]   # before it heard the vehicle
+    for conn in (plain, restarted):
+        assert [m.get_type() for m in _parse(conn.mav, from_vehicle)] == ["HEARTBEAT"]
+    assert (plain.mav.signing.timestamp, restarted.mav.signing.timestamp) == (V0 + 2, V0 + 3)
+    assert [m.get_type() for m in _parse(v.mav, _arm(plain))] == ["BAD_DATA"]            # V0 + 2 again: a replay
+    assert [m.get_type() for m in _parse(v.mav, _arm(restarted))] == ["COMMAND_LONG"]
+    assert refused_count(v) == 2
+
+
+def test_system_time_keeps_the_runtime_at_the_vehicle_utc(monkeypatch):
+    """VehicleLink stores SYSTEM_TIME and raises its signing timestamp to the vehicle's Unix time
+    (here 0.5 s past the timestamp of the packet that carried it); 0 (no GPS time) changes nothing."""
+    monkeypatch.setattr(signing, "unix_time_s", lambda: T_VEHICLE - HOUR_S)
+    key = passphrase_to_key(PASSPHRASE)
+    link = VehicleLink("unused", LinkConfig(signing_key=key), conn=_FakeConn(255, 190))
+    link.target_system = 1
+    assert link.conn.mav.signing.timestamp == V0 - 360_000_000     # the injected clock
+    v = _vehicle(key)
+
+    def system_time(unix_usec, boot_ms):
+        for m in _parse(link.conn.mav, v.mav.system_time_encode(unix_usec, boot_ms).pack(v.mav)):
+            link._handle(m)
+
+    system_time(0, 119_000)
+    assert (link.telemetry.time_unix_usec, link.telemetry.system_time_boot_ms) == (0, 119_000)
+    assert link.conn.mav.signing.timestamp == V0 + 1               # the packet's own timestamp + 1
+    system_time(1_700_000_000_500_000, 120_000)
+    assert (link.telemetry.time_unix_usec, link.telemetry.system_time_boot_ms) == (1_700_000_000_500_000, 120_000)
+    assert link.conn.mav.signing.timestamp == V0 + 50_000          # (unix µs − 2015 in µs) / 10
+    assert not note_vehicle_time(link.conn, 1_600_000_000_000_000)  # an older time never lowers it
+    assert link.conn.mav.signing.timestamp == V0 + 50_000
 
 
 # ====================================================================== over real sockets
@@ -280,6 +383,40 @@ def test_signed_runtime_ignores_an_unsigned_vehicle(tmp_path):
             proc.communicate(timeout=10)
     finally:
         link.close()
+
+
+def test_a_runtime_restarted_an_hour_behind_flies_the_signed_mock(tmp_path, mocks, monkeypatch):
+    """Over UDP, against the mock's ArduPilot timestamp rules: a first runtime session (right
+    clock) flies the mock; a second one on the same port, link id 0 again (a new process), with
+    its clock an hour behind, is heard by the vehicle after its first packets: mode and arming
+    are confirmed, and its timestamp is past both the vehicle's newest and its SYSTEM_TIME."""
+    key_file = write_key(tmp_path, PASSPHRASE)
+    monkeypatch.setattr(mavutil, "global_link_id", 0)
+    link, port = signed_link(key_file)
+    try:
+        mock = mocks([port], "--signing-key", str(key_file), "--speedup", "1")
+        link.wait_heartbeat(timeout_s=15)
+        link.set_mode(MANUAL, timeout_s=5)
+        assert link.conn.mav.signing.link_id == 0
+    finally:
+        link.close()
+    monkeypatch.setattr(mavutil, "global_link_id", 0)
+    monkeypatch.setattr(signing, "unix_time_s", lambda: time.time() - HOUR_S)
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", LinkConfig(signing_key=load_signing_key(key_file)))
+    try:
+        assert link.conn.mav.signing.timestamp < signing_timestamp(time.time() - HOUR_S + 1)
+        link.wait_heartbeat(timeout_s=15)
+        link.request_telemetry()                                    # SYSTEM_TIME at 1 Hz among the rest
+        link.set_mode(HOLD, timeout_s=5)
+        link.arm(timeout_s=5, retry_every_s=0.5)
+        assert link.telemetry.armed and link.telemetry.mode == HOLD
+        assert link.wait_for(lambda: link.telemetry.time_unix_usec > 0, 5)
+        assert link.conn.mav.signing.timestamp > rtc_signing_timestamp(link.telemetry.time_unix_usec)
+        assert link.conn.mav.signing.timestamp > signing_timestamp(time.time() - 60)   # not an hour behind
+    finally:
+        link.close()
+    rc, out = mock.stop()
+    assert rc == 0, out
 
 
 # ====================================================================== the command lines
