@@ -2,7 +2,7 @@
 
 The command line: arguments checked (nothing is sent to a vehicle on bad input), the mission
 file and the policy files loaded and checked, then the mission flown on ``--link``
-(:func:`runtime.runner.fly`) or in the embedded simulator (:mod:`runtime.embedded`):
+(:func:`runtime.fly.fly`) or in the embedded simulator (:mod:`runtime.embedded`):
 mission file → checked ONNX policies → Zenoh radar subscription → MAVLink vehicle
 (heartbeat, position, MANUAL, optional arming) → a control loop paced by the vehicle's
 clock at the policies' control period (:mod:`runtime.control`) → RC overrides → HOLD at the end.
@@ -42,7 +42,7 @@ from runtime.policy import PolicyFileError, default_models_dir, file_sha256, loa
 from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url
 from runtime.recording.recorder import RecordingError, close_recording, open_recording
 from runtime.resume import ResumeError, read_resume_state
-from runtime.runner import fly
+from runtime.fly import fly
 from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, EXIT_OUTPUT, EXIT_VEHICLE, RunSettings
 from runtime.signing import SigningKeyError, load_signing_key
 from runtime.vehicle import VehicleProfileError, load_profile
@@ -315,7 +315,7 @@ def _main(args) -> int:
 
 
 def flown(settings, mission, policies, resume, signing_key, recorder) -> int:
-    """:func:`runtime.runner.fly`, its faults as one line and an exit code. An exception out of
+    """:func:`runtime.fly.fly`, its faults as one line and an exit code. An exception out of
     it is dropped here, traceback and all, so the Zenoh session and vehicle link it holds are
     released and their threads end: the process exits instead of waiting on them."""
     box: dict = {}

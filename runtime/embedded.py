@@ -30,7 +30,7 @@ from runtime import constants as C
 from runtime.children import die_with_parent, stop_process
 from runtime.plot import mission_chart
 from runtime.recording.recorder import RecordingError, TruthFeed, close_recording, open_recording
-from runtime.runner import fly
+from runtime.fly import fly
 from runtime.settings import EXIT_BAD_INPUT, RunSettings
 
 DEFAULT_SPEEDUP = 5.0

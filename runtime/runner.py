@@ -1,6 +1,7 @@
 """The socket runner: one mission on an opened MAVLink link and Zenoh radar subscription.
 
-The imperative shell around :class:`runtime.control.ControlStep`: start-up (heartbeat,
+The imperative shell around :class:`runtime.control.ControlStep` (opened and closed by
+:func:`runtime.fly.fly`; who is in charge: :mod:`runtime.takeover`): start-up (heartbeat,
 position, the mission placed in the local frame, radar seen, RC ranges, MANUAL, arming),
 then a loop paced by the vehicle's clock at the policies' control period, with the link
 watchdog and autopilot-restart handling, RC overrides out, the JSON-lines log and the
@@ -22,16 +23,13 @@ from runtime.authority import mode_name
 from runtime.clock import ClockRate
 from runtime.control import Actuation, ControlConfig, ControlStep, Outcome
 from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
-from runtime.link import ARDUROVER_MODES, LinkConfig, LinkError, VehicleLink
-from runtime.mission import MissionError
-from runtime.interrupt import Interrupted, signals_raise_interrupted
+from runtime.link import ARDUROVER_MODES, LinkError, VehicleLink
 from runtime.logfile import EXIT_OUTPUT, LogFile
+from runtime.mission import MissionError
+from runtime.policy import control_period_s
+from runtime.radar_input import to_jsonable
 from runtime.sdnotify import Notifier
-from runtime.policy import control_period_s, file_sha256
-from runtime.preflight.gate import preflight_gate
-from runtime.radar_input import CommandSubscriber, RadarSubscriber, StatusPublisher, open_session, to_jsonable
-from runtime.settings import EXIT_BAD_INPUT, EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, EXIT_VEHICLE, RunSettings
-from runtime.signing import refused_count
+from runtime.settings import EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, RunSettings
 from runtime.takeover import PROGRESS_EVERY_S, AuthorityShell
 from runtime.vehicle import steering_note, steering_summary
 
@@ -433,61 +431,3 @@ class MissionRunner(AuthorityShell):
             self.event(self.mission_time_s(), "overrides released, HOLD confirmed")
         except Exception as e:  # the link may be gone: nothing more can be done for the boat
             self.event(self.mission_time_s(), f"shutdown: {e}")
-
-
-def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None, resume: dict | None = None,
-        signing_key: bytes | None = None, recorder=None) -> int:
-    """Open the Zenoh session and the vehicle link, run the mission, and always close up: the
-    overrides released and HOLD requested (unless the link is lost), the summary logged (and
-    recorded: ``recorder``, a :class:`runtime.recording.MissionRecorder` the caller closes)."""
-    st = settings
-    link_cfg = LinkConfig(source_system=st.source_system, target_system=st.target_system,
-                          steering_channel=st.steering_channel, throttle_channel=st.throttle_channel,
-                          cruise_throttle=st.cruise_throttle,
-                          telemetry_rate_hz=max(25.0, 5.0 / control_period_s(policies)), signing_key=signing_key)
-    if st.pwm is not None:
-        link_cfg.steering_pwm_us = link_cfg.throttle_pwm_us = st.pwm
-    session = open_session(list(st.zenoh_connect), list(st.zenoh_listen), st.zenoh_config)
-    radar = RadarSubscriber(session, st.radar_key)
-    log = LogFile(st.log) if st.log else None   # LogFileError: checked by usv-runtime before this
-    if st.preflight and (refused := preflight_gate(st, policies, radar, signing_key is not None, log)) is not None:
-        radar.close(), session.close(), log and log.close()   # nothing was sent to the vehicle: MAVSDK only read it
-        return refused
-    status = StatusPublisher(session, st.status_key)
-    commands = CommandSubscriber(session, st.command_key)
-    link = VehicleLink(st.link, link_cfg)
-    runner = MissionRunner(st, mission, policies, link, radar, status, log)
-    runner.commands = commands
-    runner.tracks_publisher, runner.recorder = StatusPublisher(session, st.tracks_key), recorder
-    runner.mission_sha256 = file_sha256(st.mission_path)
-    runner.resume_state = resume
-    if runner_box is not None:
-        runner_box["runner"] = runner
-    code = EXIT_VEHICLE
-    try:
-        with signals_raise_interrupted():
-            code = runner.run()
-            if code == EXIT_OK:
-                runner.event(runner.mission_time_s(), f"mission complete in {runner.summary['mission_time_s']:.1f} s")
-    except LinkError as e:
-        refused = refused_count(link.conn)
-        hint = (f" ({refused} vehicle packets refused for a missing or wrong signature: is the vehicle's signing "
-                f"key the same?)" if refused else "")
-        runner.event(runner.mission_time_s(), f"vehicle: {e}{hint}")
-        code = EXIT_VEHICLE
-    except MissionError as e:
-        runner.event(runner.mission_time_s(), f"mission cannot be placed: {e}")
-        code = EXIT_BAD_INPUT
-    except Interrupted as e:
-        runner.event(runner.mission_time_s(), f"{e}: stopping")
-        code = 128 + e.signum
-    finally:
-        if code != EXIT_LINK_LOST:
-            runner.shutdown()
-        runner.log({"summary": runner.summary, "exit_code": code, "mavlink": {
-            "other_systems_ignored": link.telemetry.ignored_foreign, "bad_data": link.telemetry.bad_data,
-            "signing_refused": refused_count(link.conn)}, "radar": {
-            "received": radar.received, "malformed": radar.malformed}})
-        commands.close(), radar.close(), session.close(), link.close()
-        log and log.close()
-    return code

@@ -119,7 +119,7 @@ def test_no_socket_no_watchdog_for_another_process_and_never_raises(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_real_run_notifies_ready_then_a_watchdog_ping_per_tick_then_stopping(tmp_path):
+def test_a_real_run_notifies_ready_then_watchdog_pings_at_half_the_timeout_then_stopping(tmp_path):
     """usv-runtime against the mock autopilot (vehicle clock 2× the wall's: a tick each 0.1 s of
     wall time), WATCHDOG_USEC 0.5 s: READY=1 once MANUAL is confirmed, then WATCHDOG=1 from the
     control loop every 0.25 s (half the timeout; the loop turns far faster), STOPPING=1 when

@@ -419,6 +419,68 @@ def test_a_runtime_restarted_an_hour_behind_flies_the_signed_mock(tmp_path, mock
     assert rc == 0, out
 
 
+@pytest.mark.sitl
+@pytest.mark.timeout(240)
+def test_ardurover_sitl_refuses_a_clock_an_hour_behind_until_the_runtime_has_heard_it(tmp_path):
+    """ArduRover SITL signing (SETUP_SIGNING on SERIAL0, which ArduPilot leaves unsigned): on
+    SERIAL1 the runtime with its clock an hour behind, once it has heard the vehicle, has its
+    mode changes confirmed, and its timestamp is past the vehicle's SYSTEM_TIME; then the same
+    stream restarted an hour behind by a sender that never reads is refused (its mode
+    command does nothing): what the runtime avoids by signing after what it hears."""
+    from sitl.ardurover import ArduRoverSitl
+    from sitl_support import assert_no_leftovers, my_children, require_sitl
+    require_sitl()
+    before = my_children()
+    key = passphrase_to_key(PASSPHRASE)
+    with ArduRoverSitl(speedup=1.0, workdir=tmp_path / "sitl") as sitl:
+        gcs = mavutil.mavlink_connection(sitl.serial0, source_system=255, source_component=190,
+                                         dialect="ardupilotmega")
+        try:
+            assert gcs.wait_heartbeat(timeout=30) is not None
+            gcs.mav.setup_signing_send(1, 1, list(key), signing_timestamp(time.time()))
+
+            def mode_seen(timeout_s=3.0):
+                while gcs.recv_match(blocking=False) is not None:    # what queued up meanwhile
+                    pass
+                m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout_s)
+                while m is not None and m.get_srcSystem() != 1:
+                    m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout_s)
+                return None if m is None else m.custom_mode
+
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(signing, "unix_time_s", lambda: time.time() - HOUR_S)
+                mp.setattr(mavutil, "global_link_id", 0)
+                link = VehicleLink(sitl.serial1, LinkConfig(signing_key=key))
+            try:
+                link.wait_heartbeat(timeout_s=30)
+                link.request_telemetry()
+                link.set_mode(HOLD, timeout_s=10)                   # confirmed from the vehicle's HEARTBEAT
+                link.set_mode(MANUAL, timeout_s=10)
+                assert link.wait_for(lambda: link.telemetry.time_unix_usec > 0, 30, resend=link.request_telemetry,
+                                     resend_every_s=5.0)
+                assert abs(link.telemetry.time_unix_usec / 1e6 - time.time()) < 10.0     # SITL's GPS time
+                assert link.conn.mav.signing.timestamp > rtc_signing_timestamp(link.telemetry.time_unix_usec)
+            finally:
+                link.close()
+            time.sleep(0.5)
+            # the same stream (link 0, system 255, component 190) restarted an hour behind, never reading
+            assert mode_seen() == MANUAL
+            behind = mavutil.mavlink_connection(sitl.serial1, source_system=255, source_component=190,
+                                                dialect="ardupilotmega")
+            assert behind.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None   # connected (no key yet)
+            enable_signing(behind, key, link_id=0, clock=lambda: time.time() + 120)
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:                           # nothing moves its timestamp on
+                behind.mav.command_long_send(1, 1, V2.MAV_CMD_DO_SET_MODE, 0, V2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                             HOLD, 0, 0, 0, 0, 0)
+                time.sleep(0.2)
+            assert mode_seen() == MANUAL                            # refused: older than the stream's last
+            behind.close()
+        finally:
+            gcs.close()
+    assert_no_leftovers(before)
+
+
 # ====================================================================== the command lines
 def _run(args, timeout=60):
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)

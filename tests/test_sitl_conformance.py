@@ -26,7 +26,7 @@ from sitl_support import SITL_SPEEDUP, leftovers, my_children, require_sitl, spa
 
 MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA = 11, 3
 TELEMETRY_HZ = 25.0
-"""The rate the runtime asks for (``runtime.runner.fly``: max(25, 5 / control period))."""
+"""The rate the runtime asks for (``runtime.fly.fly``: max(25, 5 / control period))."""
 RATE_TOLERANCE = 0.10
 """Measured rate within ±10 % of the requested one, counted over 10 s of the vehicle clock."""
 STEER_RC_US = (1700, 1300)

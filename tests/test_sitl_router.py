@@ -54,13 +54,13 @@ def test_mission_through_mavproxy_with_a_second_gcs(tmp_path, capsys, children_b
     flood = {"requested_at": None, "last_wall": 0.0}
 
     def lists_while_runtime_starts(log_path):
-        """PARAM_REQUEST_LIST every second from the runtime's first event to MANUAL confirmed:
-        a PARAM_VALUE flood all the while it reads RCn_MIN/TRIM/MAX."""
+        """PARAM_REQUEST_LIST every 3 s from the runtime's start (its preflight too) to MANUAL
+        confirmed: PARAM_VALUE floods all the while it reads RCn_MIN/TRIM/MAX."""
         router.check_alive()
         text = log_path.read_text() if log_path.exists() else ""
-        if gcs.vehicle is None or "vehicle system" not in text or "MANUAL confirmed" in text:
+        if gcs.vehicle is None or "MANUAL confirmed" in text:
             return
-        if time.monotonic() - flood["last_wall"] >= 1.0:
+        if time.monotonic() - flood["last_wall"] >= 3.0:
             gcs.request_params()
             flood["last_wall"] = time.monotonic()
             if flood["requested_at"] is None:
@@ -85,7 +85,7 @@ def test_mission_through_mavproxy_with_a_second_gcs(tmp_path, capsys, children_b
     assert gcs.param_count and len(gcs.params) == gcs.param_count, (len(gcs.params), gcs.param_count)
     assert gcs.acks.get(MAV_CMD_SET_MESSAGE_INTERVAL) == MAV_RESULT_ACCEPTED, gcs.acks
     assert gcs.counts.get("AUTOPILOT_VERSION"), (gcs.acks, gcs.sent)
-    assert flood["requested_at"] is not None, "the runtime's log never showed the vehicle found"
+    assert flood["requested_at"] is not None, "no parameter list requested while the runtime started"
     flood_s = [b for b in gcs.param_times if b is not None and b >= flood["requested_at"]]
 
     # the runtime read the RC ranges the vehicle reports (as the second GCS received them)
