@@ -315,9 +315,8 @@ def _main(args) -> int:
 
 
 def flown(settings, mission, policies, resume, signing_key, recorder) -> int:
-    """:func:`runtime.fly.fly`, its faults as one line and an exit code. An exception out of
-    it is dropped here, traceback and all, so the Zenoh session and vehicle link it holds are
-    released and their threads end: the process exits instead of waiting on them."""
+    """:func:`runtime.fly.fly`, its faults as one line and an exit code (``fly`` has closed its
+    Zenoh session, link and log by then, so the process ends)."""
     box: dict = {}
     started = "the mission ended: overrides released, HOLD requested"
     try:
@@ -335,9 +334,6 @@ def flown(settings, mission, policies, resume, signing_key, recorder) -> int:
         print("usv-runtime: internal error, please report it:", file=sys.stderr)
         traceback.print_exc()
         return 1
-    finally:
-        box.clear()
-        gc.collect()
 
 
 if __name__ == "__main__":

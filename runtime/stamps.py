@@ -49,7 +49,7 @@ MIN_SPACING_S = 0.1
 MIN_SKEW_SPAN_S = 4.0
 """Stamp seconds the window must span before a drift rate is estimated (0 until then)."""
 MAX_SKEW = 0.02
-"""Largest drift rate believed, s/s (20 ms/s; a crystal is ≤ 1e-4, the brief's radar 5e-3)."""
+"""Largest drift rate believed, s/s (20 ms/s; a crystal oscillator is within 1e-4)."""
 JUMP_S = 1.0
 """A scan whose offset differs from the estimate by more than this restarts it (a radar clock
 that was reset or stepped)."""
@@ -71,11 +71,11 @@ class StampOffset:
     """arrival − stamp, the transport delay minus the radar clock's error, as a lower envelope.
 
     Each scan gives ``o = arrival − stamp``. Over :data:`WINDOW_S` the smallest ``o`` is the
-    fastest transport plus the clock offset; a drifting clock tilts that envelope,
-    and ``b`` is the slope of the envelope (:meth:`_fit_skew`, once the window spans
-    :data:`MIN_SKEW_SPAN_S`); the estimate for a stamp ``s`` is ``min_i(o_i + b (s − s_i))``. A scan's own ``o`` is in
-    the window (or a smaller one within :data:`MIN_SPACING_S`), so ``stamp + offset`` is
-    never after that scan's arrival by more than ``MAX_SKEW·MIN_SPACING_S`` (2 ms;
+    fastest transport plus the clock offset; a drifting clock tilts that envelope, whose slope
+    ``b`` is fitted once the window spans :data:`MIN_SKEW_SPAN_S` (:meth:`_fit_skew`). The
+    estimate for a stamp ``s`` is ``min_i(o_i + b (s − s_i))``. A scan's own ``o`` is in the
+    window (or a smaller one within :data:`MIN_SPACING_S`), so ``stamp + offset`` is never
+    after that scan's arrival by more than ``MAX_SKEW·MIN_SPACING_S`` (2 ms;
     :class:`RadarClock` clamps it to the arrival).
 
     Error: with d_w the fastest transport delay in the window, ``stamp + offset`` is the

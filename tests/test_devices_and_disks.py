@@ -284,7 +284,7 @@ def test_resume_with_no_log_or_no_mission_start_starts_the_mission(tmp_path, cap
 def test_an_exception_out_of_the_runner_still_ends_the_process(fault, code, words):
     """The preflight raising with the runner's Zenoh session open (its callback thread would keep
     the interpreter alive at exit): one line, the exit code, and the process ends."""
-    script = ("import sys\nimport runtime.runner as runner\nimport runtime.app as app\n"
+    script = ("import sys\nimport runtime.fly as runner\nimport runtime.app as app\n"
               "from runtime.preflight.mavsdk_client import ConnectionStringError\n"
               f"def refuse(*a, **k):\n    raise {fault}\n"
               "runner.preflight_gate = refuse\n"

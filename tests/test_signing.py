@@ -468,7 +468,7 @@ def test_ardurover_sitl_refuses_a_clock_an_hour_behind_until_the_runtime_has_hea
             behind = mavutil.mavlink_connection(sitl.serial1, source_system=255, source_component=190,
                                                 dialect="ardupilotmega")
             assert behind.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None   # connected (no key yet)
-            enable_signing(behind, key, link_id=0, clock=lambda: time.time() + 120)
+            enable_signing(behind, key, link_id=0, clock=lambda: time.time() - HOUR_S)
             end = time.monotonic() + 3.0
             while time.monotonic() < end:                           # nothing moves its timestamp on
                 behind.mav.command_long_send(1, 1, V2.MAV_CMD_DO_SET_MODE, 0, V2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
