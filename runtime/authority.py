@@ -25,8 +25,9 @@ runtime goes on waiting, and its overrides never take the sticks away.
 
 The one exception (:func:`after_link_loss`): a HOLD the vehicle entered through its own GCS
 failsafe while the runtime's link was lost — the runtime saw the loss and the autopilot says
-"GCS Failsafe" — is the runtime's own absence, not a takeover: once the link is back the
-mission resumes where it was (``resume_after_failsafe`` False: it waits for a hand-back).
+"GCS Failsafe" (or "Radio Failsafe": :data:`FAILSAFE_TEXTS`) — is the runtime's own absence,
+not a takeover: once the link is back the mission resumes where it was
+(``resume_after_failsafe`` False: it waits for a hand-back).
 
 Pure: no sockets, clocks or files; the shell (:mod:`runtime.runner`) feeds it what the
 vehicle reports and acts on its answers.
@@ -51,9 +52,11 @@ OVERRIDE_ECHO_TOLERANCE_US = 5
 override value itself)."""
 TEXT_MEMORY_S = 3.0
 """STATUSTEXTs this recent (mission seconds) are quoted as the cause of a takeover."""
-FAILSAFE_TEXT = "GCS Failsafe"
-"""ArduRover's STATUSTEXT when its GCS failsafe triggers ("GCS Failsafe") and ends ("GCS
-Failsafe Cleared"): Rover/failsafe.cpp, ``failsafe_trigger``."""
+FAILSAFE_TEXTS = ("GCS Failsafe", "Radio Failsafe")
+"""ArduRover's STATUSTEXTs of its GCS failsafe (Rover/failsafe.cpp, ``failsafe_trigger``): "%s
+Failsafe" when it triggers and "%s Failsafe Cleared" when it ends, where %s names the check that
+ran the trigger — "GCS" from ``gcs_failsafe_check``, but "Radio" when ``radio_failsafe_check``,
+which calls it on every RC read with the GCS bit already set, comes first."""
 
 
 class Cause(enum.Enum):
@@ -185,8 +188,9 @@ class Authority:
     def recent_texts(self, t_s: float, within_s: float = TEXT_MEMORY_S) -> list[str]:
         return [x for t, x in self._texts if t_s - within_s <= t <= t_s + within_s]
 
-    def said_since(self, t_s: float, fragment: str) -> bool:
-        return any(t >= t_s and fragment.lower() in x.lower() for t, x in self._texts)
+    def said_since(self, t_s: float, fragments) -> bool:
+        """Any STATUSTEXT noted at or after ``t_s`` contains one of ``fragments`` (any case)."""
+        return any(t >= t_s and any(f.lower() in x.lower() for f in fragments) for t, x in self._texts)
 
     def observe(self, t_s: float, mode: int | None, armed: bool) -> Yield | None:
         """The vehicle's HEARTBEAT while the runtime holds authority; the :class:`Yield` when it

@@ -123,6 +123,8 @@ class Telemetry:
     bad_data: int = 0
     out_of_order: int = 0
     """Position/attitude messages older than (or as old as) the last of their kind: ignored."""
+    positions: int = 0
+    """GLOBAL_POSITION_INT messages taken so far (their rate: is the vehicle sending what was asked?)."""
     reboots: int = 0
     """Autopilot restarts seen: the vehicle clock (time_boot_ms) went back by more than 1 s."""
     time_unix_usec: int = 0
@@ -251,6 +253,7 @@ class VehicleLink:
         elif kind == "GLOBAL_POSITION_INT":
             self._clock_tick(msg.time_boot_ms / 1000.0, now)
             t.position_boot_s = msg.time_boot_ms / 1000.0
+            t.positions += 1
             t.lat_deg, t.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
             vx, vy, _vz = cv.velocity_ned_to_enu(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
             t.vx_mps, t.vy_mps = vx, vy

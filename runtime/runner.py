@@ -29,15 +29,12 @@ from runtime.mission import MissionError
 from runtime.policy import control_period_s
 from runtime.radar_input import to_jsonable
 from runtime.sdnotify import Notifier
+from runtime.stamps import RadarClock, unix_at_boot_s
 from runtime.settings import EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, RunSettings
 from runtime.takeover import PROGRESS_EVERY_S, AuthorityShell
 from runtime.vehicle import steering_note, steering_summary
 
-SCAN_STAMP_WINDOW_S = 30.0
-SCAN_STAMP_AHEAD_S = 1.0
-"""A scan stamped between 30 s before and 1 s after the vehicle clock's now is taken to be on
-the vehicle clock, and its age is measured from its stamp (a ROS/Unix-time stamp is ~1.7e9 s:
-never in that window; such scans are aged by arrival × the measured clock rate)."""
+TELEMETRY_RATE_CHECK_S = 5.0
 MAX_POSE_EXTRAPOLATION_S = 0.5
 """A position or attitude message older than this at a tick gives no pose (a safety stop)."""
 
@@ -95,9 +92,11 @@ class MissionRunner(AuthorityShell):
         self._reboots_seen = 0
         self._pacing = _Pacing()
         self._init_authority()   # who is in charge (runtime/takeover.py)
+        self._rate_since, self._rate_warned = (time.monotonic(), 0), False
         self.notifier = Notifier()   # systemd: READY, WATCHDOG every turn of the loop, STOPPING (runtime/sdnotify.py)
         self.link.on_wait = self.notifier.watchdog   # a bounded wait for the vehicle is not a stuck loop
-        self.radar_clock = None   # runtime.stamps.RadarClock, made by _scan: radar stamps on the mission clock
+        self.radar_clock = RadarClock()
+        """Radar stamps placed on the mission clock (:mod:`runtime.stamps`)."""
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict, act: Actuation | None = None) -> None:
@@ -137,7 +136,6 @@ class MissionRunner(AuthorityShell):
         """The newest scan, placed on the mission clock by :class:`runtime.stamps.RadarClock`
         (vehicle clock, SYSTEM_TIME or an offset estimated from arrivals; the control step
         judges its age). A change of relation is logged as an event."""
-        from runtime.stamps import RadarClock, unix_at_boot_s   # runtime/stamps.py: pure
         if self.radar is None:
             return None
         latest = self.radar.latest()
@@ -147,8 +145,6 @@ class MissionRunner(AuthorityShell):
         self._last_scan_wall = received_wall
         wall_age_s = time.monotonic() - received_wall
         arrival = now_vehicle_s - wall_age_s * self.clock_rate.rate
-        if self.radar_clock is None:
-            self.radar_clock = RadarClock()
         tel = self.link.telemetry
         placed = self.radar_clock.place(scan.stamp_s, arrival, now_vehicle_s, self.vt_offset_s,
                                         unix_at_boot_s(tel.time_unix_usec, tel.system_time_boot_ms, tel.boot_s))
@@ -304,6 +300,7 @@ class MissionRunner(AuthorityShell):
             self.event(last, f"autopilot restarted (its clock went back to {tel.boot_s:.1f} s): the mission "
                              f"clock carries on from {last:.1f} s")
         self._note_vehicle_texts()
+        self._check_telemetry_rate()
         if self._flying and p_ok(self._pacing):
             self._watch_authority()
         if tel.boot_s is not None and tel.boot_s != self._last_pose_boot_s:
@@ -379,6 +376,24 @@ class MissionRunner(AuthorityShell):
             self._last_progress = vt
             self._progress_line(vt, boat, act)
         return None
+
+    def _check_telemetry_rate(self) -> None:
+        """Every 5 s: position arriving at under 80 % of the rate asked for (in vehicle Hz) is
+        asked for again. A router's other ground station asking for streams (REQUEST_DATA_STREAM)
+        resets the rates of the whole port (docs/companion-computer.md)."""
+        now, tel = self._now_wall, self.link.telemetry
+        if not self._flying or not p_ok(self._pacing) or now - self._rate_since[0] < TELEMETRY_RATE_CHECK_S:
+            return
+        since, count = self._rate_since
+        self._rate_since = (now, tel.positions)
+        rate_hz = (tel.positions - count) / ((now - since) * self.clock_rate.rate)
+        asked = self.link.cfg.telemetry_rate_hz
+        if rate_hz < 0.8 * asked and now - since < 2 * TELEMETRY_RATE_CHECK_S:
+            self.link.request_telemetry()
+            if not self._rate_warned:
+                self._rate_warned = True
+                self.event(self._now_t(), f"position arrives at {rate_hz:.1f} Hz, {asked:g} Hz asked for: asked again "
+                                          "(another ground station's stream requests? docs/companion-computer.md)")
 
     def _progress_line(self, vt: float, boat: BoatState, act: Actuation) -> None:
         d = act.decision

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 
-from runtime.authority import (AUX_SWITCH_HIGH_PWM, FAILSAFE_TEXT, HOLD, MANUAL, OVERRIDE_ENABLE_AUX_FUNCTION,
+from runtime.authority import (AUX_SWITCH_HIGH_PWM, FAILSAFE_TEXTS, HOLD, MANUAL, OVERRIDE_ENABLE_AUX_FUNCTION,
                                Authority, Cause, OverrideEcho, Resume, Yield, after_link_loss, mode_name)
 from runtime.decide import BoatState
 from runtime.link import LinkError
@@ -301,7 +301,7 @@ class AuthorityShell:
         def failsafe_said() -> bool:
             texts, self._texts_seen = link.new_statustexts(self._texts_seen)
             self.authority.note_texts(self._now_t(), texts)
-            return self.authority.said_since(since, FAILSAFE_TEXT)
+            return self.authority.said_since(since, FAILSAFE_TEXTS)
         if tel.mode == HOLD and not failsafe_said():
             link.wait_for(failsafe_said, LINK_BACK_EVIDENCE_S)
         armed = tel.armed or not self._armed_seen
@@ -311,9 +311,10 @@ class AuthorityShell:
             self.event(t, "vehicle still in MANUAL and armed: carrying on")
             return True
         if verdict is Resume.AFTER_FAILSAFE:
+            said = next((x for x in reversed(self.authority.recent_texts(self._now_t(), 60.0))
+                         if any(f.lower() in x.lower() for f in FAILSAFE_TEXTS)), "GCS Failsafe")
             self.event(t, f"the vehicle's GCS failsafe held it in HOLD while the link was lost (autopilot said "
-                          f"{FAILSAFE_TEXT!r}): taking MANUAL again and resuming (--no-resume-after-failsafe "
-                          "to wait instead)")
+                          f"{said!r}): taking MANUAL again and resuming (--no-resume-after-failsafe to wait instead)")
             link.set_mode(MANUAL, timeout_s=5.0)
             self.event(t, "MANUAL confirmed")
             self._heartbeat_seen_wall = tel.heartbeat_wall_s

@@ -242,7 +242,7 @@ def _runner_like(time_unix_usec=0, boot_ms=None, boot_s=None):
     """Just what MissionRunner._scan reads and writes."""
     events = []
     ns = types.SimpleNamespace(
-        radar=_Radar(), _last_scan_wall=None, clock_rate=types.SimpleNamespace(rate=1.0), radar_clock=None,
+        radar=_Radar(), _last_scan_wall=None, clock_rate=types.SimpleNamespace(rate=1.0), radar_clock=RadarClock(),
         link=types.SimpleNamespace(telemetry=types.SimpleNamespace(time_unix_usec=time_unix_usec,
                                                                    system_time_boot_ms=boot_ms, boot_s=boot_s)),
         vt_offset_s=0.0, scan_stamp_s=None, scan_used=None, scan_age_wall_ms=None,
