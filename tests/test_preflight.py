@@ -532,3 +532,25 @@ def test_usv_runtime_refuses_a_failed_check_unless_told_to_fly_anyway(mock, tmp_
                           timeout=120)
     assert "flying anyway (--fly-despite-failed-preflight)" in proc.stdout and "vehicle system 1 found" in proc.stdout
     assert proc.returncode == 3 and "no radar scan" in proc.stdout            # then the runner's own refusal
+
+
+def test_a_mavsdk_call_that_never_returns_does_not_hold_the_process():
+    """MAVSDK's asyncio plugins run their blocking calls in the loop's default executor; one that
+    never returns (get_all_params through a router that drops the answers) must be abandoned at
+    its timeout, and the process must still exit: a subprocess times the whole of it."""
+    import subprocess
+    import sys
+    import time
+    script = ("import asyncio, threading, time\n"
+              "from runtime.preflight.mavsdk_client import _run\n"
+              "async def stuck():\n"
+              "    loop = asyncio.get_running_loop()\n"
+              "    try:\n"
+              "        await asyncio.wait_for(loop.run_in_executor(None, threading.Event().wait), 0.5)\n"
+              "    except asyncio.TimeoutError:\n"
+              "        return 'timed out'\n"
+              "print(_run(stuck()))\n")
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0 and proc.stdout.strip() == "timed out", proc.stderr
+    assert time.monotonic() - t0 < 10

@@ -15,8 +15,10 @@ AVAILABLE_MODES (MAVLink direct: MAV_CMD_REQUEST_MESSAGE 435). Nothing is writte
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import json
 import re
+import threading
 import time
 
 from runtime.preflight.facts import ParamChange, VehicleFacts
@@ -35,6 +37,37 @@ MAV_CMD_REQUEST_MESSAGE, AVAILABLE_MODES_ID = 512, 435
 ARMING_TEXT = re.compile(r"^(PreArm|Arm): ")
 
 _SCHEMES = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpin": "tcpin"}
+
+
+class _DaemonThreads(concurrent.futures.ThreadPoolExecutor):
+    """The event loop's executor for MAVSDK's blocking calls (its asyncio plugins run each in
+    ``loop.run_in_executor(None, …)``): each call on a daemon thread of its own. A call that never
+    returns — ``get_all_params`` through a router that drops the answers — is abandoned at its
+    ``asyncio.wait_for`` timeout; the default executor would hold the process at the end of
+    ``asyncio.run`` (which joins its threads) and again at interpreter exit. A ThreadPoolExecutor
+    only because the loop takes no other kind; its pool is never used."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        future = concurrent.futures.Future()
+
+        def call():
+            if future.set_running_or_notify_cancel():
+                try:
+                    future.set_result(fn(*args, **kwargs))
+                except BaseException as e:   # handed to the awaiting coroutine, as an executor does
+                    future.set_exception(e)
+        threading.Thread(target=call, name="mavsdk-call", daemon=True).start()
+        return future
+
+    def shutdown(self, wait=True, *, cancel_futures=False):
+        """Nothing to join: a call still blocked is abandoned (its thread is a daemon)."""
+
+
+def _run(coroutine):
+    """``asyncio.run`` with :class:`_DaemonThreads` as the loop's default executor."""
+    with asyncio.Runner() as runner:
+        runner.get_loop().set_default_executor(_DaemonThreads())
+        return runner.run(coroutine)
 
 
 class ConnectionStringError(ValueError):
@@ -226,7 +259,7 @@ def gather_vehicle(url: str, connect_timeout_s: float = 10.0, wait_s: float = 30
     """The facts of the first autopilot on ``url`` (a MAVSDK URL, :func:`mavsdk_url`): found within
     ``connect_timeout_s``, then up to ``wait_s`` for its position and pre-arm checks. Raises
     :class:`ConnectionStringError` when MAVSDK cannot open ``url``."""
-    return asyncio.run(_gather(url, connect_timeout_s, wait_s))
+    return _run(_gather(url, connect_timeout_s, wait_s))
 
 
 async def _write(url: str, changes: list[ParamChange], int_names: frozenset[str], connect_timeout_s: float):
@@ -252,4 +285,4 @@ def write_params(url: str, changes: list[ParamChange], int_names: frozenset[str]
                  connect_timeout_s: float = 10.0) -> dict[str, str | None]:
     """Write ``changes`` with MAVSDK's Param plugin: {name: None, or MAVSDK's complaint}. The
     caller reads them back with a fresh :func:`gather_vehicle` (what the vehicle now holds)."""
-    return asyncio.run(_write(url, changes, int_names, connect_timeout_s))
+    return _run(_write(url, changes, int_names, connect_timeout_s))
