@@ -20,7 +20,9 @@ import pytest
 from runtime.authority import HOLD, MANUAL
 from runtime.embedded import free_port
 from runtime.radar_input import open_session
-from sitl_support import SecondGcs, assert_no_leftovers, fly_on_sitl, my_children, report, require_sitl
+import sitl_support
+from sitl_support import (SecondGcs, assert_no_leftovers, fly_on_sitl, my_children, report, require_mavproxy,
+                          require_sitl, start_router, stop_router)
 from test_sitl_missions import ONE_BUOY, VehicleClockCut, _assert_completed
 
 pytestmark = pytest.mark.sitl
@@ -93,13 +95,27 @@ def steering_ticks(records):
 
 
 @pytest.mark.timeout(420)
-def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, children_before):
+@pytest.mark.parametrize("via", ["serial2", "router"])
+def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, children_before, monkeypatch, via):
     """Another ground station selects HOLD half way round the orbit: the runtime stops steering
     within one tick, publishes its status while it waits, leaves alone the MANUAL the operator
-    then selects to drive by hand, and finishes the mission after the operator's 'resume'."""
-    p_gcs = free_port()
+    then selects to drive by hand, and finishes the mission after the operator's 'resume'. The
+    ground station on SITL's SERIAL2, or beside the runtime behind a real MAVProxy router
+    (docs/companion-computer.md; SITL at 2x there, as tests/test_sitl_router.py says why)."""
     zenoh = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
-    gcs = SecondGcs(p_gcs, streams={}, intervals=OBSERVER_RATES).start()
+    router = None
+    if via == "router":
+        require_mavproxy()
+        monkeypatch.setattr(sitl_support, "SITL_SPEEDUP", 2.0)
+        p_router_in = free_port()
+        router = start_router(f"udpin:127.0.0.1:{p_router_in}", 2, tmp_path, streamrate=-1)
+        # one port for both: the ground station's HEARTBEAT rate only; the runtime's 25 Hz position stamps it
+        gcs = SecondGcs(router.outputs[1], intervals={0: 10.0}).start()
+        link = (f"udpin:127.0.0.1:{router.outputs[0]}", {2: f"udpclient:127.0.0.1:{p_router_in}"})
+    else:
+        p_gcs = free_port()
+        gcs = SecondGcs(p_gcs, streams={}, intervals=OBSERVER_RATES).start()
+        link = (None, {2: f"udpclient:127.0.0.1:{p_gcs}"})
     follower = LogFollower(tmp_path / "runtime-log.jsonl")
     console = OperatorConsole(zenoh)
     state = {"stage": "flying", "at": None}
@@ -124,11 +140,11 @@ def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, 
     mission = tmp_path / "one.yaml"
     mission.write_text(ONE_BUOY)
     try:
-        run = fly_on_sitl(tmp_path, mission, link=(None, {2: f"udpclient:127.0.0.1:{p_gcs}"}), during=script,
-                          zenoh_endpoint=zenoh, wall_timeout_s=300)
+        run = fly_on_sitl(tmp_path, mission, link=link, during=script, zenoh_endpoint=zenoh, wall_timeout_s=300)
     finally:
         gcs.close()
         console.close()
+        stop_router(router)
     status = console.status
     assert state["stage"] == "resumed", (state, run.diagnosis())
     _assert_completed(run, ["B1"])
@@ -147,7 +163,7 @@ def test_operator_takes_over_mid_orbit_and_hands_back_on_sitl(tmp_path, capsys, 
     yielded_status = [s for s in status if s.get("outcome") == "yielded"]
     assert len(yielded_status) >= 20, f"{len(yielded_status)} status messages while yielded"
     last = f"{max(steered_after):.2f} s" if steered_after else "none after it"
-    xt = report(capsys, f"operator takeover: HOLD at t {t_hold:.1f} s, last steering tick {last}, yielded "
+    xt = report(capsys, f"operator takeover ({via}): HOLD at t {t_hold:.1f} s, last steering tick {last}, yielded "
                         f"{back['t'] - lost['t']:.1f} s (vehicle)", run)
     assert xt["rms_m"] is not None
     assert run.contacts() == [], run.closest()
