@@ -334,13 +334,15 @@ def test_no_vehicle_exits_3(tmp_path, capsys):
 
 # ============================================================================ the shell's clock, without sockets
 class FakeLink:
-    """Just what WorldSim.step reads: telemetry, the vehicle clock and the heartbeat age."""
+    """Just what WorldSim.step reads: telemetry, the vehicle clock and the heartbeat age (and asks:
+    the telemetry again, after a reboot)."""
 
     def __init__(self):
         from runtime.link import Telemetry
         self.telemetry = Telemetry()
         self.target_system = 1
         self.hb_age = 0.0
+        self.telemetry_requests = 0
 
     def poll(self):
         return 0
@@ -353,6 +355,9 @@ class FakeLink:
 
     def heartbeat_age_s(self):
         return self.hb_age
+
+    def request_telemetry(self):
+        self.telemetry_requests += 1
 
     def set(self, t, y=0.0, position=True):
         tel = self.telemetry
@@ -390,6 +395,7 @@ def test_shell_clock_grid_stale_poses_and_reboot():
     link.set(0.6)
     sim.step()
     assert any("went back" in w for w in warnings)
+    assert link.telemetry_requests == 1, "a restarted autopilot forgot the rates: asked again, once"
     assert [round(s.stamp_s, 6) for s in pub[-2:]] == [0.5, 0.6]
     assert sim.world.t_s > 51.0
     # heartbeat lost: nothing published
