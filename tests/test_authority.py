@@ -208,7 +208,7 @@ def steering_ticks(log):
 
 @pytest.mark.slow
 @pytest.mark.timeout(120)
-def test_a_second_ground_station_takes_over_and_the_operator_hands_back(tmp_path):
+def test_a_second_ground_station_takes_over_and_the_operator_hands_back(tmp_path, capsys):
     """Another GCS puts the boat in HOLD mid-mission: the runtime stops overriding within one tick,
     says so, publishes status while it waits, leaves the operator's MANUAL alone, and goes on
     only on the operator's 'resume'."""
@@ -243,6 +243,9 @@ def test_a_second_ground_station_takes_over_and_the_operator_hands_back(tmp_path
         assert len(steering) <= 1, (f"{len(steering)} overrides steered after the vehicle reported HOLD "
                                     f"(at most the one tick in flight)")
         assert released and (not steering or released[0] >= steering[-1]), "no release of the channels"
+        with capsys.disabled():
+            print(f"\n[mock] takeover: {len(steering)} steering override(s) after the HOLD heartbeat, channels "
+                  f"released {1e3 * (released[0] - t_mode):.0f} ms (wall, 2x) after it", flush=True)
         manual_again = [t for t, m in tlog_messages(tlog) if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
                         and m.custom_mode == MANUAL and t > t_mode]
         assert manual_again and not [t for t, m in tlog_messages(tlog) if m.get_type() == "RC_CHANNELS_OVERRIDE"
