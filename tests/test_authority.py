@@ -252,8 +252,11 @@ def test_a_second_ground_station_takes_over_and_the_operator_hands_back(tmp_path
                                      and t > manual_again[0] and m.chan3_raw not in (0, 65535)], \
             "the runtime took the sticks from an operator driving in MANUAL"
 
-        radar.commands.put(b'{"command": "resume"}')
-        assert wait_for(lambda: any(e.startswith("authority back") for e in events(log)), 10), events(log)
+        # the operator's console: usv-command sends 'resume' and waits for the status to show it took
+        done = subprocess.run([sys.executable, "-m", "runtime.command_cli", "resume", "--zenoh-connect",
+                               radar.endpoint, "--wait", "20"], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0 and "resume: done" in done.stdout, done.stdout + done.stderr
+        assert any(e.startswith("authority back") for e in events(log)), events(log)
         assert wait_for(lambda: len(steering_ticks(log)) >= ticks_at_loss + 5, 10), "no steering after resume"
     finally:
         stop(rt)
@@ -333,3 +336,28 @@ def test_on_takeover_exit_ends_with_its_code_and_leaves_the_vehicle_alone(tmp_pa
     later = [m.param2 for t, m in msgs if m.get_type() == "COMMAND_LONG" and m.command == MAV.MAV_CMD_DO_SET_MODE
              and t > t_rtl]
     assert later == [], f"the runtime asked for modes {later} after the vehicle was taken over"
+
+
+def test_usv_command_says_so_when_no_runtime_answers():
+    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    session = open_session(listen=[endpoint])       # a Zenoh network with no runtime on it
+    try:
+        t0 = time.monotonic()
+        proc = subprocess.run([sys.executable, "-m", "runtime.command_cli", "resume", "--zenoh-connect", endpoint,
+                               "--wait", "1.5"], capture_output=True, text=True, timeout=30)
+        assert proc.returncode == 1 and "no status from the runtime" in proc.stderr, proc.stderr
+        assert time.monotonic() - t0 < 10
+    finally:
+        session.close()
+    bad = subprocess.run([sys.executable, "-m", "runtime.command_cli", "resume", "--wait", "0"],
+                         capture_output=True, text=True, timeout=30)
+    assert bad.returncode == 2 and "--wait" in bad.stderr
+
+
+def test_usv_command_reads_the_status_as_the_runtime_writes_it():
+    from runtime.command_cli import took_effect
+    held = {"authority": {"held": True}}
+    yielded = {"authority": {"held": False, "cause": "mode changed"}, "outcome": "yielded"}
+    assert took_effect("resume", held) and not took_effect("resume", yielded)
+    assert took_effect("pause", yielded) and not took_effect("pause", held)
+    assert not took_effect("resume", {}) and not took_effect("pause", {})   # a status with no authority: unknown
