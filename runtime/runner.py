@@ -26,6 +26,7 @@ from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
 from runtime.link import ARDUROVER_MODES, LinkError, VehicleLink
 from runtime.logfile import EXIT_OUTPUT, LogFile
 from runtime.mission import MissionError
+from runtime.mission_eta import clock_text, remaining_path_m, remaining_time_s
 from runtime.policy import control_period_s
 from runtime.radar_input import to_jsonable
 from runtime.sdnotify import Notifier
@@ -34,6 +35,12 @@ from runtime.settings import EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, RunS
 from runtime.takeover import PROGRESS_EVERY_S, AuthorityShell
 from runtime.vehicle import steering_note, steering_summary
 
+PROGRESS_LEGEND = ("progress, every 10 s: [vehicle clock] · the module steering · the target (buoy n of N, θ: the "
+                   "angle flown round it) · the boat in the mission's frame (east, north) · the nearest radar return "
+                   "once the target buoy is masked (clear: none in range) · mission time flown, ~ time left (the "
+                   "plan's path at the boat's speed; detours not foreseen)")
+CRUISE_SPEED_GUESS_MPS = 2.0
+"""The speed the time-left estimate starts from (the policies' training speed), until the boat's own is known."""
 TELEMETRY_RATE_CHECK_S = 5.0
 MAX_POSE_EXTRAPOLATION_S = 0.5
 """A position or attitude message older than this at a tick gives no pose (a safety stop)."""
@@ -93,6 +100,7 @@ class MissionRunner(AuthorityShell):
         self._pacing = _Pacing()
         self._init_authority()   # who is in charge (runtime/takeover.py)
         self._rate_since, self._rate_warned = (time.monotonic(), 0), False
+        self._legend_due, self._speed_mps = True, CRUISE_SPEED_GUESS_MPS
         self.notifier = Notifier()   # systemd: READY, WATCHDOG every turn of the loop, STOPPING (runtime/sdnotify.py)
         self.link.on_wait = self.notifier.watchdog   # a bounded wait for the vehicle is not a stuck loop
         self.radar_clock = RadarClock()
@@ -372,6 +380,8 @@ class MissionRunner(AuthorityShell):
         if act.decision is not None:
             self.track.append((boat.x_m, boat.y_m, vt, act.module))
         self._publish(vt, boat, act, steer_pwm, thr_pwm)
+        if act.outcome is Outcome.RUNNING:   # the speed the estimate of the time left assumes
+            self._speed_mps += 0.05 * (math.hypot(boat.vx_mps, boat.vy_mps) - self._speed_mps)
         if act.decision is not None and not self.settings.quiet and vt - self._last_progress >= PROGRESS_EVERY_S:
             self._last_progress = vt
             self._progress_line(vt, boat, act)
@@ -396,11 +406,21 @@ class MissionRunner(AuthorityShell):
                                           "(another ground station's stream requests? docs/companion-computer.md)")
 
     def _progress_line(self, vt: float, boat: BoatState, act: Actuation) -> None:
-        d = act.decision
-        target = (f"buoy {self.plan.buoy_ids[d.buoy_index]} θ_total {math.degrees(d.theta_total_rad):+4.0f}°"
+        """One line every 10 s: the legend first; then module, target (buoy n of N and the angle
+        flown round it), position, nearest return, time flown and an estimate of what is left."""
+        d, plan = act.decision, self.plan
+        if self._legend_due:
+            self._legend_due = False
+            self.out(PROGRESS_LEGEND)
+        n = len(plan.buoy_ids)
+        target = (f"buoy {plan.buoy_ids[d.buoy_index]} ({d.buoy_index + 1} of {n}) θ {math.degrees(d.theta_total_rad):+4.0f}°"
                   if d.phase == "circle" else d.phase)
-        near = f"{d.min_range_m:4.1f} m" if math.isfinite(d.min_range_m) else "clear"
-        self.out(f"[{vt:7.1f} s] {act.module:6s} {target:28s} at ({boat.x_m:6.1f}, {boat.y_m:6.1f}) m  radar {near}")
+        near = f"{d.min_range_m:4.1f} m" if math.isfinite(d.min_range_m) else "clear "
+        left = remaining_time_s(remaining_path_m(plan, d.phase, d.buoy_index, d.theta_total_rad, (boat.x_m, boat.y_m)),
+                                self._speed_mps)
+        flown = vt - self._pacing.t_start if self._pacing.t_start is not None else 0.0
+        self.out(f"[{vt:7.1f} s] {act.module:6s} {target:30s} at ({boat.x_m:6.1f}, {boat.y_m:6.1f}) m  nearest {near}"
+                 f"  {clock_text(flown)} flown, ~{clock_text(left)} left")
 
     def _publish(self, vt, boat: BoatState | None, act: Actuation, steer_pwm, thr_pwm) -> None:
         d, blind = act.decision, act.module == "blind"
