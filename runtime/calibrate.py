@@ -40,6 +40,38 @@ MIN_SPEED_MPS = 0.3
 MIN_R_SQUARED = 0.8
 
 
+PROGRESS_EVERY_S = 2.0
+
+
+class ManoeuvreProgress:
+    """``on_sample`` of the manoeuvre: a line every :data:`PROGRESS_EVERY_S` of vehicle time —
+    the straight run's speed, then the zig-zag's heading off the base course and its switches."""
+
+    def __init__(self, out, settle_s: float, switches: int):
+        self.out, self.settle_s, self.switches = out, settle_s, switches
+        self.t0 = self.base = self.last = None
+        self.side, self.switched = 0.0, 0
+
+    def __call__(self, s) -> None:
+        self.t0 = s.t_s if self.t0 is None else self.t0
+        t = s.t_s - self.t0
+        if t >= self.settle_s and self.base is None:
+            self.base = s.heading_rad
+        side = math.copysign(1.0, s.steering) if s.steering else 0.0
+        if side and self.side and side != self.side:
+            self.switched += 1
+        self.side = side or self.side
+        if self.last is not None and s.t_s - self.last < PROGRESS_EVERY_S:
+            return
+        self.last = s.t_s
+        if self.base is None:
+            self.out(f"usv-calibrate: [{t:5.1f} s] straight run: {s.speed_mps:4.2f} m/s")
+            return
+        off = -math.degrees(cv.wrap_angle(s.heading_rad - self.base))   # + = to starboard of the base course
+        self.out(f"usv-calibrate: [{t:5.1f} s] zig-zag: {off:+5.1f}° off the base course, steering {s.steering:+.2f}, "
+                 f"{s.speed_mps:4.2f} m/s, switch {self.switched} of {self.switches}")
+
+
 class NoResponse(RuntimeError):
     """The boat did not do what a steerable boat does."""
 
@@ -123,7 +155,8 @@ def calibrate(args, link: VehicleLink, out=print) -> tuple[VehicleProfile, Nomot
     out(f"usv-calibrate: straight run {SETTLE_S:g} s at throttle {args.cruise_throttle:g}, then a "
         f"{args.switch_deg:g}°/{args.switch_deg:g}° zig-zag at steering {args.steering:g}, {args.switches} switches")
     samples = run_manoeuvre(link, zigzag(args.steering, math.radians(args.switch_deg), args.cruise_throttle,
-                                         args.switches, settle_s=SETTLE_S), origin, max_duration_s=args.max_time)
+                                         args.switches, settle_s=SETTLE_S), origin, max_duration_s=args.max_time,
+                            on_sample=ManoeuvreProgress(out, SETTLE_S, args.switches))
     measured = (f"usv-calibrate --link {args.link} --cruise-throttle {args.cruise_throttle:g} --steering "
                 f"{args.steering:g} --switch-deg {args.switch_deg:g} --switches {args.switches}, {date.today()}")
     return profile_from_samples(samples, args.cruise_throttle, name=args.name, measured=measured, dead_zone=dead_zone)

@@ -54,6 +54,11 @@ def test_the_profile_measured_on_each_hull_is_that_hull(tmp_path, hull, k_range,
     assert profile["cruise_throttle"] == 0.1
     assert 1.8 <= profile["cruise_speed_mps"] <= 2.2     # both presets make ≈ 2 m/s at 1550 µs (sqrt(0.2·49) = 3.1 on
     assert "usv-calibrate --link" in profile["measured"]  # ardurover before the dead zone: 1520 µs → 2.0 m/s)
+    # the manoeuvre shown as it goes: the straight run, then the zig-zag's switches counting up to 8
+    lines = result.stdout.splitlines()
+    assert any("straight run:" in ln for ln in lines), result.stdout
+    switches = [int(ln.split("switch ")[1].split(" of")[0]) for ln in lines if "zig-zag:" in ln]
+    assert switches and switches == sorted(switches) and 4 <= switches[-1] <= 8, switches
 
 
 def test_no_vehicle_is_exit_3_within_the_timeout(tmp_path):
