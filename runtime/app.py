@@ -88,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Zenoh key of the radar target tracks, JSON every tick (docs/interfaces.md)")
     ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
     ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
+    ap.add_argument("--tlog", type=Path, metavar="FILE.tlog",
+                    help="write every MAVLink packet of the vehicle link, sent and received, as a telemetry log "
+                         "(MAVProxy's format: mavlogdump.py, MAVExplorer, Mission Planner read it; appended to)")
     ap.add_argument("--record", type=Path, metavar="FILE.mcap",
                     help="record the mission as MCAP for Foxglove (docs/recording.md; the embedded simulator "
                          "always records, default mission.mcap in --out-dir)")
@@ -250,11 +253,12 @@ def check_serial_device(link: str) -> None:
 
 
 def checked_log(args) -> None:
-    if args.log is not None:
-        try:
-            check_log_path(args.log)
-        except LogFileError as e:
-            raise BadInput(f"--log: {e}; nothing sent to the vehicle") from None
+    for flag, path in (("--log", args.log), ("--tlog", args.tlog)):
+        if path is not None:
+            try:
+                check_log_path(path)
+            except LogFileError as e:
+                raise BadInput(f"{flag}: {e}; nothing sent to the vehicle") from None
 
 
 def main(argv=None) -> int:

@@ -29,3 +29,11 @@ class ClockRate:
             return 1.0
         (w0, v0), (w1, v1) = self.samples[0], self.samples[-1]
         return max((v1 - v0) / (w1 - w0), 1e-3)
+
+
+def utc_text(unix_s: float | None = None) -> str:
+    """UTC as ISO 8601 to the millisecond with a ``Z`` (``2026-12-24T04:30:12.345Z``): the stamp of
+    every log record beside its vehicle-clock ``t``; now when ``unix_s`` is None."""
+    from datetime import datetime, timezone
+    when = datetime.now(timezone.utc) if unix_s is None else datetime.fromtimestamp(unix_s, timezone.utc)
+    return when.isoformat(timespec="milliseconds")[:-6] + "Z"

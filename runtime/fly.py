@@ -30,7 +30,8 @@ def fly(settings: RunSettings, mission, policies, runner_box: dict | None = None
     link_cfg = LinkConfig(source_system=st.source_system, target_system=st.target_system,
                           steering_channel=st.steering_channel, throttle_channel=st.throttle_channel,
                           cruise_throttle=st.cruise_throttle,
-                          telemetry_rate_hz=max(25.0, 5.0 / control_period_s(policies)), signing_key=signing_key)
+                          telemetry_rate_hz=max(25.0, 5.0 / control_period_s(policies)), signing_key=signing_key,
+                          tlog=st.tlog)
     if st.pwm is not None:
         link_cfg.steering_pwm_us = link_cfg.throttle_pwm_us = st.pwm
     with contextlib.ExitStack() as closing:   # closed last in, first out

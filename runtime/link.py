@@ -24,11 +24,13 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from pymavlink import mavutil
 
 from runtime import conventions as cv
 from runtime.signing import enable_signing, note_vehicle_time
+from runtime.tlog import TelemetryLog
 
 MAV = mavutil.mavlink
 ARDUROVER_MODES = {"MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "FOLLOW": 6, "SIMPLE": 7,
@@ -84,6 +86,8 @@ class LinkConfig:
     """The vehicle's HEARTBEAT rate asked for (the one message that carries its mode)."""
     heartbeat_period_s: float = 1.0
     signing_key: bytes | None = None
+    tlog: Path | None = None
+    """Write every packet of this link to a telemetry log (:mod:`runtime.tlog`)."""
 
 
 @dataclass
@@ -200,6 +204,7 @@ class VehicleLink:
         self.conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
         if self.cfg.signing_key is not None:  # MAVLink 2, sign all, refuse unsigned (runtime/signing.py)
             enable_signing(self.conn, self.cfg.signing_key)
+        self.tlog = TelemetryLog.of(self.conn, self.cfg.tlog)
         self.target_system = self.cfg.target_system
         self.target_component = 1
         self.telemetry = Telemetry()
@@ -219,6 +224,8 @@ class VehicleLink:
                 continue
             if msg is None:
                 return taken
+            if self.tlog is not None:
+                self.tlog.write(msg.get_msgbuf())
             taken += self._handle(msg)
 
     def _handle(self, msg) -> int:
@@ -483,6 +490,8 @@ class VehicleLink:
         return f"; autopilot says: {texts[-1]!r}" if texts else ""
 
     def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
         try:
             self.conn.close()
         except Exception:

@@ -20,7 +20,7 @@ import numpy as np
 
 from runtime import conventions as cv
 from runtime.authority import mode_name
-from runtime.clock import ClockRate
+from runtime.clock import ClockRate, utc_text
 from runtime.control import Actuation, ControlConfig, ControlStep, Outcome
 from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
 from runtime.link import ARDUROVER_MODES, LinkError, VehicleLink
@@ -101,6 +101,8 @@ class MissionRunner(AuthorityShell):
         self._init_authority()   # who is in charge (runtime/takeover.py)
         self._rate_since, self._rate_warned = (time.monotonic(), 0), False
         self._legend_due, self._speed_mps = True, CRUISE_SPEED_GUESS_MPS
+        self.origin: tuple[float, float] | None = None
+        """(lat, lon) of the local frame's origin, once the mission is placed."""
         self.notifier = Notifier()   # systemd: READY, WATCHDOG every turn of the loop, STOPPING (runtime/sdnotify.py)
         self.link.on_wait = self.notifier.watchdog   # a bounded wait for the vehicle is not a stuck loop
         self.radar_clock = RadarClock()
@@ -108,6 +110,8 @@ class MissionRunner(AuthorityShell):
 
     # ------------------------------------------------------------ helpers
     def log(self, record: dict, act: Actuation | None = None) -> None:
+        """One record to the recording and the JSON-lines log, stamped with UTC (ISO 8601, ms)."""
+        record = {**record, "utc": utc_text()}
         if getattr(self.log_file, "error", None) is not None and "exit_code" in record:   # the log failed: say so
             record = dict(record, exit_code=EXIT_OUTPUT, log_error=str(self.log_file.error))
         if self.recorder is not None:   # never blocks: a queue and a writer thread (runtime/recording)
@@ -126,6 +130,13 @@ class MissionRunner(AuthorityShell):
         if not self.settings.quiet:
             stamp = f"{t:7.1f} s" if t is not None else "   --   "
             self.out(f"[{stamp}] {text}")
+
+    def geodetic(self, x: float | None, y: float | None) -> tuple[float | None, float | None]:
+        """(lat, lon) in degrees of a point of the mission's local frame; (None, None) without one."""
+        if x is None or y is None or self.origin is None:
+            return None, None
+        lat, lon = cv.enu_to_geodetic(x, y, *self.origin)
+        return float(lat), float(lon)
 
     def mission_time_s(self) -> float | None:
         """The mission clock now: the vehicle clock, carried on across autopilot restarts."""
@@ -208,6 +219,7 @@ class MissionRunner(AuthorityShell):
             link.arm(st.arm_timeout_s)
             self.event(link.telemetry.boot_s, "armed")
         self._begin_authority()
+        self.origin = origin
         return origin
 
     def _place_mission(self) -> tuple[float, float]:
@@ -425,7 +437,8 @@ class MissionRunner(AuthorityShell):
     def _publish(self, vt, boat: BoatState | None, act: Actuation, steer_pwm, thr_pwm) -> None:
         d, blind = act.decision, act.module == "blind"
         x, y, heading = (None, None, None) if boat is None else (boat.x_m, boat.y_m, boat.heading_rad)
-        record = {"t": vt, "x": x, "y": y, "heading": heading,
+        lat, lon = self.geodetic(x, y)
+        record = {"t": vt, "x": x, "y": y, "lat": lat, "lon": lon, "heading": heading,
                   "phase": d.phase if d else None, "module": act.module, "outcome": act.outcome.value,
                   "stop_reason": act.stop_reason,
                   "buoy_index": d.buoy_index if d else None,

@@ -34,6 +34,8 @@ class RunSettings:
     """Where the operator's ``resume`` and ``pause`` commands arrive (docs/runtime.md, "Who is in charge")."""
     tracks_key: str = "usv/radar/tracks"
     log: Path | None = None
+    tlog: Path | None = None
+    """A telemetry log of every MAVLink packet of the link (:mod:`runtime.tlog`)."""
     source_system: int = 255
     target_system: int | None = None
     steering_channel: int = 1
@@ -85,7 +87,7 @@ class RunSettings:
             mission_path=Path(args.mission), link=args.link, arm=args.arm,
             zenoh_connect=tuple(args.zenoh_connect), zenoh_listen=tuple(args.zenoh_listen),
             zenoh_config=args.zenoh_config, radar_key=args.radar_key, status_key=args.status_key,
-            tracks_key=args.tracks_key, command_key=args.command_key, log=args.log,
+            tracks_key=args.tracks_key, command_key=args.command_key, log=args.log, tlog=getattr(args, "tlog", None),
             source_system=args.source_system, target_system=args.target_system,
             steering_channel=args.steering_channel, throttle_channel=args.throttle_channel, pwm=pwm,
             cruise_throttle=pick(args.cruise_throttle, vehicle and vehicle.cruise_throttle, LinkConfig.cruise_throttle),

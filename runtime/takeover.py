@@ -267,7 +267,9 @@ class AuthorityShell:
     def _publish_yielded(self, t: float, boat: BoatState | None) -> None:
         """The status of a runtime that is not steering: where the boat is and who has it."""
         tel = self.link.telemetry
-        record = {"t": t, "x": None if boat is None else boat.x_m, "y": None if boat is None else boat.y_m,
+        x, y = (None, None) if boat is None else (boat.x_m, boat.y_m)
+        lat, lon = self.geodetic(x, y)
+        record = {"t": t, "x": x, "y": y, "lat": lat, "lon": lon,
                   "heading": None if boat is None else boat.heading_rad, "phase": None, "module": "yielded",
                   "outcome": "yielded", "stop_reason": None, "buoy_index": None, "theta_total": None,
                   "rudder": None, "keep_out": None, "steering_pwm": None, "throttle_pwm": None, "obstacle": None,

@@ -1,7 +1,9 @@
 """The preflight before ``usv-runtime`` takes the helm: the same checks as ``usv-preflight``, run
 before the runtime opens its own link (MAVSDK then lets go of the connection). Warnings (and
 unknowns, as warnings) are printed; a failed check refuses the start, naming it, unless the run
-was told ``--fly-despite-failed-preflight``."""
+was told ``--fly-despite-failed-preflight``. No vehicle answering on the link (or a refused TCP
+connection) refuses the start in any case, at the end of ``--connect-timeout``: there is no boat
+to fly. A fix that is ``usv-preflight --fix``'s is named with that command."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import dataclasses
 import json
 import time
 
+from runtime.clock import utc_text
 from runtime.link import LinkConfig
 from runtime.policy import default_models_dir
 from runtime.preflight.facts import CAUTIONS, FAIL, UNKNOWN, Expectations
@@ -35,6 +38,12 @@ def expectations(settings, signed: bool = False) -> Expectations:
                         vehicle_checks_skipped=skipped)
 
 
+def runtime_fix(fix: str, link: str) -> str:
+    """A check's fix as ``usv-runtime`` says it: the ``--fix`` of a parameter is
+    ``usv-preflight``'s flag, so it is named with that command and this run's link."""
+    return fix.replace("(--fix)", f"(usv-preflight --link {link} --fix)")
+
+
 def preflight_gate(settings, policies, radar, signed: bool = False, log_file=None, out=print) -> int | None:
     """Run the checks; None to go on, :data:`runtime.settings.EXIT_VEHICLE` when a check failed and
     the run was not told to fly anyway. ``radar``: the run's
@@ -51,14 +60,17 @@ def preflight_gate(settings, policies, radar, signed: bool = False, log_file=Non
         if c.level in (*CAUTIONS, FAIL):
             said = {UNKNOWN: "warning (unknown)", FAIL: "FAILED"}.get(c.level, "warning")
             out(f"preflight {said}: {c.id}: {c.reason}"
-                + (f" (fix: {c.fix})" if c.fix else ""))
+                + (f" (fix: {runtime_fix(c.fix, settings.link)})" if c.fix else ""))
     out(f"preflight: {summary(pre.checks, not failed)} ({wall_s:.1f} s)")
     if log_file is not None:
-        log_file.write(json.dumps({"t": None, "preflight": {"checks": [dataclasses.asdict(c) for c in pre.checks],
+        log_file.write(json.dumps({"t": None, "utc": utc_text(), "preflight": {"checks": [dataclasses.asdict(c) for c in pre.checks],
                                                             "wall_s": wall_s}}) + "\n")
         log_file.flush()
     if not failed:
         return None
+    if pre.vehicle is not None and not pre.vehicle.found:   # nothing to fly, even when told to fly anyway
+        out(f"preflight failed (vehicle.found): refusing to start: no vehicle on --link {settings.link}")
+        return EXIT_VEHICLE
     names = ", ".join(c.id for c in failed)
     if settings.fly_despite_failed_preflight:
         out(f"preflight failed ({names}): flying anyway (--fly-despite-failed-preflight)")
