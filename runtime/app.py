@@ -133,6 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "Default: leave it, and warn above 1 s")
     add_timeout_flags(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--dry-run", type=float, nargs="?", const=60.0, metavar="S",
+                    help="at the dock: the whole start-up and S seconds (default 60) of the mission's decisions on "
+                         "the live position and radar, logged, with nothing that moves the boat: no MANUAL, no "
+                         "arming, no RC override; exit 0 when every part answered")
     ap.add_argument("--fly-despite-failed-preflight", action="store_true",
                     help="fly even when a preflight check fails (the same checks as usv-preflight, run before "
                          "arming; docs/preflight.md): a boat without position, overrides it ignores, no radar …")
@@ -289,6 +293,9 @@ def _main(args) -> int:
                            "vehicle link put usv-fault-proxy between the autopilot and the runtime")
         checked_log(args)
         resume = checked_resume(args)
+        if args.dry_run is not None and (args.arm or not 0 < args.dry_run < float("inf")):
+            raise BadInput("--dry-run moves nothing: give it seconds > 0 and no --arm" if args.arm else
+                           f"--dry-run: seconds > 0, got {args.dry_run:g}")
         if args.orbit_trim is not None and not 0.0 <= args.orbit_trim < float("inf"):
             raise BadInput(f"--orbit-trim: a time constant in seconds ≥ 0 (0: no trim), got {args.orbit_trim:g}")
         if args.link is not None:

@@ -66,7 +66,7 @@ def _run_to_the_end(runner: MissionRunner) -> int:
     try:
         with signals_raise_interrupted():
             code = runner.run()
-            if code == EXIT_OK:
+            if code == EXIT_OK and "mission_time_s" in runner.summary:   # not a dry run's end
                 runner.event(runner.mission_time_s(), f"mission complete in {runner.summary['mission_time_s']:.1f} s")
     except LinkError as e:
         refused = refused_count(link.conn)

@@ -343,10 +343,13 @@ class VehicleLink:
             self.conn.mav.request_data_stream_send(self.target_system, self.target_component, stream, rate, 1)
         self.command_long(MAV.MAV_CMD_REQUEST_MESSAGE, MAV.MAVLINK_MSG_ID_HOME_POSITION)
 
-    def send_rc(self, steering: float, throttle: float) -> tuple[int, int]:
-        """Steering and throttle in [-1, 1] (ArduRover signs) as RC override PWM; returns the PWM sent."""
+    def send_rc(self, steering: float, throttle: float, send: bool = True) -> tuple[int, int]:
+        """Steering and throttle in [-1, 1] (ArduRover signs) as RC override PWM; returns the PWM
+        (sent unless ``send`` is False: a dry run)."""
         steer_pwm = cv.normalised_to_pwm(steering, *self.cfg.steering_pwm_us)
         thr_pwm = cv.normalised_to_pwm(throttle, *self.cfg.throttle_pwm_us)
+        if not send:
+            return steer_pwm, thr_pwm
         channels = [UINT16_IGNORE] * 8
         channels[self.cfg.steering_channel - 1] = steer_pwm
         channels[self.cfg.throttle_channel - 1] = thr_pwm

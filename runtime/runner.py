@@ -210,9 +210,14 @@ class MissionRunner(AuthorityShell):
             self.step.identifier.dead_zone = dead_zone
             self.event(link.telemetry.boot_s, f"steering dead zone {100 * dead_zone:.0f} % (RC{st.steering_channel}_DZ): "
                                               "the identification allows for it")
-        if st.override_timeout_s is not None:
+        if st.override_timeout_s is not None and st.dry_run_s is None:
             self.event(link.telemetry.boot_s, link.set_override_timeout(st.override_timeout_s))
         self.event(link.telemetry.boot_s, link.check_override_timeout())
+        if st.dry_run_s is not None:   # checks everything, moves nothing
+            self.event(link.telemetry.boot_s, f"dry run: the vehicle stays in {mode_name(link.telemetry.mode)}, "
+                                              f"nothing armed, no RC override sent; {st.dry_run_s:g} s of decisions logged")
+            self.origin = origin
+            return origin
         link.set_mode(ARDUROVER_MODES["MANUAL"])
         self.event(link.telemetry.boot_s, "MANUAL confirmed")
         if st.arm:
@@ -367,6 +372,11 @@ class MissionRunner(AuthorityShell):
         published; an exit code when the mission ends."""
         p, link = self._pacing, self.link
         p.t_start = vt if p.t_start is None else p.t_start
+        if self.settings.dry_run_s is not None and vt - p.t_start >= self.settings.dry_run_s:
+            self.summary = {"dry_run_s": vt - p.t_start, "faults": self.faults}
+            self.event(vt, f"dry run complete: {vt - p.t_start:.0f} s of decisions on live position and radar, "
+                           f"{len(self.faults)} faults; nothing was sent to the vehicle but heartbeats and requests")
+            return EXIT_OK
         if vt - p.t_start > self.settings.max_mission_time_s:
             self.event(vt, f"mission not complete after {self.settings.max_mission_time_s:.0f} s: giving up")
             return EXIT_MISSION_TIMEOUT
@@ -387,7 +397,7 @@ class MissionRunner(AuthorityShell):
                             "steering": steering_summary(self.step.cfg, self.step.identified)}
             return EXIT_OK
         steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
-                                          act.throttle * link.cfg.cruise_throttle)
+                                          act.throttle * link.cfg.cruise_throttle, send=self.settings.dry_run_s is None)
         self.override_echo.sent(time.monotonic(), steer_pwm, thr_pwm)
         if act.decision is not None:
             self.track.append((boat.x_m, boat.y_m, vt, act.module))
@@ -450,7 +460,7 @@ class MissionRunner(AuthorityShell):
                   "scan_age_ms": self.scan_age_wall_ms, "scan_stamp": None if blind else self.scan_stamp_s,
                   "progress": self.step.decide.progress_state(),
                   "tracks": [t.as_dict() for t in d.tracks] if d else [],
-                  "avoid_track": d.avoid_track if d else None,
+                  "avoid_track": d.avoid_track if d else None, "dry_run": self.settings.dry_run_s is not None,
                   "authority": self._authority_status(),
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}
@@ -465,8 +475,9 @@ class MissionRunner(AuthorityShell):
         """Release the overrides and ask for HOLD (best effort, bounded); a vehicle someone else
         has taken over is left as they have it."""
         self.notifier.stopping()
-        if self.link.target_system is None:
-            self.event(self.mission_time_s(), "no vehicle was found: nothing to release")
+        if self.link.target_system is None or self.settings.dry_run_s is not None:
+            self.event(self.mission_time_s(), "no vehicle was found: nothing to release" if self.link.target_system
+                       is None else "dry run: nothing to release, the vehicle left as it was")
             return
         if not self.authority.held:
             self.event(self.mission_time_s(), f"the vehicle is left as it is (mode "

@@ -59,6 +59,8 @@ class RunSettings:
     link_lost_timeout_s: float = 60.0
     max_mission_time_s: float = 1800.0
     quiet: bool = False
+    dry_run_s: float | None = None
+    """Check everything and move nothing for this many seconds: no MANUAL, no arming, no override."""
     resume_after_failsafe: bool = True
     """After a GCS-failsafe HOLD during a link loss the runtime saw, take MANUAL again and go on."""
     on_takeover: str = "wait"
@@ -99,5 +101,5 @@ class RunSettings:
             connect_timeout_s=args.connect_timeout, position_timeout_s=args.position_timeout,
             arm_timeout_s=args.arm_timeout, link_lost_timeout_s=args.link_lost_timeout,
             max_mission_time_s=args.max_mission_time, quiet=args.quiet,
-            resume_after_failsafe=not args.no_resume_after_failsafe, on_takeover=args.on_takeover,
+            resume_after_failsafe=not args.no_resume_after_failsafe, dry_run_s=getattr(args, "dry_run", None), on_takeover=args.on_takeover,
             fly_despite_failed_preflight=args.fly_despite_failed_preflight, models_dir=args.models)
