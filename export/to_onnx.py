@@ -50,36 +50,45 @@ if __package__ in (None, ""):  # run as ``python export/to_onnx.py`` from anywhe
     sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-import onnx  # noqa: E402
 import onnxruntime as ort  # noqa: E402
-import torch  # noqa: E402
-from torch import nn  # noqa: E402
 
-from export.manifest import MANIFEST_NAME, write_manifest  # noqa: E402,F401  (re-exported)
-from export.metadata import (DEFAULT_OPSET, EXPORTER, FORMAT_VERSION, config_not_in_command,  # noqa: E402,F401
-                             git_commit, manifest_record, policy_metadata, training_command)
-from export.parity import (MODULES, OBSERVATION_NAMES, input_names, ort_rudder, ort_session,  # noqa: E402,F401
-                           sample_inputs, torch_rudder)
 from runtime.observations import MOTION_NAMES  # noqa: E402
-from training import networks as N  # noqa: E402
-from training.ppo import PPOConfig, RunningMeanStd, load_policy, save_checkpoint  # noqa: E402
+from runtime.policy import MODULES as POLICY_MODULES  # noqa: E402
+from training import extra  # noqa: E402
+
+try:   # the training extra: without it --help works and main() names the extra to install
+    import onnx  # noqa: F401
+    import torch
+    from torch import nn
+
+    from export.manifest import MANIFEST_NAME, write_manifest  # noqa: F401  (re-exported)
+    from export.metadata import (DEFAULT_OPSET, EXPORTER, FORMAT_VERSION, config_not_in_command,  # noqa: F401
+                                 git_commit, manifest_record, policy_metadata, training_command)
+    from export.parity import (MODULES, OBSERVATION_NAMES, input_names, ort_rudder, ort_session,  # noqa: F401
+                               sample_inputs, torch_rudder)
+    from training import networks as N
+    from training.ppo import PPOConfig, RunningMeanStd, load_policy, save_checkpoint
+
+    class DeterministicActor(nn.Module):
+        """Only the actor's deterministic rudder: what the ONNX graph computes (no critic, no sampling)."""
+
+        def __init__(self, model: nn.Module):
+            super().__init__()
+            self.model = model
+
+        def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+            return self.model.deterministic_rudder(*inputs)
+except ModuleNotFoundError as _e:
+    extra.tolerate(_e)
 
 PARITY_TOL_RAD = 1e-5
+OPSET_DEFAULT = 17
+"""``--opset``'s default: :data:`export.metadata.DEFAULT_OPSET` (the tests check they agree),
+here so that ``--help`` needs no onnx."""
 
 
 class ExportError(Exception):
     """A checkpoint that cannot be exported (missing, wrong task) or an export that fails its check."""
-
-
-class DeterministicActor(nn.Module):
-    """Only the actor's deterministic rudder: what the ONNX graph computes (no critic, no sampling)."""
-
-    def __init__(self, model: nn.Module):
-        super().__init__()
-        self.model = model
-
-    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.model.deterministic_rudder(*inputs)
 
 
 def dummy_inputs(module: str, image_size_px: int | None = None) -> tuple[torch.Tensor, ...]:
@@ -154,7 +163,7 @@ def check_parity(model: nn.Module, cfg: PPOConfig, path: Path, name: Path, sampl
     return check
 
 
-def export_policy(checkpoint_path, onnx_path, *, opset: int = DEFAULT_OPSET, module: str | None = None,
+def export_policy(checkpoint_path, onnx_path, *, opset: int = OPSET_DEFAULT, module: str | None = None,
                   parity_samples: int = 1000, seed: int = 0) -> dict:
     """Export one checkpoint's actor to ``onnx_path``; returns its manifest record.
 
@@ -212,17 +221,19 @@ def fresh_checkpoint(path, task: str, *, seed: int = 0, image_size_px: int = 64,
 
 # ============================================================================== CLI
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="to_onnx.py", description="Export the goal, circle and avoidance policies "
-                                 "to ONNX with checked metadata, and write manifest.json.")
+    ap = argparse.ArgumentParser(prog="usv-export", description="Export the goal, circle and avoidance policies "
+                                 "to ONNX with checked metadata, and write manifest.json.", epilog=extra.HELP)
     ap.add_argument("--checkpoints", type=Path, default=Path("models/checkpoints"),
                     help="folder with <module>/checkpoint.pt (default models/checkpoints)")
     ap.add_argument("--out", type=Path, default=Path("models"), help="output folder (default models)")
-    ap.add_argument("--modules", default=",".join(MODULES), help="comma-separated subset (default goal,circle,avoid)")
+    ap.add_argument("--modules", default=",".join(POLICY_MODULES),
+                    help="comma-separated subset (default goal,circle,avoid)")
     ap.add_argument("--eval-json", type=Path, help="usv-eval --json results whose figures go into the manifest")
-    ap.add_argument("--opset", type=int, default=DEFAULT_OPSET, help=f"ONNX opset (default {DEFAULT_OPSET})")
+    ap.add_argument("--opset", type=int, default=OPSET_DEFAULT, help=f"ONNX opset (default {OPSET_DEFAULT})")
     ap.add_argument("--parity-samples", type=int, default=1000,
                     help="random observations on which onnxruntime must match torch (default 1000; 0 skips)")
     args = ap.parse_args(argv)
+    extra.require("usv-export")
 
     modules = [m.strip() for m in args.modules.split(",") if m.strip()]
     unknown = [m for m in modules if m not in MODULES]

@@ -554,3 +554,94 @@ def test_a_mavsdk_call_that_never_returns_does_not_hold_the_process():
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
     assert proc.returncode == 0 and proc.stdout.strip() == "timed out", proc.stderr
     assert time.monotonic() - t0 < 10
+
+
+# ============================================================ a dead or refused link
+def _closed_tcp_port() -> int:
+    """A loopback TCP port nothing listens on (bound, then closed: a connect is refused)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_a_refused_tcp_connection_is_named_as_such():
+    from runtime.preflight.mavsdk_client import tcp_refusal
+    port = _closed_tcp_port()
+    assert tcp_refusal(f"tcpout://127.0.0.1:{port}") == "connection refused"
+    listening = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listening.bind(("127.0.0.1", 0))
+    listening.listen(1)
+    try:   # something listens: the link opens, so it is not the link that failed
+        assert tcp_refusal(f"tcpout://127.0.0.1:{listening.getsockname()[1]}") == ""
+    finally:
+        listening.close()
+    assert tcp_refusal("udpin://127.0.0.1:14550") == ""
+    refused = K.check_found(boat(found=False, refused="connection refused", waited_s=3.0))
+    assert refused.level == FAIL and refused.reason.startswith("connection refused on tcpout://127.0.0.1:5770")
+    assert "no autopilot answered" not in refused.reason
+    silent = K.check_found(boat(found=False, waited_s=3.0))
+    assert silent.reason == "no autopilot answered on tcpout://127.0.0.1:5770 within 3 s (--connect-timeout)"
+
+
+class SilentRadar:
+    """A RadarSubscriber's surface on which no scan ever arrives."""
+
+    key = "usv/radar/scan"
+
+    def latest(self):
+        return None
+
+    def stats(self):
+        return {"received": 0, "malformed": 0, "duplicates": 0, "out_of_order": 0, "clock_resets": 0,
+                "last_error": None, "stamp_s": None}
+
+
+def test_no_vehicle_stops_the_radar_wait_at_once():
+    """MAVSDK on a UDP port nobody sends to: the gather ends at the connect timeout, not at the
+    radar's 30 s, and the radar is not judged."""
+    from runtime.preflight.run import Waits, gather
+    t0 = time.monotonic()
+    vehicle, radar = gather(f"udpin://127.0.0.1:{free_port()}", SilentRadar(),
+                            Waits(connect_s=1.0, ready_s=30.0, radar_s=30.0, radar_window_s=2.0))
+    took = time.monotonic() - t0
+    assert not vehicle.found and radar is None
+    assert 0.9 <= took < 5.0, took
+
+
+def _runtime(*args, timeout=90):
+    """usv-runtime on examples/buoys.yaml: (exit code, stdout + stderr, wall seconds)."""
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", "examples/buoys.yaml",
+                           "--zenoh-listen", f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}", *args],
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+    return proc.returncode, proc.stdout + proc.stderr, time.monotonic() - t0
+
+
+@pytest.mark.parametrize("fly_anyway", [False, True])
+def test_usv_runtime_on_a_dead_or_refused_link_fails_within_the_connect_timeout(fly_anyway):
+    """The radar's own 30 s (the default --radar-timeout) is not waited; the verdict names the
+    cause and offers no --fly-despite-failed-preflight: there is no boat to fly."""
+    extra = ["--fly-despite-failed-preflight"] if fly_anyway else []
+    port = _closed_tcp_port()
+    code, out, wall = _runtime("--link", f"tcp:127.0.0.1:{port}", "--connect-timeout", "2", *extra)
+    assert code == 3 and wall < 20, (wall, out)
+    assert f"connection refused on tcpout://127.0.0.1:{port}" in out and "no autopilot answered" not in out, out
+    assert f"refusing to start: no vehicle on --link tcp:127.0.0.1:{port}" in out
+    assert "radar" not in out and "--fly-despite-failed-preflight" not in out and "flying anyway" not in out
+    udp = free_port()
+    code, out, wall = _runtime("--link", f"udpin:127.0.0.1:{udp}", "--connect-timeout", "2", *extra)
+    assert code == 3 and wall < 20, (wall, out)
+    assert f"no autopilot answered on udpin://127.0.0.1:{udp} within 2 s (--connect-timeout)" in out, out
+    assert "radar" not in out and "--fly-despite-failed-preflight" not in out and "flying anyway" not in out
+
+
+def test_usv_runtime_names_usv_preflight_for_a_parameter_fix(mock):
+    """usv-runtime has no --fix: the fix of a parameter names usv-preflight's, with this link."""
+    link = mock()
+    code, out, _wall = _runtime("--link", link, "--radar-timeout", "1")
+    assert code == 3, out                                                     # the radar fails: no world
+    assert f"(fix: set RC_OVERRIDE_TIME 1 (usv-preflight --link {link} --fix))" in out, out
+    assert "(fix: set FS_GCS_ENABLE 1 and FS_ACTION 2 (HOLD) (usv-preflight --link" in out
+    assert " (--fix)" not in out

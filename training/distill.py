@@ -53,23 +53,29 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
 import numpy as np
-import torch
-from torch.distributions import Beta, kl_divergence
-from tqdm import tqdm
 
 from runtime.policy import file_sha256
 from sitl.vessel import VesselRandomisation
 from training import avoid_env as A
-from training import networks as N
+from training import extra
 from training import select_snapshot as S
 from training.defaults import RUNS_DIR
-from training.evaluate import avoid as EA
-from training.ppo import PPOConfig, RunningMeanStd, load_policy, save_checkpoint
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+try:   # the training extra: without it --help works and main() names the extra to install
+    import matplotlib
+    import torch
+    from torch.distributions import Beta, kl_divergence
+    from tqdm import tqdm
+
+    from training import networks as N
+    from training.evaluate import avoid as EA
+    from training.ppo import PPOConfig, RunningMeanStd, load_policy, save_checkpoint
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: E402
+except ModuleNotFoundError as _e:
+    extra.tolerate(_e)
 
 DEFAULT_OUT = RUNS_DIR / "avoid_distill"
 DEFAULT_TEACHER = RUNS_DIR / "avoid" / "checkpoint.pt"
@@ -396,7 +402,7 @@ def distill(cfg: DistillConfig, out: Path, progress: bool = True, log=print) -> 
 
 def build_parser() -> argparse.ArgumentParser:
     d = DistillConfig()
-    ap = argparse.ArgumentParser(prog="usv-distill", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="usv-distill", description=__doc__.split("\n\n")[0], epilog=extra.HELP)
     ap.add_argument("--teacher", type=Path, default=DEFAULT_TEACHER,
                     help=f"PPO avoidance checkpoint (usv-train avoid; not a distilled one; default {DEFAULT_TEACHER})")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
@@ -429,6 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    extra.require("usv-distill")
     if not Path(args.teacher).is_file():
         print(f"usv-distill: teacher checkpoint {args.teacher} does not exist (train one with usv-train avoid, "
               "or name it with --teacher)", file=sys.stderr)

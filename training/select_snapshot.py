@@ -24,17 +24,23 @@ import sys
 import types
 from pathlib import Path
 
-import matplotlib
 import numpy as np
-import torch
 
 from runtime.policy import file_sha256
-from training import evaluate as E
-from training.evaluate import avoid as EA
+from training import extra
 from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, parse_orbit_rudder_limit
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+try:   # the training extra: without it --help works and main() names the extra to install
+    import matplotlib
+    import torch
+
+    from training import evaluate as E
+    from training.evaluate import avoid as EA
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: E402
+except ModuleNotFoundError as _e:
+    extra.tolerate(_e)
 
 CSV_FIELDS = ("checkpoint", "size_bytes", "mtime_ns", "global_step", "seed", "episodes", "orbit_rudder_limit",
               "successes", "collisions")
@@ -215,7 +221,7 @@ def plot_rows(task: str, rows: list[dict], path: Path) -> Path:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="usv-select", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=extra.HELP)
     ap.add_argument("checkpoints", nargs="+", type=Path, help="checkpoint files or run folders")
     ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101], help="validation seeds (default 100 101)")
     ap.add_argument("--episodes", type=int, default=1000, help="episodes per seed (default 1000)")
@@ -232,6 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     args.seeds = list(dict.fromkeys(args.seeds))
     if args.episodes < 1:
         ap.error(f"--episodes must be positive, got {args.episodes}")
+    extra.require("usv-select")
     try:
         checkpoints = collect_checkpoints(args.checkpoints)
     except FileNotFoundError as e:

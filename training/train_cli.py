@@ -27,15 +27,21 @@ import time
 import typing
 from pathlib import Path
 
-import matplotlib
 import numpy as np
-import torch
 
+from training import extra
 from training.config import TASK_DEFAULTS, TASKS, PPOConfig, cli_flag
-from training.ppo import train
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+try:   # the training extra: without it --help works and main() names the extra to install
+    import matplotlib
+    import torch
+
+    from training.ppo import train
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: E402
+except ModuleNotFoundError as _e:
+    extra.tolerate(_e)
 
 FIELDS = {f.name: f for f in dataclasses.fields(PPOConfig)}
 TYPES = typing.get_type_hints(PPOConfig)
@@ -91,7 +97,8 @@ def add_field_flag(group, name: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="usv-train", description="Train a goal, circle or avoidance policy with PPO.")
+    ap = argparse.ArgumentParser(prog="usv-train", description="Train a goal, circle or avoidance policy with PPO.",
+                                 epilog=extra.HELP)
     ap.add_argument("task", choices=TASKS, help=FIELDS["task"].metadata["help"])
     ap.add_argument("--out", type=Path, help="run folder (default runs/<task>)")
     group = ap.add_mutually_exclusive_group()
@@ -208,6 +215,7 @@ def write_history(out: Path, args, argv, cfg: PPOConfig) -> None:
 
 def main(argv=None) -> int:
     ap, args, given = parse(argv)
+    extra.require("usv-train")
     out = args.out or Path("runs") / args.task
     ckpt = out / "checkpoint.pt"
     problem = folder_problem(args, ckpt)

@@ -37,8 +37,13 @@ def gcs_sysid_param(params: dict) -> str:
 
 # --------------------------------------------------------------------------- the vehicle
 def check_found(v: VehicleFacts) -> Check:
+    if not v.found and v.refused:
+        return Check("vehicle.found", FAIL, f"{v.refused} on {v.connection}: no autopilot, SITL or router is "
+                     "listening there", "start the autopilot (or SITL, or the MAVLink router), or correct the port "
+                     "in --link")
     if not v.found:
-        return Check("vehicle.found", FAIL, f"no autopilot answered on {v.connection} within {v.waited_s:.0f} s",
+        return Check("vehicle.found", FAIL, f"no autopilot answered on {v.connection} within {v.waited_s:.0f} s "
+                     "(--connect-timeout)",
                      "check the connection string, the cable or radio, and that the autopilot is powered")
     return Check("vehicle.found", PASS, f"system {v.system_id} on {v.connection}")
 

@@ -46,6 +46,9 @@ class VehicleFacts:
     """Where it was looked for (the MAVSDK URL)."""
     waited_s: float = 0.0
     """Seconds spent waiting for discovery and for its position and pre-arm checks."""
+    refused: str = ""
+    """Not found on a TCP link: why the link itself failed (``connection refused``, from the
+    operating system); empty when a connection opens but nothing answers, or on UDP and serial."""
     system_id: int | None = None
     autopilot: str = ""
     """MAVSDK's autopilot type, lower case: ``ardupilot``, ``px4``, ``generic``, ``unknown``."""

@@ -18,6 +18,7 @@ import asyncio
 import concurrent.futures
 import json
 import re
+import socket
 import threading
 import time
 
@@ -94,6 +95,25 @@ def mavsdk_url(connection: str) -> str:
     if not port.isdigit() or not 0 < int(port) < 65536:
         raise ConnectionStringError(f"{connection!r}: port {port!r} is not a number from 1 to 65535")
     return f"{_SCHEMES[scheme]}://{host}:{int(port)}"
+
+
+def tcp_refusal(url: str, timeout_s: float = 1.0) -> str:
+    """Why a ``tcpout://HOST:PORT`` URL on which no autopilot answered cannot be connected to, as
+    the operating system says (``connection refused``: nothing listens there); empty when a
+    connection opens (something listens but sends no HEARTBEAT), or for another scheme. Asked
+    only after MAVSDK found nothing, so it never stands between an autopilot and its client."""
+    m = re.fullmatch(r"tcpout://(.+):(\d+)", url)
+    if not m:
+        return ""
+    try:
+        with socket.create_connection((m[1], int(m[2])), timeout=timeout_s):
+            return ""
+    except ConnectionRefusedError:
+        return "connection refused"
+    except TimeoutError:
+        return f"no TCP answer within {timeout_s:g} s"
+    except OSError as e:
+        return (e.strerror or str(e)).lower()
 
 
 def _quiet_log() -> None:
@@ -226,7 +246,8 @@ async def _gather(url: str, connect_timeout_s: float, wait_s: float) -> VehicleF
     async with Session(url) as session:
         system = await session.autopilot(connect_timeout_s)
         if system is None:
-            return VehicleFacts(found=False, connection=url, waited_s=time.monotonic() - t0)
+            waited = time.monotonic() - t0
+            return VehicleFacts(found=False, connection=url, waited_s=waited, refused=tcp_refusal(url))
         system_id = await system.get_system_id()
         direct, telemetry = MavlinkDirectAsync(system), TelemetryAsync(system)
         heartbeat = await _first(direct.subscribe_message("HEARTBEAT"), 3.0)

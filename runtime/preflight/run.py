@@ -45,7 +45,9 @@ class Preflight:
 
 def gather(url: str | None, subscriber, waits: Waits) -> tuple[VehicleFacts | None, RadarFacts | None]:
     """Vehicle facts (none without ``url``) while the radar is sampled on another thread. An
-    exception (a signal, a link MAVSDK cannot open) ends the radar's sampling at once too."""
+    exception (a signal, a link MAVSDK cannot open) ends the radar's sampling at once too, and
+    so does a vehicle that did not answer: there is then no boat to get ready, and no radar facts
+    are returned (the radar is not judged)."""
     stop = threading.Event()
     clock = lambda: time.monotonic() + (1e9 if stop.is_set() else 0.0)   # noqa: E731  (a stop ends its waits)
     with ThreadPoolExecutor(max_workers=1) as pool:
@@ -56,6 +58,11 @@ def gather(url: str | None, subscriber, waits: Waits) -> tuple[VehicleFacts | No
         except BaseException:
             stop.set()
             raise
+        if vehicle is not None and not vehicle.found:
+            stop.set()
+            if radar:
+                radar.result()   # ended at once by the stop
+            return vehicle, None
         return vehicle, radar.result() if radar else None
 
 

@@ -96,19 +96,35 @@ function ``evaluate(ctx: EvalContext) -> list[dict]`` returning result records; 
 module choices and ``all`` come from it.
 """
 
-from training.evaluate.cli import build_parser, main, resolve_checkpoints
-from training.evaluate.context import CheckpointError, EvalContext
-from training.evaluate.controllers import Controller, LOSController, PolicyController, buoy_to_port
-from training.evaluate.evaluators import EVALUATORS, evaluate_avoid, evaluate_navigation
-from training.evaluate.metrics import (HULL_FIELDS, STEADY_MIN_ANGLE_RAD, YAW_OSC_WINDOW_S, cross_track_stats,
-                                       episode_metrics, hull_record, moving_average, steady_orbit_mask,
-                                       success_by_hull, summarise, yaw_oscillation_rms)
-from training.evaluate.persistence import DEFAULT_RESULTS, keep_earlier_results
-from training.evaluate.plots import plot_scenarios, plot_success_by_hull
-from training.evaluate.rollouts import Rollout, run_episodes
-from training.evaluate.scenarios import (SCENARIO_MAX_STEPS, SCENARIOS, Scenario, apply_overrides,
-                                         orbit_limit_applies, parse_overrides, random_env, scenario_env)
-from training.evaluate.tables import format_avoid, format_table
+import importlib
+
+_HOMES = {
+    "cli": ("build_parser", "main", "resolve_checkpoints"),
+    "context": ("CheckpointError", "EvalContext"),
+    "controllers": ("Controller", "LOSController", "PolicyController", "buoy_to_port"),
+    "evaluators": ("EVALUATORS", "evaluate_avoid", "evaluate_navigation"),
+    "metrics": ("HULL_FIELDS", "STEADY_MIN_ANGLE_RAD", "YAW_OSC_WINDOW_S", "cross_track_stats", "episode_metrics",
+                "hull_record", "moving_average", "steady_orbit_mask", "success_by_hull", "summarise",
+                "yaw_oscillation_rms"),
+    "persistence": ("DEFAULT_RESULTS", "keep_earlier_results"),
+    "plots": ("plot_scenarios", "plot_success_by_hull"),
+    "rollouts": ("Rollout", "run_episodes"),
+    "scenarios": ("SCENARIO_MAX_STEPS", "SCENARIOS", "Scenario", "apply_overrides", "orbit_limit_applies",
+                  "parse_overrides", "random_env", "scenario_env"),
+    "tables": ("format_avoid", "format_table"),
+}
+_HOME = {name: module for module, names in _HOMES.items() for name in names}
+
+
+def __getattr__(name: str):
+    """The names of :data:`_HOMES`, imported from their submodule on first use: ``usv-eval --help`` (the
+    ``main`` of :mod:`training.evaluate.cli`) then needs no torch, the training extra."""
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "build_parser", "main", "resolve_checkpoints", "CheckpointError", "EvalContext", "Controller", "LOSController",

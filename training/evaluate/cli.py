@@ -10,11 +10,8 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
+from training import extra
 from training.evaluate.context import CheckpointError, EvalContext
-from training.evaluate.evaluators import EVALUATORS
-from training.evaluate.metrics import YAW_OSC_WINDOW_S
 from training.evaluate.persistence import DEFAULT_RESULTS, json_safe, keep_earlier_results
 from training.evaluate.scenarios import SCENARIO_MAX_STEPS, parse_overrides
 from training.evaluate.tables import format_table
@@ -23,10 +20,16 @@ from training.los import LOSParams
 from training.nav_env import ORBIT_RUDDER_LIMIT_FRACTION, parse_orbit_rudder_limit
 
 
+MODULES = ("goal", "circle", "avoid")
+"""The modules evaluated: the keys of :data:`training.evaluate.evaluators.EVALUATORS` (which needs
+torch), here so that ``--help`` and the argument checks do not."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    modules = list(EVALUATORS)
+    modules = list(MODULES)
     p = argparse.ArgumentParser(prog="usv-eval", description="Evaluate trained policies (paper §4.2): navigation "
-                                "against the LOS baseline (Table 3), avoidance per COLREGs encounter.")
+                                "against the LOS baseline (Table 3), avoidance per COLREGs encounter.",
+                                epilog=extra.HELP + " (usv-eval encounters needs only the runtime.)")
     p.add_argument("module", choices=modules + ["all", "encounters"],
                    help="module to evaluate; encounters: the scenario library's traffic in closed loop, avoidance "
                    "on tracks against the range trigger (usv-eval encounters --help)")
@@ -118,6 +121,7 @@ def context(args, module: str, checkpoint: Path, overrides: dict[str, float]) ->
 def results_record(args, argv_list, modules, overrides, records, figures, ckpt_info, wall_s: float) -> dict:
     """Everything the results file holds: the command, the settings, each checkpoint's
     provenance, the metric definitions and the records."""
+    from training.evaluate.metrics import YAW_OSC_WINDOW_S
     return {
         "command": "usv-eval " + shlex.join(argv_list), "argv": argv_list, "modules": modules,
         "checkpoints": ckpt_info, "episodes": args.episodes, "seed": args.seed,
@@ -158,12 +162,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     argv_list = sys.argv[1:] if argv is None else list(argv)
     overrides = check_args(parser, args)
-    modules = list(EVALUATORS) if args.module == "all" else [args.module]
+    extra.require("usv-eval")
+    modules = list(MODULES) if args.module == "all" else [args.module]
     try:
         checkpoints = resolve_checkpoints(args, modules)
     except CheckpointError as e:
         print(f"usv-eval: error: {e}", file=sys.stderr)
         return 2
+    import torch
+
+    from training.evaluate.evaluators import EVALUATORS
     torch.set_num_threads(1)  # small batched MLPs; also keeps the figures independent of the core count
     records, figures, ckpt_info = [], [], {}
     t0 = time.time()
