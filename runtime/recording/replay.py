@@ -304,9 +304,12 @@ def redraw(rec: Recording, png: Path, title: str, lines) -> None:
         for v in sample["obstacles"]:
             by_vessel.setdefault(v["id"], []).append((sample["t"], v["x"], v["y"]))
     obstacles = [near_own_track(rows, track) for rows in by_vessel.values()]
+    closest = {k: (v or {}).get("surface_m") for k, v in ((rec.world or {}).get("obstacles") or {}).items()}
+    labels = [vid + (f": closest {closest[vid]:.1f} m" if closest.get(vid) is not None else "") for vid in by_vessel]
     chart = mission_chart([(x, y, mod) for x, y, _t, mod in track],
                           [(bid, *xy, r) for bid, xy, r in zip(m["buoy_ids"], m["buoy_xy"], radii)],
-                          m["home_xy"], obstacles=obstacles, title=title, lines=lines)
+                          m["home_xy"], obstacles=obstacles, title=title, lines=lines, obstacle_labels=labels,
+                          time_marks=[(t, x, y) for x, y, t, _mod in track], origin=m.get("origin"))
     chart.save(png)
 
 
