@@ -10,7 +10,7 @@ same command; the runtime identifies each boat's steering in flight:
   its ArduRover preset, in the embedded simulator (model figures).
 
 Prints exit code, buoys inspected and home, closest approaches by the world simulator's truth
-(surface to own-ship centre), the orbit cross-track RMS (:func:`runtime.embedded.orbit_cross_track`),
+(surface to own-ship centre), the orbit cross-track RMS (:func:`runtime.run_report.orbit_cross_track`),
 keep-out engagements and the identified steering.
 
     python bench/bench_bare_command.py [--rows sitl-off,sitl-on,ours,slow,ardurover] [--json FILE]
@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from runtime.children import die_with_parent  # noqa: E402
-from runtime.embedded import free_port, orbit_cross_track  # noqa: E402
+from runtime.embedded import free_port  # noqa: E402
+from runtime.run_report import orbit_cross_track  # noqa: E402
 from sitl.ardurover import ArduRoverSitl, sitl_available  # noqa: E402
 
 MISSION = ROOT / "examples" / "buoys.yaml"
@@ -73,13 +74,14 @@ def on_sitl(work: Path, waves: bool) -> tuple[int, Path, Path]:
 def embedded(work: Path, flags: list[str]) -> tuple[int, Path, Path]:
     rt = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", str(MISSION), "--out-dir", str(work),
                          "--quiet", *flags], capture_output=True, text=True, timeout=900, preexec_fn=die_with_parent())
-    figures = json.loads((work / "mission-figures.json").read_text()) if (work / "mission-figures.json").exists() else {}
+    run = work / "latest"   # the run's own folder
+    figures = json.loads((run / "mission-figures.json").read_text()) if (run / "mission-figures.json").exists() else {}
     world = work / "world.json"
     world.write_text(json.dumps({"buoys": [{"id": k, "closest_approach": {"surface_m": v}}
                                            for k, v in figures.get("closest_buoy_m", {}).items()],
                                  "obstacles": [{"id": k, "closest_approach": {"surface_m": v}}
                                                for k, v in figures.get("closest_approach_m", {}).items()]}))
-    return rt.returncode, work / "mission-log.jsonl", world
+    return rt.returncode, run / "mission-log.jsonl", world
 
 
 def figures(code: int, log: Path, world: Path) -> dict:

@@ -49,7 +49,7 @@ def fly(flags: list[str], seed: int, timeout_s: float) -> dict:
         code = proc.returncode
     except subprocess.TimeoutExpired:
         code = None
-    fig_path = out / "mission-figures.json"
+    fig_path = out / "latest" / "mission-figures.json"   # the run's own folder
     figures = json.loads(fig_path.read_text()) if fig_path.exists() else {}
     closest = {**figures.get("closest_approach_m", {}), **figures.get("closest_buoy_m", {})}
     values = [v for v in closest.values() if v is not None]

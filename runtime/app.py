@@ -35,7 +35,8 @@ from pathlib import Path
 from runtime.decide import DecideConfig
 from runtime.embedded import run_embedded
 from runtime.interrupt import Interrupted, signals_raise_interrupted
-from runtime.link import LinkConfig, parse_pwm
+from runtime.conventions import parse_pwm
+from runtime.link import LinkConfig
 from runtime.logfile import LogFileError, check_log_path
 from runtime.mission import MissionError, load_mission
 from runtime.policy import PolicyFileError, default_models_dir, file_sha256, load_policies
@@ -72,6 +73,22 @@ def add_timeout_flags(ap) -> None:
     ap.add_argument("--max-mission-time", type=float, default=1800.0, help="vehicle seconds before giving up")
 
 
+def add_output_flags(ap) -> None:
+    """What the run leaves behind: its log, telemetry log and recording, and the live view."""
+    ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
+    ap.add_argument("--tlog", type=Path, metavar="FILE.tlog",
+                    help="write every MAVLink packet of the vehicle link, sent and received, as a telemetry log "
+                         "(MAVProxy's format: mavlogdump.py, MAVExplorer, Mission Planner read it; appended to)")
+    ap.add_argument("--record", type=Path, metavar="FILE.mcap",
+                    help="record the mission as MCAP for Foxglove (docs/recording.md; the embedded simulator "
+                         "always records, default mission.mcap in the run's folder)")
+    ap.add_argument("--foxglove", metavar="HOST:PORT",
+                    help="serve the mission live to Foxglove on a WebSocket, e.g. 127.0.0.1:8765 (docs/recording.md)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the interrupted mission recorded in --log (same mission file): same origin "
+                         "and home, buoys already inspected skipped, the current buoy's θ_total kept")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="usv-runtime", description="Fly a buoy-inspection mission on a MAVLink boat.",
                                  epilog=__doc__[__doc__.index("Exit codes"):], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -87,18 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tracks-key", default="usv/radar/tracks",
                     help="Zenoh key of the radar target tracks, JSON every tick (docs/interfaces.md)")
     ap.add_argument("--models", type=Path, help="policy folder (default: the shipped models/)")
-    ap.add_argument("--log", type=Path, help="JSON-lines log of every tick and event (appended to)")
-    ap.add_argument("--tlog", type=Path, metavar="FILE.tlog",
-                    help="write every MAVLink packet of the vehicle link, sent and received, as a telemetry log "
-                         "(MAVProxy's format: mavlogdump.py, MAVExplorer, Mission Planner read it; appended to)")
-    ap.add_argument("--record", type=Path, metavar="FILE.mcap",
-                    help="record the mission as MCAP for Foxglove (docs/recording.md; the embedded simulator "
-                         "always records, default mission.mcap in --out-dir)")
-    ap.add_argument("--foxglove", metavar="HOST:PORT",
-                    help="serve the mission live to Foxglove on a WebSocket, e.g. 127.0.0.1:8765 (docs/recording.md)")
-    ap.add_argument("--resume", action="store_true",
-                    help="continue the interrupted mission recorded in --log (same mission file): same origin "
-                         "and home, buoys already inspected skipped, the current buoy's θ_total kept")
+    add_output_flags(ap)
     ap.add_argument("--source-system", type=int, default=255, help="our MAVLink system id (SYSID_MYGCS)")
     ap.add_argument("--target-system", type=int, help="only accept this vehicle system id (default: first heard)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
@@ -148,7 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--hull", choices=("ours", "ardurover"), help="mock autopilot hull preset (default ours)")
     sim.add_argument("--hull-param", action="append", default=[], metavar="KEY=VALUE",
                      help="a parameter of the ours hull, e.g. yaw_time_constant_s=1.5 (usv-mock-autopilot --hull-param)")
-    sim.add_argument("--out-dir", type=Path, help="folder for the mission PNG, log and figures (default out/)")
+    sim.add_argument("--out-dir", type=Path, help="parent of the run folders: each run writes its chart, log, figures "
+                                                  "and recording into OUT_DIR/<UTC time>/, OUT_DIR/latest links to "
+                                                  "the newest (default out/)")
     sim.add_argument("--link-faults", metavar="SPEC", default="",
                      help="put the fault-injecting proxy on the MAVLink link, e.g. drop=0.1,delay_ms=100,jitter_ms=50,"
                           "cut=60+5 (vehicle seconds; see sitl/fault_proxy.py)")

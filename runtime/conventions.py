@@ -114,3 +114,14 @@ def pwm_to_normalised(pwm_us, pwm_min_us=1100, pwm_trim_us=1500, pwm_max_us=1900
                      (pwm - pwm_trim_us) / (pwm_trim_us - pwm_min_us))
     value = np.clip(value, -1.0, 1.0)
     return float(value) if value.ndim == 0 else value
+
+
+def parse_pwm(text: str) -> tuple[int, int, int]:
+    """``MIN,TRIM,MAX`` in µs, as ``--pwm`` takes it; ValueError with the reason otherwise."""
+    try:
+        pwm = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        pwm = ()
+    if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
+        raise ValueError(f"--pwm expects min,trim,max with min < trim < max, got {text!r}")
+    return pwm

@@ -8,40 +8,172 @@ Figure 21: track coloured by active module) and the figures of the run.
 
 The simulators are other processes, not imports: the deployable runtime never imports
 the simulator package (docs/interfaces.md, direction of imports).
+
+Each run writes into a folder of its own, ``<--out-dir>/<UTC time>/`` (``-2``… when that second
+is taken; ``<--out-dir>/latest`` links to the newest): nothing is overwritten. A run that did
+not complete says so in its figures (``outcome``) and chart title and keeps the simulators'
+logs; the temporary folder (``usv-embedded-*``) goes on every exit. The scenario is checked
+with ``usv-sim-world --check`` before anything starts; a simulator process that ends during
+the run stops it within :data:`WATCH_PERIOD_S`, its last lines printed: exit 2 when it refused
+its input (its own exit 2), else 3.
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import functools
+import gc
 import json
-import math
 import os
+import shutil
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 import yaml
 
-from runtime import constants as C
 from runtime.children import die_with_parent, stop_process
-from runtime.plot import mission_chart
+from runtime.run_report import report_mission, run_outcome, write_json
 from runtime.recording.recorder import RecordingError, TruthFeed, close_recording, open_recording
 from runtime.fly import fly
-from runtime.settings import EXIT_BAD_INPUT, RunSettings
+from runtime.interrupt import Interrupted
+from runtime.settings import EXIT_BAD_INPUT, EXIT_OK, EXIT_VEHICLE, RunSettings
 
 DEFAULT_SPEEDUP = 5.0
+WATCH_PERIOD_S = 0.2
+"""How often the simulator processes are polled during a run."""
+CHILD_NAMES = {"world": "the world simulator (usv-sim-world)", "mock": "the mock autopilot (usv-mock-autopilot)",
+               "proxy": "the fault proxy (usv-fault-proxy)"}
 
 
-def check_fault_spec(module: str, spec: str) -> str | None:
-    """Parse a fault spec with the simulator's own parser (``python -m MODULE --check SPEC``,
-    a process: the runtime never imports the simulator), so a typo fails before anything
-    starts; returns the parser's complaint, or None."""
-    proc = subprocess.run([sys.executable, "-m", module, "--check", spec], capture_output=True, text=True)
-    return None if proc.returncode == 0 else (proc.stderr.strip() or f"{module} refused {spec!r}")
+def simulator_check(module: str, *args: str) -> str | None:
+    """Check input with the simulator's own checker (``python -m MODULE --check ARGS``, a process:
+    the runtime never imports the simulator), so a typo fails before anything starts; returns
+    the checker's complaint, or None."""
+    proc = subprocess.run([sys.executable, "-m", module, "--check", *args], capture_output=True, text=True)
+    return None if proc.returncode == 0 else (proc.stderr.strip() or f"{module} refused {' '.join(args)!r}")
+
+
+def checked_inputs(scenario: Path, link_faults: str, radar_faults: str) -> str | None:
+    """The fault specs' and the scenario's first complaint, or None."""
+    for module, args in (("sitl.fault_proxy", (link_faults,)), ("sitl.radar_faults", (radar_faults,)),
+                         ("sitl.world_sim", ("--scenario", str(scenario)))):
+        if args[-1] and (problem := simulator_check(module, *args)):
+            return problem if module != "sitl.world_sim" else f"invalid scenario, nothing started:\n{problem}"
+    return None
+
+
+def new_run_dir(parent: Path, now: float | None = None) -> Path:
+    """Create and return ``parent/<UTC time>`` (e.g. ``20261224T043012Z``), ``-2``, ``-3``… after
+    the time when that folder exists: never one that exists."""
+    parent.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(now))
+    n = 1
+    while True:
+        path = parent / (stamp if n == 1 else f"{stamp}-{n}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            n += 1
+
+
+def point_latest(run_dir: Path) -> None:
+    """Point ``<parent>/latest`` at ``run_dir`` (a relative link, replaced atomically); a
+    warning where it cannot be."""
+    link = run_dir.parent / "latest"
+    tmp = run_dir.parent / f".latest-{os.getpid()}"
+    try:
+        tmp.unlink(missing_ok=True)
+        os.symlink(run_dir.name, tmp, target_is_directory=True)
+        os.replace(tmp, link)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        print(f"usv-runtime: warning: {link} not updated ({e.strerror or e})", file=sys.stderr)
+
+
+@dataclass(frozen=True)
+class ChildFailure:
+    """A simulator process that ended during the run: its name (``world``, ``mock``, ``proxy``),
+    its exit status (negative: the signal that killed it) and the last lines of its output."""
+    name: str
+    status: int
+    last_lines: tuple[str, ...]
+
+    @property
+    def headline(self) -> str:
+        how = (f"was killed by {signal.Signals(-self.status).name}" if self.status < 0
+               else f"exited with code {self.status}")
+        return f"{CHILD_NAMES.get(self.name, self.name)} {how}"
+
+    @property
+    def exit_code(self) -> int:
+        """usv-runtime's exit code: 2 when the child refused its input (its exit 2), else 3."""
+        return EXIT_BAD_INPUT if self.status == EXIT_BAD_INPUT else EXIT_VEHICLE
+
+
+class ChildExited(Interrupted):
+    """A simulator process ended: raised in the main thread by :func:`watching` (SIGUSR1), so
+    every stage stops as it does on Ctrl-C."""
+
+    def __init__(self, failure: ChildFailure):
+        BaseException.__init__(self, failure.headline)
+        self.signum, self.failure = int(signal.SIGUSR1), failure
+
+
+@contextlib.contextmanager
+def watching(sim: "EmbeddedWorld", period_s: float = WATCH_PERIOD_S):
+    """Within the block, a simulator process that ends raises :class:`ChildExited` in this (the
+    main) thread within ``period_s``; the dict yielded holds it as ``failure`` afterwards. Off
+    the main thread (no signal handlers there) it only watches."""
+    box: dict = {}
+    stop = threading.Event()
+    main = threading.main_thread() is threading.current_thread()
+    ident = threading.get_ident()
+
+    def on_signal(_signum, _frame):
+        if not stop.is_set() and "failure" in box and not box.get("raised"):
+            box["raised"] = True
+            raise ChildExited(box["failure"])
+
+    def watch():
+        while not stop.wait(period_s):
+            failure = sim.exited()
+            if failure is not None:
+                box["failure"] = failure
+                if main:
+                    signal.pthread_kill(ident, signal.SIGUSR1)
+                return
+
+    previous = signal.signal(signal.SIGUSR1, on_signal) if main else None
+    thread = threading.Thread(target=watch, name="embedded-watch", daemon=True)
+    thread.start()
+    try:
+        yield box
+    finally:
+        stop.set()
+        thread.join()
+        if main:
+            signal.signal(signal.SIGUSR1, previous)
+
+
+class FirstSample:
+    """The recorder as :class:`TruthFeed` sees it; ``seen`` set by the world's first tick."""
+
+    def __init__(self, recorder):
+        self.recorder, self.seen = recorder, threading.Event()
+
+    def put_truth(self, payload: bytes) -> None:
+        self.seen.set()
+        self.recorder.put_truth(payload)
 
 
 def free_port(kind=socket.SOCK_DGRAM) -> int:
@@ -79,37 +211,6 @@ def scenario_wind(path: Path) -> tuple[float, float]:
     return 0.0, 0.0
 
 
-def orbit_cross_track(track, plan_xy, radii) -> dict:
-    """Cross-track error |d − R| while the circle module steers and the boat is on the orbit
-    band after its first quarter lap around each buoy (the steady orbit)."""
-    errs = []
-    for bx, r in zip(plan_xy, radii):
-        d = np.array([math.hypot(x - bx[0], y - bx[1]) - r for x, y, _t, m in track if m == "circle"])
-        if d.size == 0:
-            continue
-        band = np.flatnonzero(np.abs(d) <= C.ORBIT_TOLERANCE_M)
-        if band.size:
-            steady = d[band[0] + max(1, band.size // 4):]
-            errs.extend(steady[np.abs(steady) <= 2.0].tolist())
-    if not errs:
-        return {"rms_m": None, "max_m": None}
-    e = np.asarray(errs)
-    return {"rms_m": float(np.sqrt(np.mean(e**2))), "max_m": float(np.max(np.abs(e)))}
-
-
-def near_own_track(obstacle_track, runtime_track, within_m: float = 20.0) -> np.ndarray:
-    """The part of an obstacle's (t, x, y) track within ``within_m`` of the own ship at the same time
-    (an obstacle keeps sailing after the encounter; the chart shows the encounter)."""
-    if not obstacle_track or not runtime_track:
-        return np.zeros((0, 2))
-    own = np.array([(t, x, y) for x, y, t, _m in runtime_track])
-    obs = np.asarray(obstacle_track, dtype=float)[:, :3]
-    ox = np.interp(obs[:, 0], own[:, 0], own[:, 1])
-    oy = np.interp(obs[:, 0], own[:, 0], own[:, 2])
-    keep = np.hypot(obs[:, 1] - ox, obs[:, 2] - oy) <= within_m
-    return obs[keep, 1:3]
-
-
 class EmbeddedWorld:
     """The simulated boat and world as processes on loopback: the mock autopilot, the world
     simulator and — with link faults — the fault-injecting proxy between the mock and the
@@ -128,6 +229,7 @@ class EmbeddedWorld:
         self.env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.mock = self.world = self.proxy = None
         self.mock_starts = 0
+        self._lock = threading.Lock()   # a restarted autopilot is not an ended one (:meth:`exited`)
 
     def _spawn(self, cmd, name):
         return subprocess.Popen(cmd, stdout=open(self.work / f"{name}.log", "a"), stderr=subprocess.STDOUT, env=self.env,
@@ -158,12 +260,29 @@ class EmbeddedWorld:
 
     def restart_mock(self, kill: bool = True) -> None:
         """Stop the autopilot (SIGKILL: a crash; else SIGINT) and boot a new one on the same ports."""
-        if kill:
-            self.mock.kill()
-            self.mock.wait()
-        else:
-            stop_process(self.mock)
-        self.start_mock()
+        with self._lock:
+            if kill:
+                self.mock.kill()
+                self.mock.wait()
+            else:
+                stop_process(self.mock)
+            self.start_mock()
+
+    def exited(self) -> ChildFailure | None:
+        """The first simulator process that has ended, or None while all run."""
+        with self._lock:
+            for proc, name in ((self.world, "world"), (self.mock, "mock"), (self.proxy, "proxy")):
+                if proc is not None and (status := proc.poll()) is not None:
+                    return ChildFailure(name, status, self.last_lines(name))
+        return None
+
+    def last_lines(self, name: str, n: int = 8) -> tuple[str, ...]:
+        return tuple([ln for ln in self.log_text(name).splitlines() if ln.strip()][-n:])
+
+    def keep_logs(self, folder: Path) -> list[Path]:
+        """Copy the simulators' logs into ``folder``; the copies."""
+        logs = [self.work / f"{name}.log" for name in ("world", "mock", "proxy")]
+        return [Path(shutil.copy(log, folder / log.name)) for log in logs if log.exists()]
 
     def stop(self) -> None:
         for proc, name in ((self.world, "world"), (self.mock, "mock"), (self.proxy, "proxy")):
@@ -187,26 +306,36 @@ def embedded_settings(settings: RunSettings, sim: EmbeddedWorld, log_path: Path)
 
 
 def run_embedded(settings: RunSettings, args, mission, policies) -> int:
-    """Fly ``mission`` in the embedded simulator; ``args``: the simulator's flags of ``usv-runtime``."""
-    out_dir = Path(args.out_dir or "out")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """Fly ``mission`` in the embedded simulator; ``args``: the simulator's flags of ``usv-runtime``.
+    The temporary folder goes whatever ends the run (a second Ctrl-C in the clean-up: at exit)."""
     work = Path(tempfile.mkdtemp(prefix="usv-embedded-"))
+    remove = functools.partial(shutil.rmtree, work, ignore_errors=True)
+    atexit.register(remove)
+    try:
+        return _run_embedded(settings, args, mission, policies, work)
+    finally:
+        remove()
+        atexit.unregister(remove)
+
+
+def _run_embedded(settings: RunSettings, args, mission, policies, work: Path) -> int:
     scenario = Path(args.scenario) if args.scenario else default_scenario(Path(args.mission), work)
     speedup = float(args.speedup or DEFAULT_SPEEDUP)
     link_faults, radar_faults = args.link_faults or "", args.radar_faults or ""
-    for spec, module in ((link_faults, "sitl.fault_proxy"), (radar_faults, "sitl.radar_faults")):
-        problem = check_fault_spec(module, spec) if spec else None
-        if problem:
-            print(f"usv-runtime: {problem}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-    log_path = settings.log or out_dir / "mission-log.jsonl"
-    if settings.log is None and log_path.exists():
-        log_path.unlink()
-    try:   # always recorded, to --record or the output folder
-        recorder = open_recording(args.record or out_dir / "mission.mcap", args.foxglove)
+    if problem := checked_inputs(scenario, link_faults, radar_faults):
+        print(f"usv-runtime: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    run_dir = new_run_dir(Path(args.out_dir or "out"))
+    log_path = settings.log or run_dir / "mission-log.jsonl"
+    record_path = args.record or run_dir / "mission.mcap"
+    try:   # always recorded, to --record or the run folder
+        recorder = open_recording(record_path, args.foxglove)
     except RecordingError as e:
         print(f"usv-runtime: {e}", file=sys.stderr)
+        with contextlib.suppress(OSError):
+            run_dir.rmdir()   # nothing ran: no folder
         return EXIT_BAD_INPUT
+    point_latest(run_dir)
     sim = EmbeddedWorld(scenario, work, speedup, args.hull or "ours", link_faults, radar_faults,
                         mock_args=tuple(a for kv in args.hull_param for a in ("--hull-param", kv)))
     faults = "; ".join(f for f in (link_faults and f"link faults {link_faults}",
@@ -214,69 +343,58 @@ def run_embedded(settings: RunSettings, args, mission, policies) -> int:
     print(f"usv-runtime: embedded simulator at {speedup:g}x: mock autopilot -> udp 127.0.0.1:{sim.p_runtime}"
           f"{' via the fault proxy' if link_faults else ''}, world {scenario} -> zenoh {sim.zenoh_endpoint}"
           + (f" ({faults})" if faults else ""))
-    sim.start()
     t0 = time.monotonic()
-    runner_box = {}
+    runner_box: dict = {}
     truth = None
+    code = EXIT_VEHICLE
+    watch: dict = {}
     try:
-        try:   # the world's truth, live; without it the recording takes it from the world's record
-            truth = TruthFeed(recorder, sim.zenoh_endpoint)
-        except Exception as e:   # zenoh's own errors: a recording never stops the mission
-            print(f"usv-runtime: warning: the world's truth is not recorded live ({e})", file=sys.stderr)
-        code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box,
-                   recorder=recorder)
+        try:
+            with watching(sim) as watch:
+                sim.start()
+                first = FirstSample(recorder)
+                try:   # the world's truth, live; without it the recording takes it from the world's record
+                    truth = TruthFeed(first, sim.zenoh_endpoint)
+                except Exception as e:   # zenoh's own errors: a recording never stops the mission
+                    print(f"usv-runtime: warning: the world's truth is not recorded live ({e})", file=sys.stderr)
+                else:   # the world up before the preflight waits on its radar (a child's end interrupts this)
+                    first.seen.wait(settings.radar_timeout_s)
+                code = fly(embedded_settings(settings, sim, log_path), mission, policies, runner_box=runner_box,
+                           recorder=recorder)
+        except ChildExited:
+            pass   # watch["failure"] says which
+        except Interrupted as e:   # before the mission's loop (which returns 128 + signal itself)
+            print(f"usv-runtime: {e}: stopped", file=sys.stderr)
+            code = 128 + e.signum
     finally:
         if truth is not None:
             truth.close()
         sim.stop()
         recorder.put_world(sim.record())   # the closest approaches, from the world's record at the end
         close_recording(recorder)
+    gc.collect()   # what an interrupted stage held (a Zenoh session) released: its threads end
     wall = time.monotonic() - t0
+    if (failure := watch.get("failure")) is not None:
+        code = failure.exit_code
+        print("\n  ".join((f"usv-runtime: {failure.headline}, ending the run (exit {code}):", *failure.last_lines)),
+              file=sys.stderr)
     if link_faults:
         proxy_lines = [ln for ln in sim.log_text("proxy").splitlines() if "to runtime" in ln]
         if proxy_lines:
             print(f"usv-runtime: fault proxy: {proxy_lines[-1].partition(': ')[2]}")
+    kept = sim.keep_logs(run_dir) if code != EXIT_OK else []
     runner = runner_box.get("runner")
     if runner is None or not runner.track:
-        print(f"usv-runtime: the embedded run produced no track (exit {code}); simulator logs in {work}")
-        return code
-    report_mission(runner, sim.record(), code, out_dir, log_path, Path(args.mission), speedup, wall)
+        outcome, detail = run_outcome(code, failure)
+        write_json(run_dir / "mission-figures.json",
+                   {"exit_code": code, "outcome": outcome, "outcome_detail": detail, "wall_s": wall,
+                    "speedup": speedup, "log": str(log_path), "recording": str(record_path),
+                    "simulator_logs": [str(p) for p in kept]})
+        print(f"usv-runtime: the embedded run produced no track (exit {code})"
+              + (f"; simulator logs in {run_dir}" if kept else ""))
+    else:
+        report_mission(runner, sim.record(), code, run_dir, log_path, Path(args.mission), speedup, wall,
+                       failure=failure, record_path=record_path, kept=kept)
+    print(f"usv-runtime: run folder {run_dir} ({run_dir.parent / 'latest'})")
     return code
 
-
-def report_mission(runner, record: dict, code: int, out_dir: Path, log_path: Path, mission_path: Path,
-                   speedup: float, wall: float) -> None:
-    """The mission chart (the paper's Figure 21: track coloured by module), the figures file and
-    their summary lines, from the runner's track and the world simulator's truth."""
-    plan = runner.plan
-    obstacles = [near_own_track(o.get("track", []), runtime_track=runner.track) for o in record.get("obstacles", [])]
-    closest = {o.get("id"): (o.get("closest_approach") or {}).get("surface_m") for o in record.get("obstacles", [])}
-    closest_buoy = {b.get("id"): (b.get("closest_approach") or {}).get("surface_m") for b in record.get("buoys", [])}
-    # contact: an obstacle's or buoy's surface inside the own ship's safety radius R_usv (the
-    # training's collision rule)
-    contacts = sorted(k for k, v in {**closest, **closest_buoy}.items() if v is not None and v < C.SAFETY_RADIUS_M)
-    xt = orbit_cross_track(runner.track, plan.buoy_xy, plan.orbit_radius_m)
-    switches = list(runner.summary.get("switches", [])) if runner.summary else []
-    keep_out_turns = runner.summary.get("keep_out_turns", 0) if runner.summary else 0
-    mission_time_s = runner.track[-1][2] - runner.track[0][2]
-    lines = [f"exit {code}; mission time {mission_time_s:.1f} s (vehicle clock, {speedup:g}x, "
-             f"{wall:.0f} s wall); module switches {max(len(switches) - 1, 0)}; keep-out turns {keep_out_turns}",
-             "closest approach (surface to own-ship centre): "
-             + ", ".join(f"{k} {v:.2f} m" if v is not None else f"{k} never spawned" for k, v in closest.items())
-             + "".join(f", buoy {k} {v:.2f} m" for k, v in closest_buoy.items() if v is not None)
-             + (f"; orbit cross-track RMS {xt['rms_m']:.3f} m, max {xt['max_m']:.3f} m" if xt["rms_m"] is not None else "")]
-    chart = mission_chart([(x, y, m) for x, y, _t, m in runner.track],
-                          [(bid, *xy, r) for bid, xy, r in zip(plan.buoy_ids, plan.buoy_xy, plan.orbit_radius_m)],
-                          plan.home_xy, obstacles=obstacles,
-                          title=f"usv-runtime, embedded simulator: {mission_path.name}", lines=lines)
-    png = out_dir / "mission.png"
-    chart.save(png)
-    figures = {"exit_code": code, "mission_time_s": mission_time_s, "wall_s": wall,
-               "speedup": speedup, "module_switches": max(len(switches) - 1, 0), "switches": switches,
-               "keep_out_turns": keep_out_turns,
-               "closest_approach_m": closest, "closest_buoy_m": closest_buoy, "contacts": contacts,
-               "orbit_cross_track": xt, "png": str(png), "log": str(log_path)}
-    (out_dir / "mission-figures.json").write_text(json.dumps(figures, indent=2, default=str))
-    for line in lines:
-        print(f"usv-runtime: {line}")
-    print(f"usv-runtime: wrote {png}, {log_path} and {out_dir / 'mission-figures.json'}")

@@ -53,17 +53,6 @@ class LinkError(RuntimeError):
     """The vehicle did not answer as required (timeout, refused command)."""
 
 
-def parse_pwm(text: str) -> tuple[int, int, int]:
-    """``MIN,TRIM,MAX`` in µs, as ``--pwm`` takes it; ValueError with the reason otherwise."""
-    try:
-        pwm = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        pwm = ()
-    if len(pwm) != 3 or not pwm[0] < pwm[1] < pwm[2]:
-        raise ValueError(f"--pwm expects min,trim,max with min < trim < max, got {text!r}")
-    return pwm
-
-
 @dataclass
 class LinkConfig:
     source_system: int = 255

@@ -30,8 +30,9 @@ vehicle clock jumps back (reboot)  warns; the world's own time keeps running for
 SIGINT / SIGTERM                   stops, writes the record, exits 0
 =================================  ========================================================
 
-Exit codes: 0 stopped (duration reached or a signal); 2 bad scenario file or arguments;
-3 the vehicle never answered (no heartbeat or no usable position in time).
+Exit codes: 0 stopped (duration reached or a signal), or with --check the scenario is valid;
+2 bad scenario file or arguments; 3 the vehicle never answered (no heartbeat or no usable
+position in time).
 """
 
 from __future__ import annotations
@@ -76,8 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--scenario", required=True, type=Path, help="scenario YAML (see docs/scenario-file.md)")
     ap.add_argument("--mission", type=Path, help="fly this mission file instead of the one the scenario names "
                     "(e.g. the same buoys with an origin, as the runtime flies them)")
-    ap.add_argument("--link", required=True, help="pymavlink connection string of the vehicle, e.g. "
-                                                  "udpin:127.0.0.1:14551 or tcp:127.0.0.1:5762")
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument("--link", help="pymavlink connection string of the vehicle, e.g. "
+                                     "udpin:127.0.0.1:14551 or tcp:127.0.0.1:5762")
+    what.add_argument("--check", action="store_true",
+                      help="only check the scenario file (and --radar-faults): exit 0 if it is valid, 2 with its "
+                           "problems; nothing is started")
     ap.add_argument("--zenoh-connect", action="append", default=[], metavar="EP", help="e.g. tcp/127.0.0.1:7447")
     ap.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
     ap.add_argument("--zenoh-config", type=Path, help="a standard Zenoh JSON5 config file")
@@ -118,6 +123,8 @@ def main(argv=None) -> int:
     except ScenarioError as exc:
         print(exc, file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.check:
+        return EXIT_OK
     try:
         session = open_session(args.zenoh_connect, args.zenoh_listen, args.zenoh_config)
     except Exception as exc:  # zenoh raises its own ZError for bad endpoints and config files

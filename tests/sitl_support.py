@@ -28,7 +28,8 @@ import yaml
 
 from runtime import constants as C
 from runtime.children import die_with_parent
-from runtime.embedded import free_port, orbit_cross_track
+from runtime.embedded import free_port
+from runtime.run_report import orbit_cross_track
 from runtime.mission import load_mission
 from sitl.ardurover import ArduRoverSitl, sitl_available
 

@@ -22,7 +22,8 @@ def test_embedded_multi_buoy_mission_completes(tmp_path):
     proc = run_runtime(["--mission", "examples/buoys.yaml", "--speedup", "8", "--out-dir", str(tmp_path),
                         "--override-timeout", "1"], 300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    events = [json.loads(line) for line in (tmp_path / "mission-log.jsonl").read_text().splitlines()]
+    run = tmp_path / "latest"   # the run's own folder
+    events = [json.loads(line) for line in (run / "mission-log.jsonl").read_text().splitlines()]
     texts = [e["event"] for e in events if "event" in e]
     # the mock autopilot took the PARAM_SET over UDP: read back, the 1 s needs no warning
     assert "RC_OVERRIDE_TIME set to 1 s on the vehicle (was 3 s; stored in its parameters)" in texts
@@ -48,13 +49,13 @@ def test_embedded_multi_buoy_mission_completes(tmp_path):
     # the control period is the policies' 0.2 s on the vehicle clock
     dts = [b["t"] - a["t"] for a, b in zip(ticks, ticks[1:]) if a["module"] == b["module"] != "blind"]
     assert 0.19 <= sorted(dts)[len(dts) // 2] <= 0.21
-    figures = json.loads((tmp_path / "mission-figures.json").read_text())
-    assert figures["exit_code"] == 0 and set(figures["closest_approach_m"]) == {"O1", "O2"}
+    figures = json.loads((run / "mission-figures.json").read_text())
+    assert figures["exit_code"] == 0 and figures["outcome"] == "complete" and set(figures["closest_approach_m"]) == {"O1", "O2"}
     assert all(v is not None for v in figures["closest_approach_m"].values()), "an encounter never spawned"
     # no contact with any vessel or buoy: surface outside R_usv of the own ship (true tracks)
     assert figures["contacts"] == [], (figures["closest_approach_m"], figures["closest_buoy_m"])
     assert min(figures["closest_buoy_m"].values()) >= 1.0
-    assert (tmp_path / "mission.png").read_bytes()[:4] == b"\x89PNG"
+    assert (run / "mission.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_invalid_mission_sends_nothing_and_exits_2(tmp_path):

@@ -53,8 +53,9 @@ def fly_embedded(tmp_path, *flags, mission=MISSION, timeout_s=400):
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "runtime.app", "--mission", str(mission), "--out-dir", str(out),
                            "--quiet", *flags], capture_output=True, text=True, timeout=timeout_s)
-    figures = json.loads((out / "mission-figures.json").read_text()) if (out / "mission-figures.json").exists() else {}
-    return proc, figures, read_log(out / "mission-log.jsonl")
+    run = out / "latest"   # the run's own folder
+    figures = json.loads((run / "mission-figures.json").read_text()) if (run / "mission-figures.json").exists() else {}
+    return proc, figures, read_log(run / "mission-log.jsonl")
 
 
 def assert_no_contact(figures):
@@ -228,7 +229,7 @@ def test_a_killed_embedded_runtime_takes_its_simulators_with_it(tmp_path):
     rt = subprocess.Popen([sys.executable, "-m", "runtime.app", "--mission", str(MISSION), "--out-dir", str(out),
                            "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        assert wait_for_event(out / "mission-log.jsonl", "armed", 60, rt)
+        assert wait_for_event(out / "latest" / "mission-log.jsonl", "armed", 60, rt)
         children = subprocess.run(["pgrep", "-P", str(rt.pid)], capture_output=True, text=True).stdout.split()
         assert len(children) >= 2                       # the mock autopilot and the world simulator
     finally:

@@ -333,10 +333,11 @@ def test_an_embedded_missions_recording_matches_its_outcome(tmp_path):
                            "--speedup", "8", "--out-dir", str(tmp_path), "--quiet"], capture_output=True, text=True,
                           timeout=400, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    path = tmp_path / "mission.mcap"
+    run = tmp_path / "latest"   # the run's own folder
+    path = run / "mission.mcap"
     got = read_all(path)
     assert set(T.RUNTIME_TOPICS + T.WORLD_TOPICS) <= set(got), set(T.RUNTIME_TOPICS + T.WORLD_TOPICS) - set(got)
-    log = [json.loads(line) for line in (tmp_path / "mission-log.jsonl").read_text().splitlines()]
+    log = [json.loads(line) for line in (run / "mission-log.jsonl").read_text().splitlines()]
     ticks = [r for r in log if "module" in r]
     events = [r["event"] for r in log if "event" in r]
     assert [s["t"] for s in got[T.STATUS]] == [r["t"] for r in ticks]          # every tick, none dropped
@@ -351,7 +352,7 @@ def test_an_embedded_missions_recording_matches_its_outcome(tmp_path):
     # the switch is stamped with the pose's time, the tick with the vehicle clock's: within a tick
     assert all(abs(t - u) < 0.2 for (t, _a, _b), (u, _c, _d) in zip(mine, own))
     assert {"goal", "circle", "avoid"} <= {b for _t, _a, b in own}
-    figures = json.loads((tmp_path / "mission-figures.json").read_text())
+    figures = json.loads((run / "mission-figures.json").read_text())
     out = subprocess.run([sys.executable, "-m", "runtime.recording.replay", str(path), "--json",
                           "--png", str(tmp_path / "replay.png")], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr

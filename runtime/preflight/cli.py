@@ -18,7 +18,8 @@ import json
 import sys
 from pathlib import Path
 
-from runtime.link import LinkConfig, parse_pwm
+from runtime.conventions import parse_pwm
+from runtime.link import LinkConfig
 from runtime.policy import default_models_dir
 from runtime.preflight.facts import Expectations
 from runtime.preflight.mavsdk_client import ConnectionStringError, mavsdk_url

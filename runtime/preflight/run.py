@@ -53,17 +53,17 @@ def gather(url: str | None, subscriber, waits: Waits) -> tuple[VehicleFacts | No
     with ThreadPoolExecutor(max_workers=1) as pool:
         radar = pool.submit(sample_radar, subscriber, waits.radar_s, waits.radar_window_s, clock,
                             stop.wait) if subscriber else None
-        try:
+        try:   # a signal while the radar is still sampled must end its sampling too, not wait it out
             vehicle = gather_vehicle(url, waits.connect_s, waits.ready_s) if url else None
+            if vehicle is not None and not vehicle.found:
+                stop.set()
+                if radar:
+                    radar.result()   # ended at once by the stop
+                return vehicle, None
+            return vehicle, radar.result() if radar else None
         except BaseException:
             stop.set()
             raise
-        if vehicle is not None and not vehicle.found:
-            stop.set()
-            if radar:
-                radar.result()   # ended at once by the stop
-            return vehicle, None
-        return vehicle, radar.result() if radar else None
 
 
 def preflight(url: str | None, e: Expectations, subscriber, policies: PolicyFacts | None, waits: Waits) -> Preflight:

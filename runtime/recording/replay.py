@@ -29,7 +29,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from runtime import constants as C
-from runtime.embedded import near_own_track, orbit_cross_track
+from runtime.run_report import near_own_track, orbit_cross_track
 from runtime.plot import mission_chart
 from runtime.recording import topics as T
 from runtime.settings import EXIT_BAD_INPUT, EXIT_OK
