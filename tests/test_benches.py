@@ -32,7 +32,8 @@ def test_runtime_tick_runs_the_avoidance_policy_on_the_shipped_model():
                                                        "--metrics", "/nonexistent.csv"]),
                                          ("inference", ["--calls", "5", "--calls-256", "2"]),
                                          ("keepout", ["--from", "30", "--to", "31", "--encounters", "head_on",
-                                                      "--radar-faults", "dropout=0.2,seed={seed}"])])
+                                                      "--radar-faults", "dropout=0.2,seed={seed}"]),
+                                         ("log_sync", ["--writes", "5"])])
 def test_bench_main_runs(name, argv, capsys):
     assert load_bench(name).main(argv) == 0
     assert "x" in capsys.readouterr().out
