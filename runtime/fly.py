@@ -81,6 +81,8 @@ def _run_to_the_end(runner: MissionRunner) -> int:
         runner.event(runner.mission_time_s(), f"{e}: stopping")
         code = 128 + e.signum
     finally:
+        if not runner.summary:   # an unfinished run's figures, counted as a finished one's
+            runner.summary = runner.figures()
         if code != EXIT_LINK_LOST:
             runner.shutdown()
         runner.log({"summary": runner.summary, "exit_code": code, "mavlink": {

@@ -13,6 +13,12 @@ import math
 
 import numpy as np
 
+PROGRESS_LEGEND = ("progress, every 10 s: [vehicle clock] · the module steering · the target (buoy n of N, θ: the "
+                   "angle flown round it) · the boat in the mission's frame (east, north) · the nearest radar return "
+                   "once the target buoy is masked (clear: none in range) · mission time flown, ~ time left (the "
+                   "plan's path at the boat's speed; detours not foreseen)")
+CRUISE_SPEED_GUESS_MPS = 2.0
+"""The speed the time-left estimate starts from (the policies' training speed), until the boat's own is known."""
 MIN_SPEED_MPS = 0.5
 """Below this the boat is not making way; the estimate uses this speed instead of dividing by ~0."""
 

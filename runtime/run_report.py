@@ -87,11 +87,11 @@ def report_mission(runner, record: dict, code: int, out_dir: Path, log_path: Pat
     # training's collision rule)
     contacts = sorted(k for k, v in {**closest, **closest_buoy}.items() if v is not None and v < C.SAFETY_RADIUS_M)
     xt = orbit_cross_track(runner.track, plan.buoy_xy, plan.orbit_radius_m)
-    switches = list(runner.summary.get("switches", [])) if runner.summary else []
-    keep_out_turns = runner.summary.get("keep_out_turns", 0) if runner.summary else 0
-    mission_time_s = runner.track[-1][2] - runner.track[0][2]
+    summary = runner.summary or runner.figures()   # the runtime's own figures (runtime/mission_figures.py)
+    switches, keep_out_turns = list(summary.get("switches", [])), summary.get("keep_out_turns", 0)
+    mission_time_s, n_switches = summary.get("mission_time_s") or 0.0, summary.get("module_switches", 0)
     lines = [f"exit {code}; mission time {mission_time_s:.1f} s (vehicle clock, {speedup:g}x, "
-             f"{wall:.0f} s wall); module switches {max(len(switches) - 1, 0)}; keep-out turns {keep_out_turns}",
+             f"{wall:.0f} s wall); module switches {n_switches}; keep-out turns {keep_out_turns}",
              "closest approach (surface to own-ship centre): "
              + ", ".join(f"{k} {v:.2f} m" if v is not None else f"{k} never spawned" for k, v in closest.items())
              + "".join(f", buoy {k} {v:.2f} m" for k, v in closest_buoy.items() if v is not None)
@@ -106,7 +106,7 @@ def report_mission(runner, record: dict, code: int, out_dir: Path, log_path: Pat
     outcome, detail = run_outcome(code, failure)
     figures = {"exit_code": code, "outcome": outcome, "outcome_detail": detail,
                "mission_time_s": mission_time_s, "wall_s": wall, "speedup": speedup,
-               "module_switches": max(len(switches) - 1, 0), "switches": switches,
+               "module_switches": n_switches, "switches": switches,
                "keep_out_turns": keep_out_turns,
                "closest_approach_m": closest, "closest_buoy_m": closest_buoy, "contacts": contacts,
                "orbit_cross_track": xt, "png": str(png), "log": str(log_path),

@@ -26,7 +26,8 @@ from runtime.decide import BoatState, DecideConfig, MissionPlan, RadarScan
 from runtime.link import ARDUROVER_MODES, LinkError, VehicleLink
 from runtime.logfile import EXIT_OUTPUT, LogFile
 from runtime.mission import MissionError
-from runtime.mission_eta import clock_text, remaining_path_m, remaining_time_s
+from runtime.mission_eta import CRUISE_SPEED_GUESS_MPS, PROGRESS_LEGEND, clock_text, remaining_path_m, remaining_time_s
+from runtime.mission_figures import mission_time_s, module_switches
 from runtime.policy import control_period_s
 from runtime.radar_input import to_jsonable
 from runtime.sdnotify import Notifier
@@ -35,12 +36,6 @@ from runtime.settings import EXIT_LINK_LOST, EXIT_MISSION_TIMEOUT, EXIT_OK, RunS
 from runtime.takeover import PROGRESS_EVERY_S, AuthorityShell
 from runtime.vehicle import steering_note, steering_summary
 
-PROGRESS_LEGEND = ("progress, every 10 s: [vehicle clock] · the module steering · the target (buoy n of N, θ: the "
-                   "angle flown round it) · the boat in the mission's frame (east, north) · the nearest radar return "
-                   "once the target buoy is masked (clear: none in range) · mission time flown, ~ time left (the "
-                   "plan's path at the boat's speed; detours not foreseen)")
-CRUISE_SPEED_GUESS_MPS = 2.0
-"""The speed the time-left estimate starts from (the policies' training speed), until the boat's own is known."""
 TELEMETRY_RATE_CHECK_S = 5.0
 MAX_POSE_EXTRAPOLATION_S = 0.5
 """A position or attitude message older than this at a tick gives no pose (a safety stop)."""
@@ -101,6 +96,8 @@ class MissionRunner(AuthorityShell):
         self._init_authority()   # who is in charge (runtime/takeover.py)
         self._rate_since, self._rate_warned = (time.monotonic(), 0), False
         self._legend_due, self._speed_mps = True, CRUISE_SPEED_GUESS_MPS
+        self.ticks: list[dict] = []
+        """t, phase and module of every tick record (:meth:`figures`)."""
         self.origin: tuple[float, float] | None = None
         """(lat, lon) of the local frame's origin, once the mission is placed."""
         self.notifier = Notifier()   # systemd: READY, WATCHDOG every turn of the loop, STOPPING (runtime/sdnotify.py)
@@ -373,7 +370,7 @@ class MissionRunner(AuthorityShell):
         p, link = self._pacing, self.link
         p.t_start = vt if p.t_start is None else p.t_start
         if self.settings.dry_run_s is not None and vt - p.t_start >= self.settings.dry_run_s:
-            self.summary = {"dry_run_s": vt - p.t_start, "faults": self.faults}
+            self.summary = {**self.figures(), "dry_run_s": vt - p.t_start}
             self.event(vt, f"dry run complete: {vt - p.t_start:.0f} s of decisions on live position and radar, "
                            f"{len(self.faults)} faults; nothing was sent to the vehicle but heartbeats and requests")
             return EXIT_OK
@@ -389,12 +386,8 @@ class MissionRunner(AuthorityShell):
         if act.fault is not None:
             self.faults.append(f"{vt:.1f} s: {act.fault}")
         if act.outcome is Outcome.COMPLETE:
-            self.summary = {"mission_time_s": vt - p.t_start, "switches": self.step.decide.state.switches,
-                            "faults": self.faults, "keep_out_turns": self.step.decide.keep_out_turns,
-                            "closest_return_m": self.step.closest_return_m,
-                            "takeovers": [y.describe() for y in self.authority.takeovers],
-                            "yielded_s": self._yielded_total_s,
-                            "steering": steering_summary(self.step.cfg, self.step.identified)}
+            self._publish(vt, boat, act, None, None)   # the tick that found it complete ends the figures' span
+            self.summary = self.figures()
             return EXIT_OK
         steer_pwm, thr_pwm = link.send_rc(float(cv.rudder_to_steering(act.rudder_rad)),
                                           act.throttle * link.cfg.cruise_throttle, send=self.settings.dry_run_s is None)
@@ -408,6 +401,17 @@ class MissionRunner(AuthorityShell):
             self._last_progress = vt
             self._progress_line(vt, boat, act)
         return None
+
+    def figures(self) -> dict:
+        """The run's summary, its mission time and module switches from its own tick records
+        (:mod:`runtime.mission_figures`, as the embedded figures and usv-replay count them)."""
+        step = self.step
+        return {"mission_time_s": mission_time_s(self.ticks), "module_switches": len(module_switches(self.ticks)),
+                "switches": [] if step is None else step.decide.state.switches, "faults": self.faults,
+                "keep_out_turns": 0 if step is None else step.decide.keep_out_turns,
+                "closest_return_m": None if step is None else step.closest_return_m,
+                "takeovers": [y.describe() for y in self.authority.takeovers], "yielded_s": self._yielded_total_s,
+                "steering": None if step is None else steering_summary(step.cfg, step.identified)}
 
     def _check_telemetry_rate(self) -> None:
         """Every 5 s: position arriving at under 80 % of the rate asked for (in vehicle Hz) is
@@ -464,6 +468,7 @@ class MissionRunner(AuthorityShell):
                   "authority": self._authority_status(),
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": self.link.telemetry.mode,
                            "armed": self.link.telemetry.armed, "radar_blind": blind}}
+        self.ticks.append({"t": vt, "phase": record["phase"], "module": act.module})
         self.log(record, act)
         if self.status is not None:
             self.status.publish(record)

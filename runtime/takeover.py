@@ -278,6 +278,7 @@ class AuthorityShell:
                   "authority": self._authority_status(),
                   "link": {"heartbeat_age_s": self.link.heartbeat_age_s(), "mode": tel.mode, "armed": tel.armed,
                            "radar_blind": None}}
+        self.ticks.append({"t": t, "phase": None, "module": "yielded"})
         self.log(record)
         if self.status is not None:
             self.status.publish(record)

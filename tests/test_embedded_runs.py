@@ -148,6 +148,14 @@ def test_interrupted_and_failed_runs_keep_their_own_folders(tmp_path):
     assert (first / "mission.png").read_bytes()[:4] == b"\x89PNG"
     assert (first / "mission.mcap").stat().st_size > 1000 and (first / "mission-log.jsonl").stat().st_size > 0
     assert f"run folder {out / first.name}" in _stdout
+    # one count of the interrupted run: the runtime's summary, the figures file and usv-replay agree
+    records = [json.loads(ln) for ln in (first / "mission-log.jsonl").read_text().splitlines()]
+    summary = next(r for r in records if "exit_code" in r)["summary"]
+    replayed = json.loads(subprocess.run([sys.executable, "-m", "runtime.recording.replay", str(first / "mission.mcap"),
+                                          "--json", "--png", str(tmp_path / "r.png")], capture_output=True, text=True,
+                                         timeout=120, cwd=ROOT).stdout)
+    assert summary["mission_time_s"] == figures["mission_time_s"] == replayed["mission_time_s"] is not None
+    assert summary["module_switches"] == figures["module_switches"] == replayed["module_switch_count"]
     kept = {p.name: p.read_bytes() for p in first.iterdir()}
     assert leftovers(tmp) == []
 

@@ -29,12 +29,12 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from runtime import constants as C
+from runtime import mission_figures as figures
 from runtime.run_report import near_own_track, orbit_cross_track
 from runtime.plot import mission_chart
 from runtime.recording import topics as T
 from runtime.settings import EXIT_BAD_INPUT, EXIT_OK
 
-POLICY_MODULES = ("goal", "circle", "avoid")
 
 
 class ReplayError(ValueError):
@@ -215,9 +215,10 @@ def _take(rec: Recording, topic: str, data: dict) -> None:
 
 
 def track_of(rec: Recording) -> list[tuple[float, float, float, str]]:
-    """(x, y, t, module) of every tick a policy decided (the runner's own track)."""
+    """(x, y, t, module) of every tick the decide unit decided on the way (the runner's own
+    track: not the tick that found the mission done)."""
     return [(s["x"], s["y"], s["t"], s["module"]) for s in rec.status
-            if s.get("phase") is not None and s.get("x") is not None]
+            if s.get("phase") not in (None, "done") and s.get("x") is not None]
 
 
 def inspections(rec: Recording) -> list[tuple[str, float]]:
@@ -235,15 +236,9 @@ def inspections(rec: Recording) -> list[tuple[str, float]]:
 
 
 def module_switches(rec: Recording) -> list[tuple[float, str, str]]:
-    """(mission time, from, to) of every change of the module that steered."""
-    out, last = [], None
-    for s in rec.status:
-        if s.get("phase") is None or s["module"] not in POLICY_MODULES:
-            continue
-        if last is not None and s["module"] != last:
-            out.append((s["t"], last, s["module"]))
-        last = s["module"]
-    return out
+    """(mission time, from, to) of every change of the module that steered, counted from the
+    recorded ticks as the runtime counts them (:func:`runtime.mission_figures.module_switches`)."""
+    return figures.module_switches(rec.status)
 
 
 def closest_tracks(rec: Recording) -> dict[str, float]:
@@ -262,10 +257,13 @@ def mission_summary(rec: Recording) -> dict:
     radii = m.get("orbit_radius_m") or [C.ORBIT_RADIUS_M] * len(m["buoy_ids"])
     nearest = [s["min_range"] for s in rec.status if s.get("min_range") is not None]
     world = rec.world or {}
+    own = (rec.summary or {}).get("summary") or {}
     surface = lambda v: (v or {}).get("surface_m")   # noqa: E731
     return {
         "mission": m.get("mission"), "ticks": len(rec.status),
-        "mission_time_s": track[-1][2] - track[0][2] if track else None,
+        # the runtime's own figures when its summary was recorded; else counted from the ticks as it counts them
+        "mission_time_s": own.get("mission_time_s", figures.mission_time_s(rec.status)),
+        "module_switch_count": own.get("module_switches", len(module_switches(rec))),
         "exit_code": (rec.summary or {}).get("exit_code"),
         "inspected": [{"buoy": b, "t": t} for b, t in inspections(rec)],
         "module_switches": [{"t": t, "from": a, "to": b} for t, a, b in module_switches(rec)],
@@ -283,7 +281,7 @@ def summary_lines(s: dict) -> list[str]:
     xt = s["orbit_cross_track"]
     exit_code = "unknown (no summary record)" if s["exit_code"] is None else s["exit_code"]
     lines = [f"exit {exit_code}; mission time {s['mission_time_s'] or 0:.1f} s (vehicle clock); "
-             f"{s['ticks']} ticks; module switches {len(s['module_switches'])}",
+             f"{s['ticks']} ticks; module switches {s['module_switch_count']}",
              "inspected: " + (", ".join(f"{i['buoy']} at {i['t']:.1f} s" for i in s["inspected"]) or "none")]
     near = [f"{k} {v:.2f} m" for k, v in s["closest_approach_m"].items() if v is not None]
     near += [f"buoy {k} {v:.2f} m" for k, v in s["closest_buoy_m"].items() if v is not None]
