@@ -42,6 +42,16 @@ DEFAULT_STATUS_KEY = "usv/runtime/status"
 
 
 # --------------------------------------------------------------------------- session
+def undeclare(entity) -> None:
+    """Undeclare a Zenoh subscriber or publisher, if any; the session may already be closed,
+    and undeclaring is then moot."""
+    if entity is not None:
+        try:
+            entity.undeclare()
+        except Exception:
+            pass
+
+
 def _endpoint_list(endpoints) -> list[str]:
     if endpoints is None:
         return []
@@ -184,11 +194,7 @@ class RadarSubscriber:
     def close(self) -> None:
         """Undeclare the subscriber (idempotent; the session stays open: its owner closes it)."""
         sub, self._subscriber = self._subscriber, None
-        if sub is not None:
-            try:
-                sub.undeclare()
-            except Exception:  # the session may already be closed: undeclaring is then moot
-                pass
+        undeclare(sub)
 
     def __enter__(self):
         return self
@@ -254,11 +260,7 @@ class StatusPublisher:
     def close(self) -> None:
         """Undeclare the publisher (idempotent)."""
         pub, self._publisher = self._publisher, None
-        if pub is not None:
-            try:
-                pub.undeclare()
-            except Exception:
-                pass
+        undeclare(pub)
 
     def __enter__(self):
         return self
@@ -318,8 +320,4 @@ class CommandSubscriber:
 
     def close(self) -> None:
         sub, self._subscriber = self._subscriber, None
-        if sub is not None:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
+        undeclare(sub)
